@@ -1,0 +1,377 @@
+//! `ai.phasornet.PhaseOnly`: phase-only reconstruction over the last two axes.
+//!
+//! Contract (domain version 1):
+//! - input X: float32, rank >= 2, not empty; output Y: float32, X's shape;
+//! - attribute `epsilon`: float, default 1e-5, finite and >= 0;
+//! - `Y = Re(IFFT2(F / (|F| + epsilon)))` with `F = FFT2(X)` over the last two axes, unnormalised
+//!   forward transform, `1/(H*W)` inverse: numpy's `np.fft.ifft2(F / (np.abs(F) + eps)).real`.
+//!
+//! Conditioning: where |F| is at the level of rounding noise (an exactly-zero bin), the phase of
+//! that bin is the phase of the noise, and any float32 implementation (numpy's included) differs
+//! from a float64 one by up to about 1/(H*W) per such bin. Natural images do not have such bins.
+//!
+//! X is real, so F is Hermitian and so is F/(|F|+eps): the kernel uses a real-to-complex FFT
+//! along W (W/2+1 bins), a complex FFT along H, and the complex-to-real inverse, which is half
+//! the work of a complex 2-D FFT. Plans are cached per (H, W); planes run in parallel.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+use rayon::prelude::*;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
+use rustfft::num_complex::Complex32;
+use rustfft::{Fft, FftPlanner};
+
+use phasor_graph::{DType, Dim, Graph, Value};
+
+use crate::{Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct PhaseOnly {
+    pub epsilon: f32,
+}
+
+impl Eq for PhaseOnly {}
+
+impl std::hash::Hash for PhaseOnly {
+    fn hash<H: std::hash::Hasher>(&self, h: &mut H) {
+        self.epsilon.to_bits().hash(h)
+    }
+}
+
+pub const DEFAULT_EPSILON: f32 = 1e-5;
+
+impl Default for PhaseOnly {
+    fn default() -> Self {
+        PhaseOnly {
+            epsilon: DEFAULT_EPSILON,
+        }
+    }
+}
+
+struct Plans {
+    r2c: Arc<dyn RealToComplex<f32>>,
+    c2r: Arc<dyn ComplexToReal<f32>>,
+    fwd: Arc<dyn Fft<f32>>,
+    inv: Arc<dyn Fft<f32>>,
+}
+
+fn plans(h: usize, w: usize) -> Arc<Plans> {
+    static CACHE: OnceLock<Mutex<HashMap<(usize, usize), Arc<Plans>>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    let mut map = cache.lock().unwrap_or_else(|p| p.into_inner());
+    map.entry((h, w))
+        .or_insert_with(|| {
+            let mut real = RealFftPlanner::<f32>::new();
+            let mut cplx = FftPlanner::<f32>::new();
+            Arc::new(Plans {
+                r2c: real.plan_fft_forward(w),
+                c2r: real.plan_fft_inverse(w),
+                fwd: cplx.plan_fft_forward(h),
+                inv: cplx.plan_fft_inverse(h),
+            })
+        })
+        .clone()
+}
+
+impl PhaseOnly {
+    /// The shape rule, for any dimension type.
+    pub fn output_shape<D: Clone>(&self, input: &[D]) -> Result<Vec<D>, OpError> {
+        if input.len() < 2 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("input has rank {}; rank >= 2 is required", input.len()),
+            ));
+        }
+        Ok(input.to_vec())
+    }
+
+    fn plane(
+        &self,
+        p: &Plans,
+        h: usize,
+        w: usize,
+        x: &[f32],
+        y: &mut [f32],
+    ) -> Result<(), OpError> {
+        let wc = w / 2 + 1;
+        let err = |e: realfft::FftError| OpError::new(Self::OP_TYPE, format!("fft: {e}"));
+        let mut row = vec![0f32; w];
+        let mut spec = vec![Complex32::default(); h * wc];
+        let mut rscratch = p.r2c.make_scratch_vec();
+        for r in 0..h {
+            row.copy_from_slice(&x[r * w..(r + 1) * w]);
+            p.r2c
+                .process_with_scratch(&mut row, &mut spec[r * wc..(r + 1) * wc], &mut rscratch)
+                .map_err(err)?;
+        }
+        // columns contiguous for the transforms along H
+        let mut cols = vec![Complex32::default(); h * wc];
+        for r in 0..h {
+            for c in 0..wc {
+                cols[c * h + r] = spec[r * wc + c];
+            }
+        }
+        let mut scratch = vec![
+            Complex32::default();
+            p.fwd
+                .get_inplace_scratch_len()
+                .max(p.inv.get_inplace_scratch_len())
+        ];
+        p.fwd.process_with_scratch(&mut cols, &mut scratch);
+        let eps = self.epsilon;
+        for z in cols.iter_mut() {
+            *z /= z.norm() + eps;
+        }
+        p.inv.process_with_scratch(&mut cols, &mut scratch);
+        for r in 0..h {
+            for c in 0..wc {
+                spec[r * wc + c] = cols[c * h + r];
+            }
+        }
+        let scale = 1.0 / (h * w) as f32;
+        let mut cscratch = p.c2r.make_scratch_vec();
+        for r in 0..h {
+            let s = &mut spec[r * wc..(r + 1) * wc];
+            // Hermitian input: these bins are real up to rounding; taking the real part of the
+            // inverse is what dropping their imaginary parts does.
+            s[0].im = 0.0;
+            if w % 2 == 0 {
+                s[wc - 1].im = 0.0;
+            }
+            let out = &mut y[r * w..(r + 1) * w];
+            p.c2r
+                .process_with_scratch(s, out, &mut cscratch)
+                .map_err(err)?;
+            for v in out.iter_mut() {
+                *v *= scale;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Kernel for PhaseOnly {
+    const OP_TYPE: &'static str = "PhaseOnly";
+    const NUM_INPUTS: usize = 1;
+    const NUM_OUTPUTS: usize = 1;
+
+    fn from_attrs(attrs: &dyn Attrs) -> Result<Self, OpError> {
+        let epsilon = attrs
+            .float("epsilon")
+            .map_err(|e| OpError::new(Self::OP_TYPE, format!("attribute `epsilon`: {e}")))?
+            .unwrap_or(DEFAULT_EPSILON);
+        if !epsilon.is_finite() || epsilon < 0.0 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("attribute `epsilon` must be finite and >= 0, got {epsilon}"),
+            ));
+        }
+        Ok(PhaseOnly { epsilon })
+    }
+
+    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        Ok(vec![self.output_shape(inputs[0])?])
+    }
+
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        let s = self.output_shape(inputs[0])?;
+        if s.iter().any(|&d| d == 0) {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("input of shape {s:?} is empty"),
+            ));
+        }
+        Ok(vec![s])
+    }
+
+    fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
+        let shape = inputs[0].shape;
+        self.output_shapes(&[shape])?;
+        let (h, w) = (shape[shape.len() - 2], shape[shape.len() - 1]);
+        let p = plans(h, w);
+        let x = inputs[0].data;
+        let y = &mut *outputs[0];
+        if x.len() != y.len() {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                "output buffer does not match the input",
+            ));
+        }
+        x.par_chunks(h * w)
+            .zip(y.par_chunks_mut(h * w))
+            .try_for_each(|(xp, yp)| self.plane(&p, h, w, xp, yp))
+    }
+}
+
+/// Emits `PhaseOnly(x)` into `g`, as the custom node or through standard `DFT` ops.
+pub fn phase_only(
+    g: &mut Graph,
+    x: Value,
+    epsilon: f32,
+    form: OpForm,
+) -> phasor_graph::Result<Value> {
+    match form {
+        OpForm::Custom => {
+            crate::import_domain(g);
+            let ctx = g.begin(PhaseOnly::OP_TYPE);
+            if g.dtype(x) != DType::F32 {
+                return Err(ctx.err(format!(
+                    "input `{}` is {}; only float32 is supported",
+                    g.name_of(x),
+                    g.dtype(x)
+                )));
+            }
+            let shape = PhaseOnly { epsilon }
+                .output_shape(g.shape(x))
+                .map_err(|e| ctx.err(e.message))?;
+            let attrs = vec![phasor_graph::attr_float("epsilon", epsilon)];
+            Ok(g.emit(
+                &ctx,
+                crate::DOMAIN,
+                &[Some(x)],
+                attrs,
+                vec![(DType::F32, shape)],
+            )?[0])
+        }
+        OpForm::Standard => phase_only_standard(g, x, epsilon),
+    }
+}
+
+/// `Re(IDFT_H(IDFT_W(G)))`, `G = F/(|F|+eps)`, `F = DFT_H(DFT_W(x))`, with four opset-20 DFTs on
+/// negative axes (tract mishandles non-negative axes other than 1). The full (not onesided)
+/// spectrum is kept because an inverse DFT cannot take a onesided input.
+fn phase_only_standard(g: &mut Graph, x: Value, epsilon: f32) -> phasor_graph::Result<Value> {
+    let rank = g.rank(x) as i64;
+    if rank < 2 {
+        let ctx = g.begin(PhaseOnly::OP_TYPE);
+        return Err(ctx.err(format!("input has rank {rank}; rank >= 2 is required")));
+    }
+    g.scoped("phase_only", |g| {
+        let xr = g.unsqueeze(x, &[-1])?;
+        let f = g.dft(xr, -2, false, false)?;
+        let f = g.dft(f, -3, false, false)?;
+        let mag = g.reduce_l2(f, &[-1], true)?;
+        let den = g.add_scalar(mag, epsilon)?;
+        let phase = g.div(f, den)?;
+        let y = g.dft(phase, -3, true, false)?;
+        let y = g.dft(y, -2, true, false)?;
+        let last = g.rank(y) as i64 - 1;
+        let re = g.slice(y, &[(last, Dim::from(0i64), Dim::from(1i64))])?;
+        g.squeeze(re, &[-1])
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Direct O(n^2) DFT in f64: the reference the FFT path must match.
+    fn reference(x: &[f32], h: usize, w: usize, eps: f64) -> Vec<f64> {
+        use std::f64::consts::PI;
+        let mut f = vec![(0.0f64, 0.0f64); h * w];
+        for u in 0..h {
+            for v in 0..w {
+                let (mut re, mut im) = (0.0, 0.0);
+                for r in 0..h {
+                    for c in 0..w {
+                        let a = -2.0 * PI * ((u * r) as f64 / h as f64 + (v * c) as f64 / w as f64);
+                        re += x[r * w + c] as f64 * a.cos();
+                        im += x[r * w + c] as f64 * a.sin();
+                    }
+                }
+                let m = (re * re + im * im).sqrt() + eps;
+                f[u * w + v] = (re / m, im / m);
+            }
+        }
+        let mut y = vec![0.0; h * w];
+        for r in 0..h {
+            for c in 0..w {
+                let mut re = 0.0;
+                for u in 0..h {
+                    for v in 0..w {
+                        let a = 2.0 * PI * ((u * r) as f64 / h as f64 + (v * c) as f64 / w as f64);
+                        let (fr, fi) = f[u * w + v];
+                        re += fr * a.cos() - fi * a.sin();
+                    }
+                }
+                y[r * w + c] = re / (h * w) as f64;
+            }
+        }
+        y
+    }
+
+    #[test]
+    fn matches_a_direct_dft_on_odd_and_even_sizes() {
+        for &(n, h, w) in &[
+            (2usize, 5usize, 7usize),
+            (1, 6, 8),
+            (3, 4, 9),
+            (1, 1, 6),
+            (1, 7, 1),
+        ] {
+            // pseudo-random: a structured ramp can have exactly-zero bins, whose phase is noise
+            let mut state = 0x9E37_79B9u32;
+            let x: Vec<f32> = (0..n * h * w)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 17;
+                    state ^= state << 5;
+                    state as f32 / u32::MAX as f32 - 0.5
+                })
+                .collect();
+            let shape = [n, h, w];
+            let out = PhaseOnly::default()
+                .evaluate(&[TensorView {
+                    shape: &shape,
+                    data: &x,
+                }])
+                .unwrap();
+            assert_eq!(out[0].0, shape.to_vec());
+            for p in 0..n {
+                let r = reference(&x[p * h * w..(p + 1) * h * w], h, w, 1e-5);
+                let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let got = &out[0].1[p * h * w..(p + 1) * h * w];
+                let err = got
+                    .iter()
+                    .zip(&r)
+                    .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+                // float32 FFT rounding is ~1e-7 per butterfly stage: 1e-5 of the output's scale
+                assert!(
+                    err <= 1e-5 * scale,
+                    "{n}x{h}x{w}: max error {err:e} for scale {scale}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn rejects_bad_inputs() {
+        let k = PhaseOnly::default();
+        assert_eq!(
+            k.output_shapes(&[&[5]]).unwrap_err().to_string(),
+            "ai.phasornet.PhaseOnly: input has rank 1; rank >= 2 is required"
+        );
+        assert!(k
+            .output_shapes(&[&[1, 0, 4]])
+            .unwrap_err()
+            .message
+            .contains("empty"));
+        struct Eps(f32);
+        impl Attrs for Eps {
+            fn float(&self, _: &str) -> Result<Option<f32>, String> {
+                Ok(Some(self.0))
+            }
+            fn string(&self, _: &str) -> Result<Option<String>, String> {
+                Ok(None)
+            }
+        }
+        assert!(PhaseOnly::from_attrs(&Eps(-1.0))
+            .unwrap_err()
+            .message
+            .contains("epsilon"));
+        assert_eq!(PhaseOnly::from_attrs(&Eps(0.5)).unwrap().epsilon, 0.5);
+    }
+}

@@ -1,0 +1,698 @@
+//! `ai.phasornet.Dwt2` and `ai.phasornet.Idwt2`: one-level 2-D discrete wavelet transform over
+//! the last two axes, and its inverse, as PyWavelets defines them.
+//!
+//! Contract (domain version 1):
+//! - attributes `wavelet`: "haar", "db1", "db2", "db3" (default) or "db4"; `mode`: "zero"
+//!   (the default, and the only mode supported);
+//! - `Dwt2(X) -> (LL, LH, HL, HH)`: X float32 [N, C, H, W], not empty. Each output is
+//!   [N, C, floor((H+L-1)/2), floor((W+L-1)/2)] for filter length L. Equal to `pywt.dwt2(X, wavelet, mode, axes=(-2, -1))` =
+//!   `(cA, (cH, cV, cD))`: LH is high-pass along H and low-pass along W.
+//! - `Idwt2(LL, LH, HL, HH) -> Y`: four float32 [N, C, h, w] of one shape. Y is
+//!   [N, C, 2h-L+2, 2w-L+2]. Equal to
+//!   `pywt.idwt2((LL, (LH, HL, HH)), wavelet, mode, axes=(-2, -1))`.
+//!
+//! 1-D analysis in zero mode: `y[k] = sum_j dec[j] * x[2k+1-j]`, x zero outside [0, N).
+//! Synthesis: `x[i] = sum_k c[k] * rec[i+L-2-2k]`. Both are direct separable filtering.
+
+use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
+
+use crate::{Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+
+/// The Daubechies scaling filters (PyWavelets' `rec_lo`), from which the other three derive.
+const DB1: [f64; 2] = [0.7071067811865476, 0.7071067811865476];
+const DB2: [f64; 4] = [
+    0.48296291314453416,
+    0.8365163037378079,
+    0.2241438680420134,
+    -0.12940952255126037,
+];
+const DB3: [f64; 6] = [
+    0.33267055295008263,
+    0.8068915093110925,
+    0.45987750211849154,
+    -0.13501102001025458,
+    -0.08544127388202666,
+    0.03522629188570953,
+];
+const DB4: [f64; 8] = [
+    0.2303778133088965,
+    0.7148465705529157,
+    0.6308807679298589,
+    -0.027983769416859854,
+    -0.18703481171909309,
+    0.030841381835560764,
+    0.0328830116668852,
+    -0.010597401785069032,
+];
+
+pub const WAVELETS: [&str; 5] = ["haar", "db1", "db2", "db3", "db4"];
+
+/// Signal extension at the borders. Only PyWavelets' "zero" is implemented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Mode {
+    Zero,
+}
+
+impl Mode {
+    pub fn name(self) -> &'static str {
+        "zero"
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Wavelet {
+    pub name: &'static str,
+    pub mode: Mode,
+}
+
+impl Wavelet {
+    pub fn new(name: &str, mode: &str, op: &'static str) -> Result<Wavelet, OpError> {
+        let name = WAVELETS
+            .iter()
+            .find(|w| **w == name)
+            .copied()
+            .ok_or_else(|| {
+                OpError::new(
+                    op,
+                    format!(
+                        "unknown wavelet `{name}`; supported: {}",
+                        WAVELETS.join(", ")
+                    ),
+                )
+            })?;
+        let mode = match mode {
+            "zero" => Mode::Zero,
+            other => {
+                return Err(OpError::new(
+                    op,
+                    format!("unknown mode `{other}`; supported: zero"),
+                ))
+            }
+        };
+        Ok(Wavelet { name, mode })
+    }
+
+    pub fn db3() -> Wavelet {
+        Wavelet {
+            name: "db3",
+            mode: Mode::Zero,
+        }
+    }
+
+    fn from_attrs(attrs: &dyn Attrs, op: &'static str) -> Result<Wavelet, OpError> {
+        let get = |k: &str, d: &str| -> Result<String, OpError> {
+            Ok(attrs
+                .string(k)
+                .map_err(|e| OpError::new(op, format!("attribute `{k}`: {e}")))?
+                .unwrap_or_else(|| d.to_string()))
+        };
+        Wavelet::new(&get("wavelet", "db3")?, &get("mode", "zero")?, op)
+    }
+
+    /// PyWavelets' `rec_lo`.
+    pub fn rec_lo(&self) -> &'static [f64] {
+        match self.name {
+            "haar" | "db1" => &DB1,
+            "db2" => &DB2,
+            "db3" => &DB3,
+            _ => &DB4,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.rec_lo().len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// (dec_lo, dec_hi, rec_lo, rec_hi) as float32, PyWavelets' definitions.
+    pub fn filters(&self) -> [Vec<f32>; 4] {
+        let db = self.rec_lo();
+        let l = db.len();
+        let sign = |i: usize| if i % 2 == 0 { 1.0 } else { -1.0 };
+        let dec_lo = (0..l).map(|i| db[l - 1 - i] as f32).collect();
+        let dec_hi = (0..l).map(|i| (sign(l - 1 - i) * db[i]) as f32).collect();
+        let rec_lo = db.iter().map(|&v| v as f32).collect();
+        let rec_hi = (0..l).map(|i| (sign(i) * db[l - 1 - i]) as f32).collect();
+        [dec_lo, dec_hi, rec_lo, rec_hi]
+    }
+
+    /// Coefficients per axis from a signal of length `n`.
+    pub fn analysis_len<D: DimLike>(&self, n: &D) -> D {
+        n.add_i(self.len() as i64 - 1).div_floor_i(2)
+    }
+
+    /// Signal length reconstructed from `n` coefficients per axis.
+    pub fn synthesis_len<D: DimLike>(&self, n: &D) -> D {
+        n.mul_i(2).add_i(2 - self.len() as i64)
+    }
+
+    /// 1-D analysis of `x` (len values, stride `xs`) into `out` (n values, stride `os`).
+    fn analyse(
+        &self,
+        f: &[f32],
+        x: &[f32],
+        xs: usize,
+        len: usize,
+        out: &mut [f32],
+        os: usize,
+        n: usize,
+    ) {
+        let l = f.len() as isize;
+        for k in 0..n as isize {
+            // taps j with 0 <= 2k+1-j < len
+            let jmin = (2 * k + 2 - len as isize).max(0);
+            let jmax = (2 * k + 1).min(l - 1);
+            let mut acc = 0.0f32;
+            for j in jmin..=jmax {
+                acc += f[j as usize] * x[(2 * k + 1 - j) as usize * xs];
+            }
+            out[k as usize * os] += acc;
+        }
+    }
+
+    /// 1-D synthesis: adds the reconstruction from `c` (n values) into `out` (m values).
+    fn synthesise(
+        &self,
+        f: &[f32],
+        c: &[f32],
+        cs: usize,
+        n: usize,
+        out: &mut [f32],
+        os: usize,
+        m: usize,
+    ) {
+        let l = f.len() as isize;
+        for i in 0..m as isize {
+            // coefficients k with 0 <= i+L-2-2k < L
+            let kmin = (i - 2).div_euclid(2) + 1;
+            let kmax = (i + l - 2).div_euclid(2);
+            let mut acc = 0.0f32;
+            for k in kmin.max(0)..=kmax.min(n as isize - 1) {
+                acc += c[k as usize * cs] * f[(i + l - 2 - 2 * k) as usize];
+            }
+            out[i as usize * os] += acc;
+        }
+    }
+}
+
+fn plane_dims(
+    op: &'static str,
+    shape: &[usize],
+    what: &str,
+) -> Result<(usize, usize, usize), OpError> {
+    if shape.len() != 4 {
+        return Err(OpError::new(
+            op,
+            format!(
+                "{what} has rank {} (shape {shape:?}); [N, C, H, W] is required",
+                shape.len()
+            ),
+        ));
+    }
+    if shape.iter().any(|&d| d == 0) {
+        return Err(OpError::new(
+            op,
+            format!("{what} of shape {shape:?} is empty"),
+        ));
+    }
+    Ok((shape[0] * shape[1], shape[2], shape[3]))
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Dwt2 {
+    pub wavelet: Wavelet,
+}
+
+impl Dwt2 {
+    pub fn output_shape<D: DimLike>(&self, x: &[D]) -> Result<Vec<D>, OpError> {
+        if x.len() != 4 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("input has rank {}; [N, C, H, W] is required", x.len()),
+            ));
+        }
+        Ok(vec![
+            x[0].clone(),
+            x[1].clone(),
+            self.wavelet.analysis_len(&x[2]),
+            self.wavelet.analysis_len(&x[3]),
+        ])
+    }
+}
+
+impl Kernel for Dwt2 {
+    const OP_TYPE: &'static str = "Dwt2";
+    const NUM_INPUTS: usize = 1;
+    const NUM_OUTPUTS: usize = 4;
+
+    fn from_attrs(attrs: &dyn Attrs) -> Result<Self, OpError> {
+        Ok(Dwt2 {
+            wavelet: Wavelet::from_attrs(attrs, Self::OP_TYPE)?,
+        })
+    }
+
+    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        Ok(vec![self.output_shape(inputs[0])?; 4])
+    }
+
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        plane_dims(Self::OP_TYPE, inputs[0], "input")?;
+        let x: Vec<i64> = inputs[0].iter().map(|&d| d as i64).collect();
+        let s: Vec<usize> = self
+            .output_shape(&x)?
+            .into_iter()
+            .map(|d| d as usize)
+            .collect();
+        Ok(vec![s; 4])
+    }
+
+    fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
+        let out_shape = self.output_shapes(&[inputs[0].shape])?.remove(0);
+        let (planes, h, w) = plane_dims(Self::OP_TYPE, inputs[0].shape, "input")?;
+        let (ho, wo) = (out_shape[2], out_shape[3]);
+        let [dec_lo, dec_hi, _, _] = self.wavelet.filters();
+        let x = inputs[0].data;
+        let mut lo = vec![0f32; h * wo];
+        let mut hi = vec![0f32; h * wo];
+        for o in outputs.iter_mut() {
+            o.fill(0.0);
+        }
+        for p in 0..planes {
+            lo.fill(0.0);
+            hi.fill(0.0);
+            let xp = &x[p * h * w..(p + 1) * h * w];
+            for r in 0..h {
+                let row = &xp[r * w..(r + 1) * w];
+                self.wavelet
+                    .analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
+                self.wavelet
+                    .analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
+            }
+            let base = p * ho * wo;
+            // along H, column by column: (LL, LH) from the low band, (HL, HH) from the high band
+            for (band, (src, filt)) in [
+                (&lo, &dec_lo),
+                (&lo, &dec_hi),
+                (&hi, &dec_lo),
+                (&hi, &dec_hi),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let out = &mut outputs[band][base..base + ho * wo];
+                for c in 0..wo {
+                    self.wavelet
+                        .analyse(filt, &src[c..], wo, h, &mut out[c..], wo, ho);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Idwt2 {
+    pub wavelet: Wavelet,
+}
+
+impl Idwt2 {
+    pub fn output_shape<D: DimLike>(&self, bands: &[&[D]]) -> Result<Vec<D>, OpError> {
+        if bands.len() != 4 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("takes 4 subbands, got {}", bands.len()),
+            ));
+        }
+        let s = bands[0];
+        if s.len() != 4 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("subband LL has rank {}; [N, C, h, w] is required", s.len()),
+            ));
+        }
+        for (name, b) in ["LH", "HL", "HH"].iter().zip(&bands[1..]) {
+            if b.len() != s.len() || b.iter().zip(s).any(|(x, y)| x.known_different(y)) {
+                return Err(OpError::new(
+                    Self::OP_TYPE,
+                    format!(
+                        "subband {name} has shape {}, LL has {}; all four must match",
+                        crate::format_dims(b),
+                        crate::format_dims(s)
+                    ),
+                ));
+            }
+        }
+        Ok(vec![
+            s[0].clone(),
+            s[1].clone(),
+            self.wavelet.synthesis_len(&s[2]),
+            self.wavelet.synthesis_len(&s[3]),
+        ])
+    }
+}
+
+impl Kernel for Idwt2 {
+    const OP_TYPE: &'static str = "Idwt2";
+    const NUM_INPUTS: usize = 4;
+    const NUM_OUTPUTS: usize = 1;
+
+    fn from_attrs(attrs: &dyn Attrs) -> Result<Self, OpError> {
+        Ok(Idwt2 {
+            wavelet: Wavelet::from_attrs(attrs, Self::OP_TYPE)?,
+        })
+    }
+
+    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        Ok(vec![self.output_shape(inputs)?])
+    }
+
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+        crate::check_arity::<Self>(inputs.len())?;
+        for (name, s) in ["LL", "LH", "HL", "HH"].iter().zip(inputs) {
+            plane_dims(Self::OP_TYPE, s, &format!("subband {name}"))?;
+        }
+        let bands: Vec<Vec<i64>> = inputs
+            .iter()
+            .map(|s| s.iter().map(|&d| d as i64).collect())
+            .collect();
+        let refs: Vec<&[i64]> = bands.iter().map(|b| b.as_slice()).collect();
+        let out = self.output_shape(&refs)?;
+        if out[2] < 1 || out[3] < 1 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!(
+                    "subbands of {}x{} are too small for {} (length {})",
+                    inputs[0][2],
+                    inputs[0][3],
+                    self.wavelet.name,
+                    self.wavelet.len()
+                ),
+            ));
+        }
+        Ok(vec![out.into_iter().map(|d| d as usize).collect()])
+    }
+
+    fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
+        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
+        let out_shape = self.output_shapes(&shapes)?.remove(0);
+        let (planes, h, w) = plane_dims(Self::OP_TYPE, inputs[0].shape, "subband LL")?;
+        let (ho, wo) = (out_shape[2], out_shape[3]);
+        let [_, _, rec_lo, rec_hi] = self.wavelet.filters();
+        let y = &mut *outputs[0];
+        y.fill(0.0);
+        let mut lo = vec![0f32; ho * w];
+        let mut hi = vec![0f32; ho * w];
+        for p in 0..planes {
+            lo.fill(0.0);
+            hi.fill(0.0);
+            let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
+            // along H: the W-low part from (LL, LH), the W-high part from (HL, HH)
+            for (dst, (b, filt)) in [
+                (0, (0, &rec_lo)),
+                (0, (1, &rec_hi)),
+                (1, (2, &rec_lo)),
+                (1, (3, &rec_hi)),
+            ] {
+                let src = band(b);
+                let dst = if dst == 0 { &mut lo } else { &mut hi };
+                for c in 0..w {
+                    self.wavelet
+                        .synthesise(filt, &src[c..], w, h, &mut dst[c..], w, ho);
+                }
+            }
+            let yp = &mut y[p * ho * wo..(p + 1) * ho * wo];
+            for r in 0..ho {
+                self.wavelet
+                    .synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+                self.wavelet
+                    .synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn check_f32(g: &Graph, ctx: &phasor_graph::NodeCtx, v: Value) -> phasor_graph::Result<()> {
+    if g.dtype(v) != DType::F32 {
+        return Err(ctx.err(format!(
+            "input `{}` is {}; only float32 is supported",
+            g.name_of(v),
+            g.dtype(v)
+        )));
+    }
+    Ok(())
+}
+
+fn wavelet_attrs(w: &Wavelet) -> Vec<phasor_graph::proto::AttributeProto> {
+    vec![
+        phasor_graph::attr_string("wavelet", w.name),
+        phasor_graph::attr_string("mode", w.mode.name()),
+    ]
+}
+
+/// The depthwise 2-D filter of subband `band` (LL, LH, HL, HH), `[C, 1, L, L]`, with `rows` the
+/// filter along H and `cols` along W: `k[a][b] = rows[a] * cols[b]`.
+fn subband_weight(rows: &[f32], cols: &[f32], channels: usize) -> Tensor {
+    let l = rows.len();
+    let mut k = Vec::with_capacity(channels * l * l);
+    for _ in 0..channels {
+        for a in 0..l {
+            for b in 0..l {
+                k.push(rows[a] * cols[b]);
+            }
+        }
+    }
+    Tensor::f32(&[channels, 1, l, l], k)
+}
+
+fn channels_of(g: &Graph, ctx: &phasor_graph::NodeCtx, v: Value) -> phasor_graph::Result<usize> {
+    g.shape(v)
+        .get(1)
+        .and_then(|d| d.as_const())
+        .map(|c| c as usize)
+        .ok_or_else(|| ctx.err("the standard-op form needs a constant channel count (axis 1)"))
+}
+
+/// Emits `Dwt2(x)`: the custom node, or four depthwise stride-2 Convs (zero mode only).
+pub fn dwt2(
+    g: &mut Graph,
+    x: Value,
+    wavelet: &Wavelet,
+    form: OpForm,
+) -> phasor_graph::Result<[Value; 4]> {
+    let op = Dwt2 {
+        wavelet: wavelet.clone(),
+    };
+    match form {
+        OpForm::Custom => {
+            crate::import_domain(g);
+            let ctx = g.begin(Dwt2::OP_TYPE);
+            check_f32(g, &ctx, x)?;
+            let s = op
+                .output_shape(g.shape(x))
+                .map_err(|e| ctx.err(e.message))?;
+            let outs = g.emit(
+                &ctx,
+                crate::DOMAIN,
+                &[Some(x)],
+                wavelet_attrs(wavelet),
+                vec![(DType::F32, s); 4],
+            )?;
+            Ok([outs[0], outs[1], outs[2], outs[3]])
+        }
+        OpForm::Standard => g.scoped("dwt2", |g| {
+            let ctx = g.begin(Dwt2::OP_TYPE);
+            check_f32(g, &ctx, x)?;
+            op.output_shape(g.shape(x))
+                .map_err(|e| ctx.err(e.message))?;
+            let c = channels_of(g, &ctx, x)?;
+            // correlation with flipped filters; pads L-2 before and L-1 after give floor((n+L-1)/2)
+            let [dec_lo, dec_hi, _, _] = wavelet.filters();
+            let flip = |f: &[f32]| f.iter().rev().copied().collect::<Vec<f32>>();
+            let (lo, hi) = (flip(&dec_lo), flip(&dec_hi));
+            let l = wavelet.len() as i64;
+            let opts = ConvOpts::valid()
+                .stride(2)
+                .pads(&[l - 2, l - 2, l - 1, l - 1])
+                .groups(c as i64);
+            let mut outs = Vec::new();
+            for (rows, cols) in [(&lo, &lo), (&hi, &lo), (&lo, &hi), (&hi, &hi)] {
+                let wv = g.constant(subband_weight(rows, cols, c))?;
+                outs.push(g.conv(x, wv, None, &opts)?);
+            }
+            Ok([outs[0], outs[1], outs[2], outs[3]])
+        }),
+    }
+}
+
+/// Emits `Idwt2(ll, lh, hl, hh)`: the custom node, or four depthwise stride-2 ConvTransposes whose
+/// pads crop to `2n-L+2` (zero mode only), summed.
+pub fn idwt2(
+    g: &mut Graph,
+    bands: [Value; 4],
+    wavelet: &Wavelet,
+    form: OpForm,
+) -> phasor_graph::Result<Value> {
+    let op = Idwt2 {
+        wavelet: wavelet.clone(),
+    };
+    let shape_check = |g: &Graph, ctx: &phasor_graph::NodeCtx| -> phasor_graph::Result<Vec<Dim>> {
+        for b in bands {
+            check_f32(g, ctx, b)?;
+        }
+        let shapes: Vec<&[Dim]> = bands.iter().map(|b| g.shape(*b)).collect();
+        op.output_shape(&shapes).map_err(|e| ctx.err(e.message))
+    };
+    match form {
+        OpForm::Custom => {
+            crate::import_domain(g);
+            let ctx = g.begin(Idwt2::OP_TYPE);
+            let s = shape_check(g, &ctx)?;
+            let inputs: Vec<Option<Value>> = bands.iter().map(|b| Some(*b)).collect();
+            Ok(g.emit(
+                &ctx,
+                crate::DOMAIN,
+                &inputs,
+                wavelet_attrs(wavelet),
+                vec![(DType::F32, s)],
+            )?[0])
+        }
+        OpForm::Standard => g.scoped("idwt2", |g| {
+            let ctx = g.begin(Idwt2::OP_TYPE);
+            shape_check(g, &ctx)?;
+            let c = channels_of(g, &ctx, bands[0])?;
+            let [_, _, rec_lo, rec_hi] = wavelet.filters();
+            let l = wavelet.len() as i64;
+            let mut opts = ConvOpts::valid()
+                .stride(2)
+                .pads(&[l - 2, l - 2, l - 2, l - 2])
+                .groups(c as i64);
+            opts.output_padding = vec![];
+            let mut acc: Option<Value> = None;
+            for (b, rows, cols) in [
+                (bands[0], &rec_lo, &rec_lo),
+                (bands[1], &rec_hi, &rec_lo),
+                (bands[2], &rec_lo, &rec_hi),
+                (bands[3], &rec_hi, &rec_hi),
+            ] {
+                let wv = g.constant(subband_weight(rows, cols, c))?;
+                let y = g.conv_transpose(b, wv, None, &opts)?;
+                acc = Some(match acc {
+                    None => y,
+                    Some(a) => g.add(a, y)?,
+                });
+            }
+            Ok(acc.expect("four subbands"))
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_dwt(w: &Wavelet, shape: [usize; 4], x: &[f32]) -> Vec<(Vec<usize>, Vec<f32>)> {
+        Dwt2 { wavelet: w.clone() }
+            .evaluate(&[TensorView {
+                shape: &shape,
+                data: x,
+            }])
+            .unwrap()
+    }
+
+    #[test]
+    fn filters_are_orthonormal_quadrature_mirrors() {
+        for name in WAVELETS {
+            let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
+            let [dl, dh, rl, rh] = w.filters();
+            let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+            assert!((dot(&dl, &dl) - 1.0).abs() < 1e-6, "{name}");
+            assert!(dot(&dl, &dh).abs() < 1e-6, "{name}");
+            assert!(
+                (dl.iter().sum::<f32>() - 2f32.sqrt()).abs() < 1e-6,
+                "{name}"
+            );
+            assert_eq!(rl, dl.iter().rev().copied().collect::<Vec<_>>());
+            assert_eq!(rh, dh.iter().rev().copied().collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn zero_mode_round_trips_even_sizes_exactly() {
+        // For even H, W the zero-mode DWT is perfectly reconstructed by the IDWT.
+        for name in WAVELETS {
+            let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
+            let shape = [2, 3, 10, 14];
+            let x: Vec<f32> = (0..shape.iter().product())
+                .map(|i| (i * 7919 % 211) as f32 / 105.0 - 1.0)
+                .collect();
+            let bands = run_dwt(&w, shape, &x);
+            assert_eq!(
+                bands[0].0,
+                vec![2, 3, (10 + w.len() - 1) / 2, (14 + w.len() - 1) / 2]
+            );
+            let views: Vec<TensorView> = bands
+                .iter()
+                .map(|(s, d)| TensorView { shape: s, data: d })
+                .collect();
+            let y = Idwt2 { wavelet: w.clone() }.evaluate(&views).unwrap();
+            assert_eq!(y[0].0, shape.to_vec());
+            let err = y[0]
+                .1
+                .iter()
+                .zip(&x)
+                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            // float32 filtering of O(1) data, two passes of at most 8 taps each
+            assert!(err < 1e-5, "{name}: {err}");
+        }
+    }
+
+    #[test]
+    fn bad_inputs_name_the_problem() {
+        assert_eq!(
+            Wavelet::new("sym5", "zero", "Dwt2")
+                .unwrap_err()
+                .to_string(),
+            "ai.phasornet.Dwt2: unknown wavelet `sym5`; supported: haar, db1, db2, db3, db4"
+        );
+        assert!(Wavelet::new("db3", "symmetric", "Idwt2")
+            .unwrap_err()
+            .message
+            .contains("unknown mode `symmetric`"));
+        let d = Dwt2 {
+            wavelet: Wavelet::db3(),
+        };
+        assert!(d
+            .output_shapes(&[&[3, 4, 5]])
+            .unwrap_err()
+            .message
+            .contains("rank 3"));
+        assert!(d
+            .output_shapes(&[&[1, 3, 0, 5]])
+            .unwrap_err()
+            .message
+            .contains("empty"));
+        let i = Idwt2 {
+            wavelet: Wavelet::db3(),
+        };
+        let e = i
+            .output_shapes(&[&[1, 2, 5, 5], &[1, 2, 5, 5], &[1, 2, 5, 6], &[1, 2, 5, 5]])
+            .unwrap_err();
+        assert_eq!(
+            e.message,
+            "subband HL has shape [1, 2, 5, 6], LL has [1, 2, 5, 5]; all four must match"
+        );
+        let tiny: &[usize] = &[1, 1, 1, 1];
+        assert!(i
+            .output_shapes(&[tiny; 4])
+            .unwrap_err()
+            .message
+            .contains("too small"));
+    }
+}

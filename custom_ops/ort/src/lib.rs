@@ -1,0 +1,119 @@
+//! The `ai.phasornet` ops for onnxruntime in-process, through `ort`'s typed `Operator` trait.
+//!
+//! ort has no `catch_unwind` around compute, and onnxruntime aborts on an unwind, so every kernel
+//! body runs under [`phasor_ops::guarded`].
+
+use std::marker::PhantomData;
+
+use ort::operator::{
+    Kernel as OrtKernelTrait, KernelContext, Operator, OperatorDomain, OperatorInput,
+    OperatorOutput,
+};
+use ort::value::TensorElementType;
+
+use phasor_ops::{guarded, Attrs, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN};
+
+/// A domain holding PhaseOnly, Dwt2 and Idwt2, for `SessionBuilder::with_operators`. Keep it alive
+/// as long as any session made with it.
+pub fn domain() -> ort::Result<OperatorDomain> {
+    OperatorDomain::new(DOMAIN)?
+        .add(OrtOp::<PhaseOnly>::default())?
+        .add(OrtOp::<Dwt2>::default())?
+        .add(OrtOp::<Idwt2>::default())
+}
+
+pub struct OrtOp<K>(PhantomData<K>);
+
+impl<K> Default for OrtOp<K> {
+    fn default() -> Self {
+        OrtOp(PhantomData)
+    }
+}
+
+struct InfoAttrs<'a, 'b>(&'a KernelContext<'b>);
+
+impl Attrs for InfoAttrs<'_, '_> {
+    fn float(&self, name: &str) -> Result<Option<f32>, String> {
+        Ok(self.0.get::<f32>(name))
+    }
+    fn string(&self, name: &str) -> Result<Option<String>, String> {
+        Ok(self.0.get::<String>(name))
+    }
+}
+
+impl<K: Kernel> Operator for OrtOp<K> {
+    type Kernel<'attr> = OrtKernel<K>;
+
+    fn name(&self) -> &str {
+        K::OP_TYPE
+    }
+
+    fn inputs(&self) -> impl IntoIterator<Item = OperatorInput> {
+        (0..K::NUM_INPUTS).map(|_| OperatorInput::required(TensorElementType::Float32))
+    }
+
+    fn outputs(&self) -> impl IntoIterator<Item = OperatorOutput> {
+        (0..K::NUM_OUTPUTS).map(|_| OperatorOutput::required(TensorElementType::Float32))
+    }
+
+    fn create_kernel<'attr>(&self, kctx: &KernelContext<'attr>) -> ort::Result<OrtKernel<K>> {
+        let node = kctx.node_name().unwrap_or_default();
+        guarded(K::OP_TYPE, || K::from_attrs(&InfoAttrs(kctx)))
+            .map(OrtKernel)
+            .map_err(|e| ort::Error::new(format!("node `{node}`: {e}")))
+    }
+}
+
+pub struct OrtKernel<K>(K);
+
+impl<K: Kernel> OrtKernelTrait for OrtKernel<K> {
+    fn compute(&mut self, ctx: &ort::operator::ComputeContext) -> ort::Result<()> {
+        let kernel = &self.0;
+        let result = guarded(K::OP_TYPE, || {
+            let fail = |m: String| phasor_ops::OpError::new(K::OP_TYPE, m);
+            let mut inputs = Vec::with_capacity(K::NUM_INPUTS);
+            for i in 0..K::NUM_INPUTS {
+                inputs.push(
+                    ctx.input(i)
+                        .map_err(|e| fail(e.to_string()))?
+                        .ok_or_else(|| fail(format!("input {i} is missing")))?,
+                );
+            }
+            let mut shapes = Vec::with_capacity(inputs.len());
+            let mut datas = Vec::with_capacity(inputs.len());
+            for (i, v) in inputs.iter().enumerate() {
+                let (shape, data) = v
+                    .try_extract_tensor::<f32>()
+                    .map_err(|e| phasor_ops::dtype_error(K::OP_TYPE, i, &e.to_string()))?;
+                shapes.push(shape.iter().map(|&d| d as usize).collect::<Vec<usize>>());
+                datas.push(data);
+            }
+            let shape_refs: Vec<&[usize]> = shapes.iter().map(|s| s.as_slice()).collect();
+            let out_shapes = kernel.output_shapes(&shape_refs)?;
+            let views: Vec<TensorView> = shapes
+                .iter()
+                .zip(&datas)
+                .map(|(s, d)| TensorView { shape: s, data: d })
+                .collect();
+            let mut outs = Vec::with_capacity(out_shapes.len());
+            for (j, s) in out_shapes.iter().enumerate() {
+                let dims: Vec<i64> = s.iter().map(|&d| d as i64).collect();
+                outs.push(
+                    ctx.output(j, dims)
+                        .map_err(|e| fail(e.to_string()))?
+                        .ok_or_else(|| fail(format!("output {j} is missing")))?,
+                );
+            }
+            let mut bufs = Vec::with_capacity(outs.len());
+            for o in outs.iter_mut() {
+                bufs.push(
+                    o.try_extract_tensor_mut::<f32>()
+                        .map_err(|e| fail(e.to_string()))?
+                        .1,
+                );
+            }
+            kernel.compute(&views, &mut bufs)
+        });
+        result.map_err(|e| ort::Error::new(e.to_string()))
+    }
+}

@@ -1,0 +1,219 @@
+//! The `ai.phasornet` ops for tract: parse the node, check dtypes, and hand the kernel its buffers.
+//!
+//! tract's op register is keyed by op_type alone, so each builder checks that the node's domain
+//! is `ai.phasornet`; the op names are ones no standard op has.
+
+use tract_onnx::model::{OnnxOpRegister, ParsingContext};
+use tract_onnx::pb::NodeProto;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::internal::*;
+
+use phasor_ops::{guarded, Attrs, DimLike, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN};
+
+/// Adds PhaseOnly, Dwt2 and Idwt2 to a tract ONNX parser.
+pub fn register(onnx: &mut tract_onnx::Onnx) {
+    register_ops(&mut onnx.op_register);
+}
+
+pub fn register_ops(reg: &mut OnnxOpRegister) {
+    reg.insert(PhaseOnly::OP_TYPE, build::<PhaseOnly>);
+    reg.insert(Dwt2::OP_TYPE, build::<Dwt2>);
+    reg.insert(Idwt2::OP_TYPE, build::<Idwt2>);
+}
+
+struct NodeAttrs<'a>(&'a NodeProto);
+
+impl Attrs for NodeAttrs<'_> {
+    fn float(&self, name: &str) -> Result<Option<f32>, String> {
+        match self.0.attribute.iter().find(|a| a.name == name) {
+            None => Ok(None),
+            Some(a) if a.r#type == tract_onnx::pb::attribute_proto::AttributeType::Float as i32 => {
+                Ok(Some(a.f))
+            }
+            Some(_) => Err("expected a float".into()),
+        }
+    }
+
+    fn string(&self, name: &str) -> Result<Option<String>, String> {
+        match self.0.attribute.iter().find(|a| a.name == name) {
+            None => Ok(None),
+            Some(a)
+                if a.r#type == tract_onnx::pb::attribute_proto::AttributeType::String as i32 =>
+            {
+                String::from_utf8(a.s.clone())
+                    .map(Some)
+                    .map_err(|_| "not UTF-8".to_string())
+            }
+            Some(_) => Err("expected a string".into()),
+        }
+    }
+}
+
+fn build<K: Kernel>(
+    _ctx: &ParsingContext,
+    node: &NodeProto,
+) -> TractResult<(Box<dyn InferenceOp>, Vec<String>)> {
+    if node.domain != DOMAIN {
+        bail!(
+            "node `{}`: op `{}` of domain `{}` is not supported (the `{}` custom op of domain {DOMAIN} shares its name)",
+            node.name,
+            node.op_type,
+            if node.domain.is_empty() { "ai.onnx" } else { &node.domain },
+            K::OP_TYPE
+        );
+    }
+    let kernel =
+        K::from_attrs(&NodeAttrs(node)).map_err(|e| anyhow!("node `{}`: {e}", node.name))?;
+    Ok((expand(Parsed(kernel)), vec![]))
+}
+
+/// The op as parsed: shape rules for tract's inference, then wired as a [`TractOp`].
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+struct Parsed<K: Kernel>(K);
+
+/// The op in a typed (optimised) tract model.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct TractOp<K: Kernel>(pub K);
+
+/// tract's symbolic dims, for the kernels' shape rules.
+#[derive(Clone, Debug, PartialEq)]
+struct Td(TDim);
+
+impl DimLike for Td {
+    fn add_i(&self, c: i64) -> Self {
+        Td(self.0.clone() + c)
+    }
+    fn mul_i(&self, c: i64) -> Self {
+        Td(self.0.clone() * c)
+    }
+    fn div_floor_i(&self, d: i64) -> Self {
+        Td(self.0.clone() / d as u64)
+    }
+    fn known_different(&self, other: &Self) -> bool {
+        matches!((self.0.to_i64(), other.0.to_i64()), (Ok(a), Ok(b)) if a != b)
+    }
+}
+
+impl std::fmt::Display for Td {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+fn symbolic_shapes<K: Kernel>(k: &K, shapes: &[TVec<TDim>]) -> TractResult<Vec<TVec<TDim>>> {
+    let wrapped: Vec<Vec<Td>> = shapes
+        .iter()
+        .map(|s| s.iter().cloned().map(Td).collect())
+        .collect();
+    let refs: Vec<&[Td]> = wrapped.iter().map(|s| s.as_slice()).collect();
+    let out = k.shapes(&refs).map_err(|e| anyhow!("{e}"))?;
+    Ok(out
+        .into_iter()
+        .map(|s| s.into_iter().map(|d| d.0).collect())
+        .collect())
+}
+
+impl<K: Kernel> Expansion for Parsed<K> {
+    fn name(&self) -> StaticName {
+        K::OP_TYPE.into()
+    }
+
+    fn nboutputs(&self) -> TractResult<usize> {
+        Ok(K::NUM_OUTPUTS)
+    }
+
+    fn rules<'r, 'p: 'r, 's: 'r>(
+        &'s self,
+        s: &mut Solver<'r>,
+        inputs: &'p [TensorProxy],
+        outputs: &'p [TensorProxy],
+    ) -> InferenceResult {
+        check_input_arity(inputs, K::NUM_INPUTS)?;
+        check_output_arity(outputs, K::NUM_OUTPUTS)?;
+        for i in inputs {
+            s.equals(&i.datum_type, f32::datum_type())?;
+        }
+        for o in outputs {
+            s.equals(&o.datum_type, f32::datum_type())?;
+        }
+        s.given_all(
+            inputs.iter().map(|i| &i.shape),
+            move |s, shapes: Vec<TVec<TDim>>| {
+                for (o, shape) in outputs.iter().zip(symbolic_shapes(&self.0, &shapes)?) {
+                    s.equals(&o.shape, ShapeFactoid::from(shape))?;
+                }
+                Ok(())
+            },
+        )
+    }
+
+    fn wire(
+        &self,
+        prefix: &str,
+        model: &mut TypedModel,
+        inputs: &[OutletId],
+    ) -> TractResult<TVec<OutletId>> {
+        model.wire_node(prefix, TractOp(self.0.clone()), inputs)
+    }
+}
+
+impl<K: Kernel> Op for TractOp<K> {
+    fn name(&self) -> StaticName {
+        K::OP_TYPE.into()
+    }
+
+    op_as_typed_op!();
+}
+
+impl<K: Kernel> EvalOp for TractOp<K> {
+    op_out_of_plan!();
+
+    fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        let mut views = Vec::with_capacity(inputs.len());
+        for (i, t) in inputs.iter().enumerate() {
+            if t.datum_type() != f32::datum_type() {
+                bail!(
+                    "{}",
+                    phasor_ops::dtype_error(K::OP_TYPE, i, &format!("{:?}", t.datum_type()))
+                );
+            }
+        }
+        let arrays = inputs
+            .iter()
+            .map(|t| t.to_plain_array_view::<f32>())
+            .collect::<TractResult<Vec<_>>>()?;
+        for a in &arrays {
+            let data = a
+                .as_slice()
+                .context("tract handed a non-contiguous tensor")?;
+            views.push(TensorView {
+                shape: a.shape(),
+                data,
+            });
+        }
+        let outs = guarded(K::OP_TYPE, || self.0.evaluate(&views)).map_err(|e| anyhow!("{e}"))?;
+        outs.into_iter()
+            .map(|(shape, data)| Ok(Tensor::from_shape(&shape, &data)?.into_tvalue()))
+            .collect()
+    }
+}
+
+impl<K: Kernel> TypedOp for TractOp<K> {
+    as_op!();
+
+    fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
+        for (i, f) in inputs.iter().enumerate() {
+            if f.datum_type != f32::datum_type() {
+                bail!(
+                    "{}",
+                    phasor_ops::dtype_error(K::OP_TYPE, i, &format!("{:?}", f.datum_type))
+                );
+            }
+        }
+        let shapes: Vec<TVec<TDim>> = inputs.iter().map(|f| f.shape.to_tvec()).collect();
+        Ok(symbolic_shapes(&self.0, &shapes)?
+            .into_iter()
+            .map(|s| f32::fact(s))
+            .collect())
+    }
+}

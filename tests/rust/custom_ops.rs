@@ -1,0 +1,205 @@
+//! The ai.phasornet ops in tract and in onnxruntime (in-process), custom and standard-op forms,
+//! against the kernels' direct evaluation and each other; and their errors.
+//!
+//! Tolerance: 1e-5 of the output's scale (max |y|): float32 FFTs and 2-D filters of at most 8x8
+//! taps on O(1) data round to about 1e-6 of the scale.
+
+use ndarray::ArrayD;
+use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly, TensorView};
+use phasor_runtime::{Backend, Options, Session};
+use phasor_tests::*;
+
+const TOL: f64 = 1e-5;
+/// onnxruntime's CPU DFT is exact-radix only for power-of-two lengths and its float32 error grows
+/// with other lengths: measured against float64 numpy, 4.9e-7 of scale at 64x64, 1.0e-5 at
+/// 37x53, 2.7e-5 at 96x312 (numpy's own float32 FFT: 2e-7). This bounds the DFT form there only.
+const TOL_ORT_DFT: f64 = 1e-4;
+const SHAPES: [[usize; 4]; 3] = [[1, 3, 96, 312], [2, 3, 37, 53], [1, 3, 16, 16]];
+
+fn save(g: &phasor_graph::Graph, name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("phasor-ops-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}.onnx"));
+    g.save(&path).unwrap();
+    path
+}
+
+fn direct<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
+    let views: Vec<TensorView> = inputs
+        .iter()
+        .map(|a| TensorView {
+            shape: a.shape(),
+            data: a.as_slice().unwrap(),
+        })
+        .collect();
+    k.evaluate(&views)
+        .unwrap()
+        .into_iter()
+        .map(|(s, d)| ArrayD::from_shape_vec(s, d).unwrap())
+        .collect()
+}
+
+fn run_all(path: &std::path::Path, x: &ArrayD<f32>) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
+    [Backend::Tract, Backend::Ort]
+        .into_iter()
+        .map(|b| {
+            let mut s = Session::load(path, b, &Options::default())
+                .unwrap_or_else(|e| panic!("{b} {}: {e}", path.display()));
+            (
+                b,
+                s.run(&[x.view()])
+                    .unwrap_or_else(|e| panic!("{b}: {e}"))
+                    .into_iter()
+                    .map(|(_, a)| a)
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn phase_only_custom_and_standard_agree_in_both_runtimes() {
+    let custom = save(&phase_only_graph(OpForm::Custom).unwrap(), "po_custom");
+    let standard = save(&phase_only_graph(OpForm::Standard).unwrap(), "po_standard");
+    let mut rng = Rng::new(11);
+    for shape in SHAPES {
+        let x = rng.array(&shape, 1.0);
+        let want = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        for path in [&custom, &standard] {
+            for (b, outs) in run_all(path, &x) {
+                let err = relative_to_scale(&outs[0], &want);
+                let tol = if path == &standard && b == Backend::Ort {
+                    TOL_ORT_DFT
+                } else {
+                    TOL
+                };
+                assert!(
+                    err < tol,
+                    "{} {shape:?} {b}: error {err:e} of the output's scale",
+                    path.display()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn wavelet_pair_custom_and_standard_agree_in_both_runtimes() {
+    let mut rng = Rng::new(12);
+    for name in ["haar", "db2", "db3", "db4"] {
+        let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
+        let custom = save(
+            &wavelet_graph(name, 3, OpForm::Custom).unwrap(),
+            &format!("wv_{name}_custom"),
+        );
+        let standard = save(
+            &wavelet_graph(name, 3, OpForm::Standard).unwrap(),
+            &format!("wv_{name}_standard"),
+        );
+        for shape in SHAPES {
+            let x = rng.array(&shape, 1.0);
+            let mut want = direct(&Dwt2 { wavelet: w.clone() }, &[&x]);
+            let refs: Vec<&ArrayD<f32>> = want.iter().collect();
+            let y = direct(&Idwt2 { wavelet: w.clone() }, &refs).remove(0);
+            want.push(y);
+            let l = w.len();
+            assert_eq!(
+                want[0].shape(),
+                &[shape[0], 3, (shape[2] + l - 1) / 2, (shape[3] + l - 1) / 2]
+            );
+            assert_eq!(want[4].shape()[2], 2 * ((shape[2] + l - 1) / 2) + 2 - l);
+            for path in [&custom, &standard] {
+                for (b, outs) in run_all(path, &x) {
+                    for (i, (got, exp)) in outs.iter().zip(&want).enumerate() {
+                        let err = scaled_diff(got, exp);
+                        assert!(
+                            err < TOL,
+                            "{name} {} {shape:?} {b} output {i}: error {err:e}",
+                            path.display()
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn load_err(path: &std::path::Path, b: Backend) -> String {
+    Session::load(path, b, &Options::default())
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default()
+}
+
+fn run_err(path: &std::path::Path, b: Backend, inputs: &[ArrayD<f32>]) -> String {
+    let mut s = Session::load(path, b, &Options::default()).unwrap();
+    let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
+    s.run(&views)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_else(|| "no error".into())
+}
+
+#[test]
+fn an_unknown_wavelet_is_refused_by_both_runtimes() {
+    let path = save(&dwt_with_attr("sym9").unwrap(), "bad_wavelet");
+    for b in [Backend::Tract, Backend::Ort] {
+        let e = load_err(&path, b);
+        assert!(
+            e.contains("ai.phasornet.Dwt2: unknown wavelet `sym9`"),
+            "{b}: {e}"
+        );
+    }
+}
+
+#[test]
+fn mismatched_subbands_and_empty_inputs_are_errors_not_crashes() {
+    let idwt = save(&idwt_only_graph().unwrap(), "idwt_only");
+    let po = save(&phase_only_graph(OpForm::Custom).unwrap(), "po_err");
+    let z = |s: &[usize]| ArrayD::<f32>::zeros(s.to_vec());
+    for b in [Backend::Tract, Backend::Ort] {
+        let e = run_err(
+            &idwt,
+            b,
+            &[
+                z(&[1, 2, 8, 8]),
+                z(&[1, 2, 8, 8]),
+                z(&[1, 2, 8, 9]),
+                z(&[1, 2, 8, 8]),
+            ],
+        );
+        assert!(
+            e.contains("subband HL has shape [1, 2, 8, 9], LL has [1, 2, 8, 8]"),
+            "{b}: {e}"
+        );
+        let e = run_err(&po, b, &[z(&[1, 1, 0, 8])]);
+        assert!(
+            e.contains("ai.phasornet.PhaseOnly") && e.contains("empty"),
+            "{b}: {e}"
+        );
+    }
+}
+
+#[test]
+fn a_standard_op_named_like_a_custom_op_is_not_hijacked() {
+    // tract's register ignores domains: a PhaseOnly node outside ai.phasornet must be refused.
+    let mut g = phasor_graph::Graph::new("wrong_domain");
+    let x = nchw(&mut g, "x", 1).unwrap();
+    let ctx = g.begin("PhaseOnly");
+    let y = g
+        .emit(
+            &ctx,
+            "",
+            &[Some(x)],
+            vec![],
+            vec![(phasor_graph::DType::F32, g.shape(x).to_vec())],
+        )
+        .unwrap()[0];
+    g.output(y, "y").unwrap();
+    let path = save(&g, "wrong_domain");
+    let e = load_err(&path, Backend::Tract);
+    assert!(
+        e.contains("op `PhaseOnly` of domain `ai.onnx` is not supported"),
+        "{e}"
+    );
+}
