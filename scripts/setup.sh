@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Sets up a new machine for this checkout, idempotently: the Python environments (pinned), which
+# also carry the onnxruntime shared library the Rust runtime loads, then the release build.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+
+# venv DIR PACKAGE...: (re)creates DIR unless it already holds exactly these packages.
+venv() {
+  local dir=$1; shift
+  local want="$*"
+  if [ -x "$dir/bin/python" ] && [ "$(cat "$dir/.phasor-packages" 2>/dev/null)" = "$want" ]; then
+    return
+  fi
+  echo "setup: creating $dir ($want)"
+  rm -rf "$dir"
+  "$PY" -m venv "$dir"
+  "$dir/bin/pip" install --quiet --disable-pip-version-check "$@"
+  echo "$want" > "$dir/.phasor-packages"
+}
+
+# The main environment: the references for the tests, and libonnxruntime for the Rust runtime.
+venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0
+# The oldest onnxruntime the plugin is claimed to support, for its test.
+venv .venv-ort120 onnxruntime==1.20.1 numpy==2.1.3 PyWavelets==1.8.0
+
+if ! ls .venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* >/dev/null 2>&1; then
+  echo "setup: the onnxruntime wheel in .venv has no libonnxruntime.so; remove .venv and run scripts/setup.sh again" >&2
+  exit 1
+fi
+
+cargo build --release --locked --workspace
+echo "setup: done (binaries and libphasornet_ops.so in target/release)"

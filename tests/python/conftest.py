@@ -1,0 +1,34 @@
+"""Fixtures: the Rust-built test graphs and the plugin library, from the release build."""
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+RELEASE = pathlib.Path(os.environ.get("PHASOR_RELEASE_DIR", ROOT / "target" / "release"))
+PLUGIN = RELEASE / "libphasornet_ops.so"
+
+
+@pytest.fixture(scope="session")
+def zoo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("zoo")
+    exe = RELEASE / "phasor-test-graphs"
+    assert exe.exists(), f"{exe} is missing: run scripts/test.sh, which builds it"
+    subprocess.run([str(exe), str(out)], check=True)
+    return out
+
+
+@pytest.fixture(scope="session")
+def plugin():
+    assert PLUGIN.exists(), f"{PLUGIN} is missing: run scripts/test.sh, which builds it"
+    return str(PLUGIN)
+
+
+def session(path, plugin=None):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    if plugin:
+        opts.register_custom_ops_library(plugin)
+    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])

@@ -1,0 +1,129 @@
+"""The ai.phasornet ops through Python onnxruntime: the plugin library and the standard-op form,
+against numpy's FFT and PyWavelets. Bad inputs raise errors and the process survives.
+
+Tolerance 1e-5 of the output's scale (max |reference|) for the plugin: float32 FFTs and filters
+of at most 8 taps per axis. onnxruntime's own DFT (the standard PhaseOnly form) is looser for
+lengths that are not powers of two: 1e-4, see tests/rust/custom_ops.rs for the measurements.
+"""
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import onnx
+import pytest
+import pywt
+from onnx import TensorProto, helper
+
+from conftest import PLUGIN, session
+
+TOL = 1e-5
+TOL_ORT_DFT = 1e-4
+SHAPES = [(1, 32, 96, 312), (2, 3, 37, 53), (1, 3, 16, 16), (3, 2, 64, 65)]
+
+
+def phase_only_ref(x):
+    f = np.fft.fft2(x.astype(np.float64))
+    return np.fft.ifft2(f / (np.abs(f) + 1e-5)).real
+
+
+def rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_phase_only_matches_numpy(zoo, plugin, shape, form):
+    x = np.random.default_rng(1).uniform(-1, 1, shape).astype(np.float32)
+    s = session(zoo / f"phase_only_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x})[0]
+    assert y.shape == x.shape
+    assert rel(y, phase_only_ref(x)) < (TOL if form == "custom" else TOL_ORT_DFT)
+
+
+@pytest.mark.parametrize("wavelet", ["haar", "db2", "db3", "db4"])
+@pytest.mark.parametrize("shape", [(1, 3, 96, 312), (2, 3, 37, 53), (1, 3, 16, 17)])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_wavelets_match_pywavelets(zoo, plugin, wavelet, shape, form):
+    x = np.random.default_rng(2).uniform(-1, 1, shape).astype(np.float32)
+    s = session(zoo / f"wavelet_{wavelet}_{form}.onnx", plugin if form == "custom" else None)
+    ll, lh, hl, hh, y = s.run(["ll", "lh", "hl", "hh", "y"], {"x": x})
+    x64 = x.astype(np.float64)
+    ca, (ch, cv, cd) = pywt.dwt2(x64, wavelet, mode="zero", axes=(-2, -1))
+    for got, want in [(ll, ca), (lh, ch), (hl, cv), (hh, cd)]:
+        assert got.shape == want.shape
+        assert rel(got, want) < TOL
+    want_y = pywt.idwt2((ll.astype(np.float64), (lh, hl, hh)), wavelet, mode="zero", axes=(-2, -1))
+    assert y.shape == want_y.shape
+    assert rel(y, want_y) < TOL
+
+
+def run_isolated(code):
+    """Runs code in a fresh interpreter: a crash would show as a signal, not as a test error."""
+    env = dict(os.environ, PHASOR_PLUGIN=str(PLUGIN))
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env, timeout=120)
+
+
+def model_file(tmp_path, node, inputs, outputs, name):
+    graph = helper.make_graph([node], name, inputs, outputs)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 20), helper.make_opsetid("ai.phasornet", 1)])
+    path = tmp_path / f"{name}.onnx"
+    onnx.save(model, path)
+    return str(path)
+
+
+def vi(name, dtype=TensorProto.FLOAT, rank=4):
+    return helper.make_tensor_value_info(name, dtype, [f"{name}{i}" for i in range(rank)])
+
+
+ERROR_SCRIPT = """
+import os, sys, numpy as np, onnxruntime as ort
+o = ort.SessionOptions(); o.register_custom_ops_library(os.environ["PHASOR_PLUGIN"])
+try:
+    s = ort.InferenceSession(sys.argv[1] if len(sys.argv) > 1 else {path!r}, o, providers=["CPUExecutionProvider"])
+    s.run(None, {feeds})
+    print("NO ERROR")
+except Exception as e:
+    print("ERROR:", e)
+print("ALIVE")
+"""
+
+
+def expect_error(path, feeds, text):
+    r = run_isolated(ERROR_SCRIPT.format(path=str(path), feeds=feeds))
+    assert r.returncode == 0, f"the host process died: {r.returncode} {r.stderr[-2000:]}"
+    assert "ALIVE" in r.stdout
+    assert "ERROR:" in r.stdout and text in r.stdout, r.stdout
+
+
+def test_empty_input_is_an_error(zoo):
+    expect_error(zoo / "phase_only_custom.onnx", '{"x": np.zeros((1, 1, 0, 8), np.float32)}', "ai.phasornet.PhaseOnly: input of shape [1, 1, 0, 8] is empty")
+
+
+def test_mismatched_subbands_are_an_error(zoo):
+    feeds = '{"ll": np.zeros((1,2,8,8),np.float32), "lh": np.zeros((1,2,8,8),np.float32), "hl": np.zeros((1,2,8,9),np.float32), "hh": np.zeros((1,2,8,8),np.float32)}'
+    expect_error(zoo / "idwt_only.onnx", feeds, "subband HL has shape [1, 2, 8, 9], LL has [1, 2, 8, 8]")
+
+
+def test_unknown_wavelet_is_an_error(zoo):
+    expect_error(zoo / "dwt_bad_wavelet.onnx", '{"x": np.zeros((1,1,8,8),np.float32)}', "ai.phasornet.Dwt2: unknown wavelet `sym9`")
+
+
+def test_unknown_mode_is_an_error(tmp_path):
+    node = helper.make_node("Dwt2", ["x"], ["a", "b", "c", "d"], domain="ai.phasornet", mode="symmetric")
+    path = model_file(tmp_path, node, [vi("x")], [vi(n) for n in "abcd"], "bad_mode")
+    expect_error(path, '{"x": np.zeros((1,1,8,8),np.float32)}', "unknown mode `symmetric`")
+
+
+def test_wrong_rank_is_an_error(tmp_path):
+    node = helper.make_node("Dwt2", ["x"], ["a", "b", "c", "d"], domain="ai.phasornet")
+    path = model_file(tmp_path, node, [vi("x", rank=3)], [vi(n) for n in "abcd"], "bad_rank")
+    expect_error(path, '{"x": np.zeros((1,8,8),np.float32)}', "ai.phasornet.Dwt2: input has rank 3")
+
+
+def test_wrong_dtype_is_an_error(tmp_path):
+    node = helper.make_node("PhaseOnly", ["x"], ["y"], domain="ai.phasornet")
+    path = model_file(tmp_path, node, [vi("x", TensorProto.DOUBLE)], [vi("y", TensorProto.DOUBLE)], "bad_dtype")
+    # onnxruntime checks the plugin's declared float32 inputs when it loads the model
+    expect_error(path, '{"x": np.zeros((1,1,8,8),np.float64)}', "Type 'tensor(double)' of input parameter (x) of operator (PhaseOnly)")
