@@ -15,6 +15,7 @@
 //! Synthesis: `x[i] = sum_k c[k] * rec[i+L-2-2k]`. Both are direct separable filtering.
 
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
+use rayon::prelude::*;
 
 use crate::{Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
@@ -198,6 +199,39 @@ impl Wavelet {
     }
 }
 
+/// Analysis along H on whole rows: `out[k] += sum_j f[j] * x[2k+1-j]` for rows of `w` values,
+/// so the inner loop runs over contiguous memory.
+fn analyse_rows(f: &[f32], x: &[f32], h: usize, w: usize, out: &mut [f32], n: usize) {
+    let l = f.len() as isize;
+    for k in 0..n as isize {
+        let jmin = (2 * k + 2 - h as isize).max(0);
+        let jmax = (2 * k + 1).min(l - 1);
+        let dst = &mut out[k as usize * w..(k as usize + 1) * w];
+        for j in jmin..=jmax {
+            let t = (2 * k + 1 - j) as usize;
+            let (fj, src) = (f[j as usize], &x[t * w..(t + 1) * w]);
+            dst.iter_mut().zip(src).for_each(|(d, s)| *d += fj * s);
+        }
+    }
+}
+
+/// Synthesis along H on whole rows: `out[i] += sum_k c[k] * f[i+L-2-2k]`.
+fn synthesise_rows(f: &[f32], c: &[f32], n: usize, w: usize, out: &mut [f32], m: usize) {
+    let l = f.len() as isize;
+    for i in 0..m as isize {
+        let kmin = (i - 2).div_euclid(2) + 1;
+        let kmax = (i + l - 2).div_euclid(2);
+        let dst = &mut out[i as usize * w..(i as usize + 1) * w];
+        for k in kmin.max(0)..=kmax.min(n as isize - 1) {
+            let (fk, src) = (
+                f[(i + l - 2 - 2 * k) as usize],
+                &c[k as usize * w..(k as usize + 1) * w],
+            );
+            dst.iter_mut().zip(src).for_each(|(d, s)| *d += fk * s);
+        }
+    }
+}
+
 fn plane_dims(
     op: &'static str,
     shape: &[usize],
@@ -277,40 +311,38 @@ impl Kernel for Dwt2 {
         let (ho, wo) = (out_shape[2], out_shape[3]);
         let [dec_lo, dec_hi, _, _] = self.wavelet.filters();
         let x = inputs[0].data;
-        let mut lo = vec![0f32; h * wo];
-        let mut hi = vec![0f32; h * wo];
-        for o in outputs.iter_mut() {
-            o.fill(0.0);
-        }
-        for p in 0..planes {
-            lo.fill(0.0);
-            hi.fill(0.0);
-            let xp = &x[p * h * w..(p + 1) * h * w];
-            for r in 0..h {
-                let row = &xp[r * w..(r + 1) * w];
-                self.wavelet
-                    .analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
-                self.wavelet
-                    .analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
-            }
-            let base = p * ho * wo;
-            // along H, column by column: (LL, LH) from the low band, (HL, HH) from the high band
-            for (band, (src, filt)) in [
-                (&lo, &dec_lo),
-                (&lo, &dec_hi),
-                (&hi, &dec_lo),
-                (&hi, &dec_hi),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                let out = &mut outputs[band][base..base + ho * wo];
-                for c in 0..wo {
-                    self.wavelet
-                        .analyse(filt, &src[c..], wo, h, &mut out[c..], wo, ho);
+        let [ll, lh, hl, hh] = outputs else {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                "four output buffers are required",
+            ));
+        };
+        let n = ho * wo;
+        let w_ = &self.wavelet;
+        // planes in parallel; along W row by row, then along H on whole rows
+        ll.par_chunks_mut(n)
+            .zip(lh.par_chunks_mut(n))
+            .zip(hl.par_chunks_mut(n).zip(hh.par_chunks_mut(n)))
+            .zip(x.par_chunks(h * w))
+            .take(planes)
+            .for_each(|(((ll, lh), (hl, hh)), xp)| {
+                let mut lo = vec![0f32; h * wo];
+                let mut hi = vec![0f32; h * wo];
+                for r in 0..h {
+                    let row = &xp[r * w..(r + 1) * w];
+                    w_.analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
+                    w_.analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
                 }
-            }
-        }
+                for (out, src, filt) in [
+                    (ll, &lo, &dec_lo),
+                    (lh, &lo, &dec_hi),
+                    (hl, &hi, &dec_lo),
+                    (hh, &hi, &dec_hi),
+                ] {
+                    out.fill(0.0);
+                    analyse_rows(filt, src, h, wo, out, ho);
+                }
+            });
         Ok(())
     }
 }
@@ -405,35 +437,25 @@ impl Kernel for Idwt2 {
         let (ho, wo) = (out_shape[2], out_shape[3]);
         let [_, _, rec_lo, rec_hi] = self.wavelet.filters();
         let y = &mut *outputs[0];
-        y.fill(0.0);
-        let mut lo = vec![0f32; ho * w];
-        let mut hi = vec![0f32; ho * w];
-        for p in 0..planes {
-            lo.fill(0.0);
-            hi.fill(0.0);
-            let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
-            // along H: the W-low part from (LL, LH), the W-high part from (HL, HH)
-            for (dst, (b, filt)) in [
-                (0, (0, &rec_lo)),
-                (0, (1, &rec_hi)),
-                (1, (2, &rec_lo)),
-                (1, (3, &rec_hi)),
-            ] {
-                let src = band(b);
-                let dst = if dst == 0 { &mut lo } else { &mut hi };
-                for c in 0..w {
-                    self.wavelet
-                        .synthesise(filt, &src[c..], w, h, &mut dst[c..], w, ho);
+        let w_ = &self.wavelet;
+        y.par_chunks_mut(ho * wo)
+            .take(planes)
+            .enumerate()
+            .for_each(|(p, yp)| {
+                yp.fill(0.0);
+                let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
+                // along H on whole rows: the W-low part from (LL, LH), the W-high part from (HL, HH)
+                let mut lo = vec![0f32; ho * w];
+                let mut hi = vec![0f32; ho * w];
+                synthesise_rows(&rec_lo, band(0), h, w, &mut lo, ho);
+                synthesise_rows(&rec_hi, band(1), h, w, &mut lo, ho);
+                synthesise_rows(&rec_lo, band(2), h, w, &mut hi, ho);
+                synthesise_rows(&rec_hi, band(3), h, w, &mut hi, ho);
+                for r in 0..ho {
+                    w_.synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+                    w_.synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
                 }
-            }
-            let yp = &mut y[p * ho * wo..(p + 1) * ho * wo];
-            for r in 0..ho {
-                self.wavelet
-                    .synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
-                self.wavelet
-                    .synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
-            }
-        }
+            });
         Ok(())
     }
 }
