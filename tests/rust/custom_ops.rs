@@ -16,14 +16,6 @@ const TOL: f64 = 1e-5;
 const TOL_ORT_DFT: f64 = 1e-4;
 const SHAPES: [[usize; 4]; 3] = [[1, 3, 96, 312], [2, 3, 37, 53], [1, 3, 16, 16]];
 
-fn save(g: &phasor_graph::Graph, name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("phasor-ops-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(format!("{name}.onnx"));
-    g.save(&path).unwrap();
-    path
-}
-
 fn direct<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
     let views: Vec<TensorView> = inputs
         .iter()
@@ -59,8 +51,8 @@ fn run_all(path: &std::path::Path, x: &ArrayD<f32>) -> Vec<(Backend, Vec<ArrayD<
 
 #[test]
 fn phase_only_custom_and_standard_agree_in_both_runtimes() {
-    let custom = save(&phase_only_graph(OpForm::Custom).unwrap(), "po_custom");
-    let standard = save(&phase_only_graph(OpForm::Standard).unwrap(), "po_standard");
+    let custom = save_temp(&phase_only_graph(OpForm::Custom).unwrap(), "po_custom");
+    let standard = save_temp(&phase_only_graph(OpForm::Standard).unwrap(), "po_standard");
     let mut rng = Rng::new(11);
     for shape in SHAPES {
         let x = rng.array(&shape, 1.0);
@@ -88,11 +80,11 @@ fn wavelet_pair_custom_and_standard_agree_in_both_runtimes() {
     let mut rng = Rng::new(12);
     for name in ["haar", "db2", "db3", "db4"] {
         let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
-        let custom = save(
+        let custom = save_temp(
             &wavelet_graph(name, 3, OpForm::Custom).unwrap(),
             &format!("wv_{name}_custom"),
         );
-        let standard = save(
+        let standard = save_temp(
             &wavelet_graph(name, 3, OpForm::Standard).unwrap(),
             &format!("wv_{name}_standard"),
         );
@@ -142,7 +134,7 @@ fn run_err(path: &std::path::Path, b: Backend, inputs: &[ArrayD<f32>]) -> String
 
 #[test]
 fn an_unknown_wavelet_is_refused_by_both_runtimes() {
-    let path = save(&dwt_with_attr("sym9").unwrap(), "bad_wavelet");
+    let path = save_temp(&dwt_with_attr("sym9").unwrap(), "bad_wavelet");
     for b in [Backend::Tract, Backend::Ort] {
         let e = load_err(&path, b);
         assert!(
@@ -154,8 +146,8 @@ fn an_unknown_wavelet_is_refused_by_both_runtimes() {
 
 #[test]
 fn mismatched_subbands_and_empty_inputs_are_errors_not_crashes() {
-    let idwt = save(&idwt_only_graph().unwrap(), "idwt_only");
-    let po = save(&phase_only_graph(OpForm::Custom).unwrap(), "po_err");
+    let idwt = save_temp(&idwt_only_graph().unwrap(), "idwt_only");
+    let po = save_temp(&phase_only_graph(OpForm::Custom).unwrap(), "po_err");
     let z = |s: &[usize]| ArrayD::<f32>::zeros(s.to_vec());
     for b in [Backend::Tract, Backend::Ort] {
         let e = run_err(
@@ -196,7 +188,7 @@ fn a_standard_op_named_like_a_custom_op_is_not_hijacked() {
         )
         .unwrap()[0];
     g.output(y, "y").unwrap();
-    let path = save(&g, "wrong_domain");
+    let path = save_temp(&g, "wrong_domain");
     let e = load_err(&path, Backend::Tract);
     assert!(
         e.contains("op `PhaseOnly` of domain `ai.onnx` is not supported"),

@@ -8,16 +8,8 @@ use phasor_tests::*;
 
 const TOL: f64 = 1e-5;
 
-fn save(g: &phasor_graph::Graph, name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("phasor-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(format!("{name}.onnx"));
-    g.save(&path).unwrap();
-    path
-}
-
 fn check(name: &str, g: &phasor_graph::Graph, reference: impl Fn(&T4) -> T4, c: usize) {
-    let path = save(g, name);
+    let path = save_temp(g, name);
     let mut rng = Rng::new(7);
     for shape in [[1, c, 16, 24], [2, c, 13, 9]] {
         let x = rng.array(&shape, 1.0);

@@ -475,27 +475,32 @@ pub fn scaled_error(a: &ArrayD<f32>, b: &T4) -> f64 {
         / scale
 }
 
-/// Max |a - b| over max(1, max |b|) between two float32 arrays.
-pub fn scaled_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
+fn max_abs_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
     assert_eq!(a.shape(), b.shape(), "shapes differ");
-    let scale = b.iter().fold(1.0f64, |m, v| m.max(v.abs() as f64));
     a.iter()
         .zip(b.iter())
         .fold(0.0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()))
-        / scale
 }
 
-/// The workspace's target/release directory, where the plugin and binaries are built.
-pub fn release_dir() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release")
+fn max_abs(b: &ArrayD<f32>) -> f64 {
+    b.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64))
+}
+
+/// Max |a - b| over max(1, max |b|) between two float32 arrays.
+pub fn scaled_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
+    max_abs_diff(a, b) / max_abs(b).max(1.0)
 }
 
 /// Max |a - b| over max |b|: for outputs whose scale is far from 1 (PhaseOnly's is ~1/sqrt(H*W)).
 pub fn relative_to_scale(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
-    assert_eq!(a.shape(), b.shape(), "shapes differ");
-    let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
-    a.iter()
-        .zip(b.iter())
-        .fold(0.0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()))
-        / scale
+    max_abs_diff(a, b) / max_abs(b)
+}
+
+/// Saves `g` as `name.onnx` in a per-process temporary folder.
+pub fn save_temp(g: &Graph, name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("phasor-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}.onnx"));
+    g.save(&path).unwrap();
+    path
 }

@@ -189,6 +189,15 @@ macro_rules! unary_ops {
     )*};
 }
 
+macro_rules! binary_ops {
+    ($($f:ident $op:literal),* $(,)?) => {$(
+        #[doc = concat!("`", $op, "`, elementwise with numpy broadcasting.")]
+        pub fn $f(&mut self, a: Value, b: Value) -> Result<Value> {
+            self.binary($op, a, b)
+        }
+    )*};
+}
+
 impl Graph {
     fn single(
         &mut self,
@@ -287,27 +296,7 @@ impl Graph {
         Ok(v)
     }
 
-    pub fn add(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Add", a, b)
-    }
-    pub fn sub(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Sub", a, b)
-    }
-    pub fn mul(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Mul", a, b)
-    }
-    pub fn div(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Div", a, b)
-    }
-    pub fn pow(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Pow", a, b)
-    }
-    pub fn max(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Max", a, b)
-    }
-    pub fn min(&mut self, a: Value, b: Value) -> Result<Value> {
-        self.binary("Min", a, b)
-    }
+    binary_ops!(add "Add", sub "Sub", mul "Mul", div "Div", pow "Pow", max "Max", min "Min");
 
     /// `x + c`, `x * c`: arithmetic with a float scalar constant.
     pub fn add_scalar(&mut self, x: Value, c: f32) -> Result<Value> {
