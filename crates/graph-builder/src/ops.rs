@@ -686,6 +686,55 @@ impl Graph {
         Ok(v)
     }
 
+    /// `Slice` of `x` to `[0, size)` on `axes`, the sizes read at run time from `like`'s shape, so
+    /// every runtime sees the output dims as exactly `like`'s.
+    pub fn crop_like(&mut self, x: Value, like: Value, axes: &[i64]) -> Result<Value> {
+        let shape = self.shape_of(like)?;
+        let idx = self.const_i64(axes)?;
+        let ends = self.gather(shape, idx, 0)?;
+        let starts = self.const_i64(&vec![0; axes.len()])?;
+        let av = self.const_i64(axes)?;
+        let ctx = self.begin("Slice");
+        let (xs, ls) = (self.shape(x).to_vec(), self.shape(like).to_vec());
+        if xs.len() != ls.len() {
+            return Err(ctx.err(format!(
+                "cannot crop {} like {}: ranks differ",
+                format_shape(&xs),
+                format_shape(&ls)
+            )));
+        }
+        let mut out = xs.clone();
+        for &a in axes {
+            let a = norm_axis(&ctx, a, xs.len())?;
+            out[a] = ls[a].clone();
+        }
+        let dt = self.dtype(x);
+        self.single(
+            &ctx,
+            &[Some(x), Some(starts), Some(ends), Some(av)],
+            vec![],
+            dt,
+            out,
+        )
+    }
+
+    /// `Reshape` of `x` to the run-time shape of `like`.
+    pub fn reshape_as(&mut self, x: Value, like: Value) -> Result<Value> {
+        let shape_v = self.shape_of(like)?;
+        let ctx = self.begin("Reshape");
+        let (xs, ls) = (self.shape(x).to_vec(), self.shape(like).to_vec());
+        let (pin, pout) = (product(&xs), product(&ls));
+        if pin != pout {
+            return Err(ctx.err(format!(
+                "cannot reshape {} like {}: element counts {pin} and {pout} are not provably equal",
+                format_shape(&xs),
+                format_shape(&ls)
+            )));
+        }
+        let dt = self.dtype(x);
+        self.single(&ctx, &[Some(x), Some(shape_v)], vec![], dt, ls)
+    }
+
     pub fn transpose(&mut self, x: Value, perm: &[i64]) -> Result<Value> {
         let ctx = self.begin("Transpose");
         let xs = self.shape(x).to_vec();

@@ -1,0 +1,155 @@
+//! `phasor-export OUT.onnx`: writes PhasorNet as an ONNX model.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::{Parser, ValueEnum};
+use phasor_ops::OpForm;
+use phasornet::{Config, ExportOptions, Weights};
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Ops {
+    /// ai.phasornet custom ops (needs the plugin or an in-process registration; fastest)
+    Custom,
+    /// standard ONNX ops only (DFT, Conv, ConvTranspose), for runtimes without the plugin
+    Standard,
+}
+
+/// Export PhasorNet, the phase-augmented stereo network, as an ONNX model.
+///
+/// Inputs `left` and `right`: float32 [N, 3, H, W], RGB in 0..255. Output `disparity`: float32
+/// [N, 1, H, W] in pixels, then the per-scale estimates `disparity_init`, `disparity_half`,
+/// `disparity_quarter`. N, H and W are symbolic unless --height and --width fix them.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about)]
+struct Args {
+    /// Where to write the model (written atomically)
+    out: PathBuf,
+    /// Load parameters from a safetensors file with PyTorch names and layouts (f32, f16 or bf16)
+    #[arg(long, value_name = "FILE")]
+    weights: Option<PathBuf>,
+    /// Operator form for the FFT and wavelet ops
+    #[arg(long, value_enum, default_value = "custom")]
+    ops: Ops,
+    /// Maximum disparity D in pixels, a multiple of 4 (overrides the configuration)
+    #[arg(long, value_name = "D")]
+    max_disp: Option<usize>,
+    /// A JSON configuration of the architecture's open choices (see docs/architecture.md)
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Fix the input height (with --width) instead of a symbolic H
+    #[arg(long, value_name = "H", requires = "width")]
+    height: Option<usize>,
+    /// Fix the input width (with --height) instead of a symbolic W
+    #[arg(long, value_name = "W", requires = "height")]
+    width: Option<usize>,
+    /// Default-domain ONNX opset, 20 to 22 (20 needs onnxruntime 1.17 or newer)
+    #[arg(long, value_name = "N", default_value_t = phasor_graph::DEFAULT_OPSET)]
+    opset: i64,
+    /// Seed of the deterministic initial weights used without --weights
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    seed: u64,
+    /// Also write the parameters used, as safetensors (names and shapes to convert a checkpoint to)
+    #[arg(long, value_name = "FILE")]
+    save_weights: Option<PathBuf>,
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let mut config = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("cannot read configuration {}", p.display()))?;
+            serde_json::from_str::<Config>(&text)
+                .with_context(|| format!("configuration {}", p.display()))?
+        }
+        None => Config::default(),
+    };
+    if let Some(d) = args.max_disp {
+        config.max_disp = d;
+    }
+    if !(20..=22).contains(&args.opset) {
+        bail!(
+            "--opset {}: supported opsets are 20 to 22 (DFT with an axis input and Gelu need 20)",
+            args.opset
+        );
+    }
+    let size = match (args.height, args.width) {
+        (Some(h), Some(w)) => {
+            if h < phasornet::MIN_SIZE || w < phasornet::MIN_SIZE {
+                bail!(
+                    "--height {h} --width {w}: both must be at least {}",
+                    phasornet::MIN_SIZE
+                );
+            }
+            Some((h, w))
+        }
+        _ => None,
+    };
+    let form = match args.ops {
+        Ops::Custom => OpForm::Custom,
+        Ops::Standard => OpForm::Standard,
+    };
+    let mut weights = match &args.weights {
+        Some(p) => Weights::from_file(p)?,
+        None => Weights::seeded(args.seed),
+    };
+    let opts = ExportOptions {
+        config: config.clone(),
+        ops: form,
+        size,
+    };
+    let mut g = phasornet::build(&opts, &mut weights).map_err(anyhow::Error::msg)?;
+    let used = weights.finish()?;
+    g.set_opset("", args.opset);
+    g.producer_name = "phasor-export".into();
+    g.producer_version = env!("CARGO_PKG_VERSION").into();
+    g.doc_string = "PhasorNet stereo matching. Inputs left/right: float32 [N,3,H,W] RGB 0..255. \
+                    Output disparity: float32 [N,1,H,W] in pixels; then disparity_init, disparity_half, disparity_quarter."
+        .into();
+    let params: usize = used.iter().map(|(_, t)| t.len()).sum();
+    let source = match &args.weights {
+        Some(p) => format!("file:{}", p.display()),
+        None => format!("seeded:{}", args.seed),
+    };
+    g.metadata = vec![
+        ("phasornet.config".into(), serde_json::to_string(&config)?),
+        ("phasornet.ops".into(), form.name().into()),
+        ("phasornet.parameters".into(), params.to_string()),
+        ("phasornet.weights".into(), source),
+        (
+            "phasornet.outputs".into(),
+            "disparity,disparity_init,disparity_half,disparity_quarter".into(),
+        ),
+        (
+            "ai.phasornet.version".into(),
+            phasor_ops::DOMAIN_VERSION.to_string(),
+        ),
+    ];
+    if form == OpForm::Custom {
+        g.metadata
+            .push(("ai.phasornet.plugin".into(), "libphasornet_ops.so".into()));
+    }
+    if let Some(p) = &args.save_weights {
+        phasornet::weights::save_safetensors(p, &used).map_err(anyhow::Error::msg)?;
+    }
+    g.save(&args.out)?;
+    eprintln!(
+        "wrote {} ({} parameters, {} nodes, {} ops)",
+        args.out.display(),
+        params,
+        g.num_nodes(),
+        form.name()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("phasor-export: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

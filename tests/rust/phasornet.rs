@@ -1,0 +1,312 @@
+//! The PhasorNet graph: parameter count, output shapes, custom and standard op forms in tract and
+//! onnxruntime, weights by name, and every weight-loading error.
+//!
+//! Tolerance: 1e-5 of the disparity's scale (max |d|, about 96 px with seeded weights, so about
+//! 1e-3 px). The graph is float32 throughout; the two forms and two runtimes differ only by
+//! float32 rounding (measured: 4.6e-5 px between the forms in onnxruntime, 5e-7 of the scale).
+
+use std::collections::BTreeMap;
+
+use ndarray::ArrayD;
+use phasor_ops::OpForm;
+use phasor_runtime::{Backend, Options, Session};
+use phasor_tests::{relative_to_scale, save_temp, Rng};
+use phasornet::{Config, ExportOptions, Weights};
+
+const TOL: f64 = 1e-5;
+
+fn build(form: OpForm, weights: &mut Weights) -> phasor_graph::Graph {
+    phasornet::build(
+        &ExportOptions {
+            config: Config::default(),
+            ops: form,
+            size: None,
+        },
+        weights,
+    )
+    .unwrap()
+}
+
+fn pair(shape: &[usize], seed: u64) -> (ArrayD<f32>, ArrayD<f32>) {
+    let mut rng = Rng::new(seed);
+    let l = rng.array(shape, 127.5).mapv(|v| v + 127.5);
+    // the right view: the left shifted by 3 columns
+    let mut r = l.clone();
+    let w = shape[3];
+    for (i, v) in r.iter_mut().enumerate() {
+        let col = i % w;
+        *v = l.as_slice().unwrap()[i - col + (col + 3).min(w - 1)];
+    }
+    (l, r)
+}
+
+#[test]
+fn the_default_model_has_5_3m_parameters() {
+    let mut w = Weights::seeded(0);
+    let g = build(OpForm::Custom, &mut w);
+    let used = w.finish().unwrap();
+    let n: usize = used.iter().map(|(_, t)| t.len()).sum();
+    assert!(
+        (5_035_000..=5_565_000).contains(&n),
+        "{n} parameters, outside 5.3M +-5%"
+    );
+    // initializers are the parameters (BatchNorm folded: its four vectors become one bias)
+    let bn_buffers = used
+        .iter()
+        .filter(|(k, _)| k.contains(".bn.") && !k.ends_with(".bn.bias"))
+        .map(|(_, t)| t.len())
+        .sum::<usize>();
+    assert_eq!(g.num_parameters(), n - bn_buffers);
+}
+
+#[test]
+fn custom_and_standard_forms_agree_in_tract_and_onnxruntime() {
+    let custom = save_temp(
+        &build(OpForm::Custom, &mut Weights::seeded(0)),
+        "phasornet_custom",
+    );
+    let standard = save_temp(
+        &build(OpForm::Standard, &mut Weights::seeded(0)),
+        "phasornet_standard",
+    );
+    for (shape, seed) in [
+        ([1usize, 3, 64, 128], 1u64),
+        ([2, 3, 96, 160], 2),
+        ([1, 3, 67, 131], 3),
+    ] {
+        let (l, r) = pair(&shape, seed);
+        let mut results = Vec::new();
+        for path in [&custom, &standard] {
+            for b in [Backend::Ort, Backend::Tract] {
+                let mut s = Session::load(path, b, &Options::default())
+                    .unwrap_or_else(|e| panic!("{b}: {e}"));
+                let out = s
+                    .run(&[l.view(), r.view()])
+                    .unwrap_or_else(|e| panic!("{b} {shape:?}: {e}"));
+                let names: Vec<&str> = out.iter().map(|(n, _)| n.as_str()).collect();
+                assert_eq!(
+                    names,
+                    [
+                        "disparity",
+                        "disparity_init",
+                        "disparity_half",
+                        "disparity_quarter"
+                    ]
+                );
+                let (n, h, w) = (shape[0], shape[2], shape[3]);
+                for ((_, a), s) in out.iter().zip([1usize, 1, 2, 4]) {
+                    assert_eq!(
+                        a.shape(),
+                        &[n, 1, h.div_ceil(s), w.div_ceil(s)],
+                        "{b} {shape:?}"
+                    );
+                }
+                results.push((
+                    format!("{} {b}", path.file_stem().unwrap().to_string_lossy()),
+                    out,
+                ));
+            }
+        }
+        let (ref_name, reference) = &results[0];
+        for (name, out) in &results[1..] {
+            for ((o, a), (_, b)) in out.iter().zip(reference) {
+                let err = relative_to_scale(a, b);
+                assert!(err < TOL, "{shape:?} {o}: {name} vs {ref_name}: {err:e}");
+            }
+        }
+    }
+}
+
+fn write_safetensors(
+    path: &std::path::Path,
+    tensors: &BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)>,
+) {
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, (d, s, b))| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    std::fs::write(path, safetensors::tensor::serialize(views, None).unwrap()).unwrap();
+}
+
+fn saved_weights(seed: u64) -> BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)> {
+    let mut w = Weights::seeded(seed);
+    build(OpForm::Custom, &mut w);
+    w.finish()
+        .unwrap()
+        .into_iter()
+        .map(|(n, t)| {
+            let bytes = t
+                .as_f32()
+                .unwrap()
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            (n, (safetensors::Dtype::F32, t.shape.clone(), bytes))
+        })
+        .collect()
+}
+
+#[test]
+fn weights_round_trip_by_name() {
+    let dir = std::env::temp_dir().join(format!("phasornet-weights-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("w.safetensors");
+    let mut w = Weights::seeded(7);
+    let g1 = build(OpForm::Custom, &mut w);
+    phasornet::weights::save_safetensors(&path, &w.finish().unwrap()).unwrap();
+    let mut loaded = Weights::from_file(&path).unwrap();
+    let g2 = build(OpForm::Custom, &mut loaded);
+    loaded.finish().unwrap();
+    assert_eq!(
+        g1.to_model().unwrap(),
+        g2.to_model().unwrap(),
+        "the same weights must give the same model"
+    );
+    let other = build(OpForm::Custom, &mut Weights::seeded(8));
+    assert_ne!(
+        g1.to_model().unwrap(),
+        other.to_model().unwrap(),
+        "another seed must give other weights"
+    );
+    // and the same outputs
+    let (l, r) = pair(&[1, 3, 64, 96], 4);
+    let p1 = save_temp(&g1, "rt1");
+    let p2 = save_temp(&g2, "rt2");
+    let a = Session::load(&p1, Backend::Ort, &Options::default())
+        .unwrap()
+        .run(&[l.view(), r.view()])
+        .unwrap();
+    let b = Session::load(&p2, Backend::Ort, &Options::default())
+        .unwrap()
+        .run(&[l.view(), r.view()])
+        .unwrap();
+    assert_eq!(a[0].1, b[0].1);
+}
+
+#[test]
+fn half_precision_weights_convert() {
+    let dir = std::env::temp_dir().join(format!("phasornet-half-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f32s = saved_weights(3);
+    for (dtype, conv) in [
+        (
+            safetensors::Dtype::F16,
+            (|v: f32| half::f16::from_f32(v).to_le_bytes()) as fn(f32) -> [u8; 2],
+        ),
+        (safetensors::Dtype::BF16, |v: f32| {
+            half::bf16::from_f32(v).to_le_bytes()
+        }),
+    ] {
+        let converted: BTreeMap<_, _> = f32s
+            .iter()
+            .map(|(n, (_, s, b))| {
+                let bytes = b
+                    .chunks_exact(4)
+                    .flat_map(|c| conv(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                    .collect();
+                (n.clone(), (dtype, s.clone(), bytes))
+            })
+            .collect();
+        let path = dir.join(format!("{dtype:?}.safetensors"));
+        write_safetensors(&path, &converted);
+        let mut w = Weights::from_file(&path).unwrap();
+        build(OpForm::Custom, &mut w);
+        let got = w.finish().unwrap();
+        let name = "feature.stem.weight";
+        let want = &f32s[name];
+        let want: Vec<f32> = want
+            .2
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let have = got
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap()
+            .1
+            .as_f32()
+            .unwrap()
+            .to_vec();
+        // f16 keeps 11 significant bits, bf16 8: relative error 2^-11 and 2^-8
+        let rel = if dtype == safetensors::Dtype::F16 {
+            1.0 / 2048.0
+        } else {
+            1.0 / 256.0
+        };
+        for (a, b) in have.iter().zip(&want) {
+            assert!(
+                (a - b).abs() <= b.abs() * rel + 1e-7,
+                "{dtype:?}: {a} vs {b}"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_weight_problem_is_listed() {
+    let dir = std::env::temp_dir().join(format!("phasornet-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut t = saved_weights(0);
+    t.remove("feature.stem.bias");
+    let (d, s, _) = t["c2f.cvr4.0.bias"].clone();
+    t.insert(
+        "c2f.cvr4.0.bias".into(),
+        (d, vec![s[0] + 1], vec![0; (s[0] + 1) * 4]),
+    );
+    let (_, s, _) = t["refine.output.weight"].clone();
+    t.insert(
+        "refine.output.weight".into(),
+        (
+            safetensors::Dtype::I32,
+            s.clone(),
+            vec![0; s.iter().product::<usize>() * 4],
+        ),
+    );
+    t.insert(
+        "head.extra.weight".into(),
+        (safetensors::Dtype::F32, vec![2], vec![0; 8]),
+    );
+    t.insert(
+        "refine.decoder.0.cdga.odconv.bn.num_batches_tracked".into(),
+        (safetensors::Dtype::I64, vec![], vec![0; 8]),
+    );
+    let path = dir.join("bad.safetensors");
+    write_safetensors(&path, &t);
+    let mut w = Weights::from_file(&path).unwrap();
+    build(OpForm::Custom, &mut w);
+    let err = w.finish().unwrap_err().to_string();
+    assert!(
+        err.contains(&format!("weights {} do not fit this model", path.display())),
+        "{err}"
+    );
+    assert!(
+        err.contains("missing (1):\n    feature.stem.bias [32]"),
+        "{err}"
+    );
+    assert!(
+        err.contains("c2f.cvr4.0.bias: expected [88], file has [89]"),
+        "{err}"
+    );
+    assert!(err.contains("refine.output.weight: I32"), "{err}");
+    assert!(
+        err.contains("unexpected (1):\n    head.extra.weight"),
+        "{err}"
+    );
+    assert!(!err.contains("num_batches_tracked"), "{err}");
+
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"not a safetensors file").unwrap();
+    let e = Weights::from_file(&junk).err().unwrap().to_string();
+    assert!(
+        e.starts_with(&format!(
+            "cannot read weights {}: not a safetensors file",
+            junk.display()
+        )),
+        "{e}"
+    );
+}
