@@ -53,6 +53,46 @@ struct Args {
     /// Also write the parameters used, as safetensors (names and shapes to convert a checkpoint to)
     #[arg(long, value_name = "FILE")]
     save_weights: Option<PathBuf>,
+    /// Print parameters and GFLOPs per module (at --height x --width, or 384x1248, batch 1)
+    #[arg(long)]
+    summary: bool,
+}
+
+/// The module a parameter or node belongs to: its first two dotted name parts.
+fn module_of(name: &str) -> String {
+    let scope = name.split('/').next().unwrap_or(name);
+    scope.split('.').take(2).collect::<Vec<_>>().join(".")
+}
+
+fn print_summary(
+    g: &phasor_graph::Graph,
+    used: &[(String, phasor_graph::Tensor)],
+    size: (usize, usize),
+) {
+    use std::collections::BTreeMap;
+    let (h, w) = size;
+    let sym = |s: &str| match s {
+        "N" => Some(1),
+        "H" => Some(h as i64),
+        "W" => Some(w as i64),
+        _ => None,
+    };
+    let mut rows: BTreeMap<String, (usize, f64)> = BTreeMap::new();
+    for (n, t) in used {
+        rows.entry(module_of(n)).or_default().0 += t.len();
+    }
+    for (node, _, f) in g.node_flops(&sym) {
+        rows.entry(module_of(&node)).or_default().1 += f;
+    }
+    let (tp, tf) = rows
+        .values()
+        .fold((0, 0.0), |(p, f), (a, b)| (p + a, f + b));
+    println!("| module | parameters | GFLOPs at 1x3x{h}x{w} |");
+    println!("|---|---:|---:|");
+    for (m, (p, f)) in &rows {
+        println!("| {m} | {p} | {:.2} |", f / 1e9);
+    }
+    println!("| total | {tp} | {:.2} |", tf / 1e9);
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -134,6 +174,9 @@ fn run(args: Args) -> anyhow::Result<()> {
         phasornet::weights::save_safetensors(p, &used).map_err(anyhow::Error::msg)?;
     }
     g.save(&args.out)?;
+    if args.summary {
+        print_summary(&g, &used, size.unwrap_or((384, 1248)));
+    }
     eprintln!(
         "wrote {} ({} parameters, {} nodes, {} ops)",
         args.out.display(),

@@ -1,0 +1,238 @@
+//! `phasor-export` as a user runs it: the files it writes, its metadata, and its errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use prost::Message;
+
+fn export(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_phasor-export"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phasor-export-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn load(p: &Path) -> phasor_onnx_proto::ModelProto {
+    phasor_onnx_proto::ModelProto::decode(std::fs::read(p).unwrap().as_slice()).unwrap()
+}
+
+fn dims(v: &phasor_onnx_proto::ValueInfoProto) -> Vec<String> {
+    use phasor_onnx_proto::{tensor_shape_proto::dimension::Value as D, type_proto::Value as T};
+    let Some(T::TensorType(t)) = v.r#type.as_ref().and_then(|t| t.value.clone()) else {
+        panic!("not a tensor")
+    };
+    t.shape
+        .unwrap()
+        .dim
+        .iter()
+        .map(|d| match &d.value {
+            Some(D::DimValue(v)) => v.to_string(),
+            Some(D::DimParam(p)) => p.clone(),
+            None => "?".into(),
+        })
+        .collect()
+}
+
+#[test]
+fn the_default_export_is_symbolic_and_carries_its_metadata() {
+    let out = tmp("default.onnx");
+    let o = export(&[out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = load(&out);
+    let g = m.graph.as_ref().unwrap();
+    let inputs: Vec<_> = g
+        .input
+        .iter()
+        .map(|v| (v.name.clone().unwrap(), dims(v)))
+        .collect();
+    assert_eq!(
+        inputs[0],
+        (
+            "left".to_string(),
+            vec!["N".into(), "3".into(), "H".into(), "W".into()]
+        )
+    );
+    assert_eq!(inputs[1].0, "right");
+    let outputs: Vec<_> = g.output.iter().map(|v| v.name.clone().unwrap()).collect();
+    assert_eq!(
+        outputs,
+        [
+            "disparity",
+            "disparity_init",
+            "disparity_half",
+            "disparity_quarter"
+        ]
+    );
+    assert_eq!(dims(&g.output[0]), ["N", "1", "H", "W"]);
+    assert_eq!(m.producer_name.as_deref(), Some("phasor-export"));
+    assert_eq!(m.metadata("phasornet.ops"), Some("custom"));
+    assert_eq!(
+        m.metadata("ai.phasornet.plugin"),
+        Some("libphasornet_ops.so")
+    );
+    assert_eq!(m.metadata("ai.phasornet.version"), Some("1"));
+    assert_eq!(m.metadata("phasornet.weights"), Some("seeded:0"));
+    assert!(m
+        .metadata("phasornet.config")
+        .unwrap()
+        .contains("\"max_disp\":192"));
+    assert_eq!(m.opset_version(""), Some(20));
+    assert_eq!(m.opset_version("ai.phasornet"), Some(1));
+    // the same seed gives the same bytes
+    let again = tmp("default2.onnx");
+    assert!(export(&[again.to_str().unwrap()]).status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
+}
+
+#[test]
+fn standard_fixed_size_and_options() {
+    let out = tmp("fixed.onnx");
+    let o = export(&[
+        out.to_str().unwrap(),
+        "--ops",
+        "standard",
+        "--height",
+        "96",
+        "--width",
+        "160",
+        "--max-disp",
+        "96",
+        "--opset",
+        "21",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = load(&out);
+    let g = m.graph.as_ref().unwrap();
+    assert_eq!(dims(&g.input[0]), ["N", "3", "96", "160"]);
+    assert_eq!(dims(&g.output[3]), ["N", "1", "24", "40"]);
+    assert!(
+        g.node
+            .iter()
+            .all(|n| n.domain.as_deref().unwrap_or("").is_empty()),
+        "standard export has a custom node"
+    );
+    assert_eq!(m.opset_version("ai.phasornet"), None);
+    assert_eq!(m.opset_version(""), Some(21));
+    assert_eq!(m.metadata("ai.phasornet.plugin"), None);
+    assert!(m
+        .metadata("phasornet.config")
+        .unwrap()
+        .contains("\"max_disp\":96"));
+}
+
+#[test]
+fn saved_weights_load_back_and_name_every_parameter() {
+    let (out, w) = (tmp("a.onnx"), tmp("a.safetensors"));
+    assert!(export(&[
+        out.to_str().unwrap(),
+        "--seed",
+        "5",
+        "--save-weights",
+        w.to_str().unwrap()
+    ])
+    .status
+    .success());
+    let back = tmp("b.onnx");
+    let o = export(&[back.to_str().unwrap(), "--weights", w.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (load(&out), load(&back));
+    assert_eq!(
+        a.graph, b.graph,
+        "loading the saved weights must give the same graph"
+    );
+    assert_eq!(
+        b.metadata("phasornet.weights"),
+        Some(format!("file:{}", w.display()).as_str())
+    );
+}
+
+#[test]
+fn bad_arguments_fail_clearly_and_write_nothing() {
+    let out = tmp("never.onnx");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["--weights", "/no/such/weights.safetensors"],
+            "cannot read weights /no/such/weights.safetensors",
+        ),
+        (
+            vec!["--max-disp", "190"],
+            "max_disp must be a positive multiple of 4, got 190",
+        ),
+        (
+            vec!["--opset", "17"],
+            "--opset 17: supported opsets are 20 to 22",
+        ),
+        (
+            vec!["--height", "32", "--width", "64"],
+            "both must be at least 64",
+        ),
+        (
+            vec!["--config", "/no/such/config.json"],
+            "cannot read configuration /no/such/config.json",
+        ),
+    ];
+    for (args, msg) in cases {
+        let mut full = vec![out.to_str().unwrap()];
+        full.extend(args.iter().copied());
+        let o = export(&full);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let e = stderr(&o);
+        assert!(
+            e.starts_with("phasor-export: error: ") && e.contains(msg),
+            "{args:?}: {e}"
+        );
+        assert!(!e.contains("panicked"), "{e}");
+        assert!(!out.exists(), "{args:?} left a file");
+    }
+    let cfg = tmp("bad.json");
+    std::fs::write(&cfg, r#"{"feature_chanels": 8}"#).unwrap();
+    let e = stderr(&export(&[
+        out.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]));
+    assert!(
+        e.contains(&format!("configuration {}", cfg.display()))
+            && e.contains("unknown field `feature_chanels`"),
+        "{e}"
+    );
+    let o = export(&[out.to_str().unwrap(), "--height", "96"]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "clap refuses --height without --width"
+    );
+    let e = stderr(&export(&["/no/such/dir/model.onnx"]));
+    assert!(e.contains("cannot write /no/such/dir/model.onnx"), "{e}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn help_explains_every_flag() {
+    let o = export(&["--help"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    for flag in [
+        "--weights",
+        "--ops",
+        "--max-disp",
+        "--config",
+        "--height",
+        "--width",
+        "--opset",
+        "--seed",
+        "--save-weights",
+        "--summary",
+    ] {
+        assert!(text.contains(flag), "--help does not mention {flag}");
+    }
+}
