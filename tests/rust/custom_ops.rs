@@ -195,3 +195,29 @@ fn a_standard_op_named_like_a_custom_op_is_not_hijacked() {
         "{e}"
     );
 }
+
+#[test]
+fn sessions_load_concurrently() {
+    // onnxruntime keeps custom domains in a process-wide map: sessions of different graphs made at
+    // once, each given the ai.phasornet domain, must not collide ("domain is already exist")
+    let paths = [
+        save_temp(&phase_only_graph(OpForm::Custom).unwrap(), "po_concurrent"),
+        save_temp(&conv_stack().unwrap(), "cs_concurrent"),
+        save_temp(&channel_attention().unwrap(), "ca_concurrent"),
+    ];
+    for _round in 0..5 {
+        let threads: Vec<_> = (0..12)
+            .map(|i| {
+                let p = paths[i % 3].clone();
+                std::thread::spawn(move || {
+                    Session::load(&p, Backend::Ort, &Options::default())
+                        .map(|_| ())
+                        .map_err(|e| e.to_string())
+                })
+            })
+            .collect();
+        for t in threads {
+            t.join().unwrap().unwrap();
+        }
+    }
+}

@@ -258,11 +258,31 @@ mod ort_impl {
         }
     }
 
+    /// The process's one `ai.phasornet` domain. onnxruntime records custom domains in a
+    /// process-wide schema map: sessions created at once with separate domains of one name collide
+    /// ("domain is already exist"), so every session shares this one and creation is serialised.
+    struct SharedDomain(std::sync::Arc<ort::operator::OperatorDomain>);
+    // SAFETY: the domain is immutable once built; onnxruntime only reads it, from any thread.
+    unsafe impl Send for SharedDomain {}
+    unsafe impl Sync for SharedDomain {}
+
+    static DOMAIN: OnceLock<std::result::Result<SharedDomain, String>> = OnceLock::new();
+    static CREATING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     impl OrtSession {
         pub fn load(path: &Path, opts: &Options) -> Result<OrtSession> {
             let env = environment(opts)?;
-            // The session holds the domain, which onnxruntime points into, for its whole life.
-            let domain = phasor_ops_ort::domain().map_err(err)?;
+            let domain = DOMAIN
+                .get_or_init(|| {
+                    phasor_ops_ort::domain()
+                        .map(|d| SharedDomain(std::sync::Arc::new(d)))
+                        .map_err(|e| e.to_string())
+                })
+                .as_ref()
+                .map_err(|e| RuntimeError::Ort(e.clone()))?
+                .0
+                .clone();
+            let _creating = CREATING.lock().unwrap_or_else(|p| p.into_inner());
             let mut builder = OrtRaw::builder(env).map_err(err)?;
             if opts.threads > 0 {
                 builder = builder.with_intra_threads(opts.threads).map_err(err)?;
