@@ -1,0 +1,371 @@
+//! Disparity files as the benchmarks store them.
+//!
+//! - PFM (Middlebury, ETH3D, Scene Flow): `Pf` (1 channel) or `PF` (3, the first is read), width
+//!   and height, then a scale whose sign is the byte order (negative: little-endian); rows are
+//!   stored bottom to top. Infinity marks an unknown disparity.
+//! - KITTI 16-bit PNG: disparity = value / 256; 0 marks an unknown disparity.
+//! - `.npy`: float32 or float64, C order, shape (H, W), (1, H, W) or (1, 1, H, W); NaN and
+//!   infinity mark unknown values.
+//!
+//! Writers are atomic (temporary file, then rename).
+
+use std::path::{Path, PathBuf};
+
+/// A disparity map in row-major order, top row first; unknown pixels are `f32::INFINITY`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Disparity {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+}
+
+impl Disparity {
+    pub fn new(width: usize, height: usize, data: Vec<f32>) -> Disparity {
+        assert_eq!(
+            width * height,
+            data.len(),
+            "disparity data does not fill {width}x{height}"
+        );
+        Disparity {
+            width,
+            height,
+            data,
+        }
+    }
+
+    pub fn is_valid(v: f32) -> bool {
+        v.is_finite()
+    }
+
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FormatError {
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Invalid { path: PathBuf, message: String },
+    #[error("{}: unknown disparity format; use .pfm, .png (KITTI 16-bit) or .npy", path.display())]
+    UnknownFormat { path: PathBuf },
+}
+
+fn invalid(path: &Path, message: impl Into<String>) -> FormatError {
+    FormatError::Invalid {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn ext(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase()
+}
+
+/// Reads a disparity file, choosing the format by extension.
+pub fn read_disparity(path: &Path) -> Result<Disparity, FormatError> {
+    match ext(path).as_str() {
+        "pfm" => read_pfm(path),
+        "png" => read_kitti_png(path),
+        "npy" => read_npy(path),
+        _ => Err(FormatError::UnknownFormat {
+            path: path.to_path_buf(),
+        }),
+    }
+}
+
+/// Writes a disparity file, choosing the format by extension.
+pub fn write_disparity(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    match ext(path).as_str() {
+        "pfm" => write_pfm(path, d),
+        "png" => write_kitti_png(path, d),
+        "npy" => write_npy(path, d),
+        _ => Err(FormatError::UnknownFormat {
+            path: path.to_path_buf(),
+        }),
+    }
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
+    std::fs::read(path).map_err(|source| FormatError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
+    phasor_graph::write_atomic(path, bytes).map_err(|source| FormatError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// The next whitespace-separated header token, and the position after it.
+fn token(bytes: &[u8], mut pos: usize) -> Option<(&str, usize)> {
+    while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+        pos += 1;
+    }
+    let start = pos;
+    while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+        pos += 1;
+    }
+    (pos > start)
+        .then(|| (std::str::from_utf8(&bytes[start..pos]).ok(), pos))
+        .and_then(|(t, p)| t.map(|t| (t, p)))
+}
+
+pub fn read_pfm(path: &Path) -> Result<Disparity, FormatError> {
+    let bytes = read_bytes(path)?;
+    let bad = |m: &str| invalid(path, format!("not a PFM file: {m}"));
+    let (magic, p) = token(&bytes, 0).ok_or_else(|| bad("empty"))?;
+    let channels = match magic {
+        "Pf" => 1,
+        "PF" => 3,
+        _ => return Err(bad("it does not start with Pf or PF")),
+    };
+    let (w, p) = token(&bytes, p).ok_or_else(|| bad("no width"))?;
+    let (h, p) = token(&bytes, p).ok_or_else(|| bad("no height"))?;
+    let (scale, p) = token(&bytes, p).ok_or_else(|| bad("no scale"))?;
+    let width: usize = w.parse().map_err(|_| bad("bad width"))?;
+    let height: usize = h.parse().map_err(|_| bad("bad height"))?;
+    let scale: f32 = scale.parse().map_err(|_| bad("bad scale"))?;
+    if scale == 0.0 || !scale.is_finite() {
+        return Err(bad("scale must be non-zero"));
+    }
+    // exactly one whitespace byte ends the header
+    let start = p + 1;
+    let n = width * height * channels;
+    if bytes.len() < start + 4 * n {
+        return Err(invalid(
+            path,
+            format!(
+                "{width}x{height} PFM needs {} data bytes, the file has {}",
+                4 * n,
+                bytes.len().saturating_sub(start)
+            ),
+        ));
+    }
+    let little = scale < 0.0;
+    let mut data = vec![0f32; width * height];
+    for row in 0..height {
+        // stored bottom to top
+        let y = height - 1 - row;
+        for x in 0..width {
+            let o = start + 4 * ((row * width + x) * channels);
+            let b = [bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]];
+            data[y * width + x] = if little {
+                f32::from_le_bytes(b)
+            } else {
+                f32::from_be_bytes(b)
+            };
+        }
+    }
+    Ok(Disparity {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Writes a little-endian grayscale PFM (scale -1).
+pub fn write_pfm(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    let mut out = format!("Pf\n{} {}\n-1\n", d.width, d.height).into_bytes();
+    for row in (0..d.height).rev() {
+        for v in &d.data[row * d.width..(row + 1) * d.width] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write_bytes(path, &out)
+}
+
+pub fn read_kitti_png(path: &Path) -> Result<Disparity, FormatError> {
+    let img = image::open(path).map_err(|e| invalid(path, format!("cannot decode PNG: {e}")))?;
+    let gray = match img {
+        image::DynamicImage::ImageLuma16(g) => g,
+        other => {
+            return Err(invalid(
+                path,
+                format!(
+                    "a KITTI disparity PNG is 16-bit grayscale, this one is {:?}",
+                    other.color()
+                ),
+            ))
+        }
+    };
+    let (w, h) = gray.dimensions();
+    let data = gray
+        .into_raw()
+        .into_iter()
+        .map(|v| {
+            if v == 0 {
+                f32::INFINITY
+            } else {
+                v as f32 / 256.0
+            }
+        })
+        .collect();
+    Ok(Disparity {
+        width: w as usize,
+        height: h as usize,
+        data,
+    })
+}
+
+/// Writes a KITTI 16-bit PNG: round(d * 256), clamped to 1..65535 (a valid 0 becomes 1/256, as
+/// 0 means unknown); unknown and negative values as 0.
+pub fn write_kitti_png(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    let raw: Vec<u16> = d
+        .data
+        .iter()
+        .map(|&v| {
+            if v.is_finite() && v >= 0.0 {
+                (v * 256.0).round().clamp(1.0, 65535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(d.width as u32, d.height as u32, raw)
+            .expect("buffer fits");
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| invalid(path, e.to_string()))?;
+    write_bytes(path, &bytes)
+}
+
+pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
+    let bytes = read_bytes(path)?;
+    let bad = |m: String| invalid(path, format!("not a supported .npy file: {m}"));
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(bad("missing the \\x93NUMPY magic".into()));
+    }
+    let (hlen, hstart) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(bad(format!("format version {v}"))),
+    };
+    let header = std::str::from_utf8(
+        bytes
+            .get(hstart..hstart + hlen)
+            .ok_or_else(|| bad("truncated header".into()))?,
+    )
+    .map_err(|_| bad("header is not text".into()))?;
+    let field = |key: &str| -> Option<&str> {
+        let i = header.find(&format!("'{key}'"))? + key.len() + 2;
+        Some(header[i..].trim_start_matches([' ', ':']).trim_start())
+    };
+    let descr = field("descr").ok_or_else(|| bad("no descr".into()))?;
+    let size = if descr.starts_with("'<f4'") {
+        4
+    } else if descr.starts_with("'<f8'") {
+        8
+    } else {
+        return Err(bad(format!(
+            "dtype {}; float32 or float64 little-endian is read",
+            descr.split(',').next().unwrap_or("")
+        )));
+    };
+    if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
+        return Err(bad("Fortran order".into()));
+    }
+    let shape_text = field("shape").ok_or_else(|| bad("no shape".into()))?;
+    let inner = shape_text
+        .trim_start_matches('(')
+        .split(')')
+        .next()
+        .unwrap_or("");
+    let dims: Vec<usize> = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad("bad shape".into()))?;
+    let (h, w) = match dims.as_slice() {
+        [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
+        other => {
+            return Err(bad(format!(
+                "shape {other:?}; (H, W), (1, H, W) or (1, 1, H, W) is read"
+            )))
+        }
+    };
+    let start = hstart + hlen;
+    let need = h * w * size;
+    let body = bytes.get(start..start + need).ok_or_else(|| {
+        invalid(
+            path,
+            format!(
+                "{h}x{w} needs {need} data bytes, the file has {}",
+                bytes.len().saturating_sub(start)
+            ),
+        )
+    })?;
+    let data = if size == 4 {
+        body.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect::<Vec<f32>>()
+    } else {
+        body.chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
+            .collect()
+    };
+    let data = data
+        .into_iter()
+        .map(|v| if v.is_nan() { f32::INFINITY } else { v })
+        .collect();
+    Ok(Disparity {
+        width: w,
+        height: h,
+        data,
+    })
+}
+
+/// Writes a float32 (H, W) `.npy` (format 1.0).
+pub fn write_npy(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+        d.height, d.width
+    );
+    // magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for v in &d.data {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    write_bytes(path, &out)
+}
+
+/// An 8-bit mask (Middlebury/ETH3D `mask0nocc.png`, KITTI masks): `true` where the pixel counts.
+/// Middlebury and ETH3D mark non-occluded pixels 255 and occluded ones 128.
+pub fn read_mask(
+    path: &Path,
+    keep: impl Fn(u8) -> bool,
+) -> Result<(usize, usize, Vec<bool>), FormatError> {
+    let img = image::open(path).map_err(|e| invalid(path, format!("cannot decode mask: {e}")))?;
+    let g = img.to_luma8();
+    let (w, h) = g.dimensions();
+    Ok((
+        w as usize,
+        h as usize,
+        g.into_raw().into_iter().map(keep).collect(),
+    ))
+}

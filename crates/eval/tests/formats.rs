@@ -1,0 +1,122 @@
+//! Disparity files: round trips, and bytes written by hand as the formats define them.
+
+use phasor_eval::formats::*;
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("phasor-formats-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn sample() -> Disparity {
+    Disparity::new(3, 2, vec![1.5, 2.25, f32::INFINITY, 4.0, 0.0, 255.75])
+}
+
+#[test]
+fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
+    // 2x2, rows stored bottom to top: the file's first row is the image's last
+    let values = [[3.0f32, 4.0], [1.0, 2.0]];
+    for (magic_scale, le) in [("-1.0", true), ("1.0", false), ("-0.5", true)] {
+        let mut bytes = format!("Pf\n2 2\n{magic_scale}\n").into_bytes();
+        for row in values {
+            for v in row {
+                bytes.extend_from_slice(&if le { v.to_le_bytes() } else { v.to_be_bytes() });
+            }
+        }
+        let p = tmp(&format!("hand{magic_scale}.pfm"));
+        std::fs::write(&p, bytes).unwrap();
+        let d = read_pfm(&p).unwrap();
+        assert_eq!((d.width, d.height), (2, 2));
+        assert_eq!(d.data, vec![1.0, 2.0, 3.0, 4.0], "scale {magic_scale}");
+    }
+    // 3 channels: the first is read
+    let mut bytes = b"PF\n1 1\n-1\n".to_vec();
+    for v in [7.0f32, 8.0, 9.0] {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    let p = tmp("rgb.pfm");
+    std::fs::write(&p, bytes).unwrap();
+    assert_eq!(read_pfm(&p).unwrap().data, vec![7.0]);
+}
+
+#[test]
+fn every_format_round_trips() {
+    for ext in ["pfm", "npy"] {
+        let p = tmp(&format!("rt.{ext}"));
+        write_disparity(&p, &sample()).unwrap();
+        assert_eq!(read_disparity(&p).unwrap(), sample(), "{ext}");
+    }
+    // KITTI: 1/256 px steps; a valid 0 is written as 1/256, since 0 means unknown
+    let p = tmp("rt.png");
+    write_disparity(&p, &sample()).unwrap();
+    let d = read_disparity(&p).unwrap();
+    assert_eq!(
+        d.data,
+        vec![1.5, 2.25, f32::INFINITY, 4.0, 1.0 / 256.0, 255.75]
+    );
+}
+
+#[test]
+fn kitti_png_is_value_over_256_with_0_unknown() {
+    let raw: Vec<u16> = vec![0, 256, 1000, 65535];
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(4, 1, raw).unwrap();
+    let p = tmp("kitti.png");
+    img.save(&p).unwrap();
+    let d = read_kitti_png(&p).unwrap();
+    assert_eq!(
+        d.data,
+        vec![f32::INFINITY, 1.0, 1000.0 / 256.0, 65535.0 / 256.0]
+    );
+    let rgb = image::RgbImage::new(2, 2);
+    let p = tmp("rgb8.png");
+    rgb.save(&p).unwrap();
+    assert!(read_kitti_png(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("16-bit grayscale"));
+}
+
+#[test]
+fn npy_header_is_what_numpy_writes() {
+    let p = tmp("h.npy");
+    write_npy(&p, &Disparity::new(2, 1, vec![1.0, 2.0])).unwrap();
+    let b = std::fs::read(&p).unwrap();
+    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    assert_eq!((10 + hlen) % 64, 0);
+    let header = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
+    assert!(
+        header.starts_with("{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2), }"),
+        "{header}"
+    );
+    assert!(header.ends_with('\n'));
+}
+
+#[test]
+fn bad_files_name_the_file() {
+    let p = tmp("junk.pfm");
+    std::fs::write(&p, b"P6\n1 1\n").unwrap();
+    assert_eq!(
+        read_disparity(&p).unwrap_err().to_string(),
+        format!(
+            "{}: not a PFM file: it does not start with Pf or PF",
+            p.display()
+        )
+    );
+    let p = tmp("short.pfm");
+    std::fs::write(&p, b"Pf\n4 4\n-1\n\0\0\0\0").unwrap();
+    assert!(read_disparity(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("needs 64 data bytes"));
+    let p = tmp("x.tiff");
+    assert!(read_disparity(&p)
+        .unwrap_err()
+        .to_string()
+        .contains("unknown disparity format"));
+    let p = tmp("missing.pfm");
+    assert!(read_disparity(&p)
+        .unwrap_err()
+        .to_string()
+        .starts_with(&format!("cannot read {}", p.display())));
+}
