@@ -16,6 +16,26 @@ fn tmp(name: &str) -> PathBuf {
     d.join(name)
 }
 
+/// `phasor eval --model M --dataset D --root R` plus `extra`.
+fn eval_dataset(
+    model: &std::path::Path,
+    dataset: &str,
+    root: &std::path::Path,
+    extra: &[&str],
+) -> Output {
+    let mut args = vec![
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--dataset",
+        dataset,
+        "--root",
+        root.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    phasor(&args)
+}
+
 fn text(o: &Output) -> (String, String) {
     (
         String::from_utf8_lossy(&o.stdout).into_owned(),
@@ -85,23 +105,21 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
     let (json, csv) = (tmp("r.json"), tmp("r.csv"));
     let mut totals = Vec::new();
     for split in ["all", "noc"] {
-        let o = phasor(&[
-            "eval",
-            "--model",
-            model.to_str().unwrap(),
-            "--dataset",
+        let o = eval_dataset(
+            &model,
             "middlebury",
-            "--root",
-            root.to_str().unwrap(),
-            "--split",
-            split,
-            "--backend",
-            "tract",
-            "--json",
-            json.to_str().unwrap(),
-            "--csv",
-            csv.to_str().unwrap(),
-        ]);
+            &root,
+            &[
+                "--split",
+                split,
+                "--backend",
+                "tract",
+                "--json",
+                json.to_str().unwrap(),
+                "--csv",
+                csv.to_str().unwrap(),
+            ],
+        );
         let (out, err) = text(&o);
         assert!(o.status.success(), "{err}");
         assert!(
@@ -125,46 +143,25 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
     assert_eq!(totals[0], 2 * 64 * 96, "all: every pixel has ground truth");
     assert!(totals[1] < totals[0], "noc leaves occluded pixels out");
     // layout errors name what is missing
-    let (_, err) = text(&phasor(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
-        "kitti2015",
-        "--root",
-        root.to_str().unwrap(),
-    ]));
+    let (_, err) = text(&eval_dataset(&model, "kitti2015", &root, &[]));
     assert!(
         err.contains("not a kitti2015 layout: training is missing"),
         "{err}"
     );
     std::fs::remove_file(root.join("scene_001/disp0GT.pfm")).unwrap();
-    let o = phasor(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-    ]);
+    let o = eval_dataset(&model, "middlebury", &root, &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(
         text(&o).1.contains("scene_001/disp0GT.pfm"),
         "{}",
         text(&o).1
     );
-    let (_, err) = text(&phasor(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
+    let (_, err) = text(&eval_dataset(
+        &model,
         "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-        "--split",
-        "clean",
-    ]));
+        &root,
+        &["--split", "clean"],
+    ));
     assert!(
         err.contains("unknown split `clean` for middlebury; choose one of: all, noc"),
         "{err}"
