@@ -91,3 +91,65 @@ impl Stereo {
         Ok(Disparity::new(w, h, d.iter().copied().collect()))
     }
 }
+
+/// The turbo colour map (a published polynomial approximation), t in 0..1.
+pub fn turbo(t: f32) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0) as f64;
+    let poly = |c: [f64; 6]| c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+    let r = poly([
+        0.13572138,
+        4.61539260,
+        -42.66032258,
+        132.13108234,
+        -152.94239396,
+        59.28637943,
+    ]);
+    let g = poly([
+        0.09140261,
+        2.19418839,
+        4.84296658,
+        -14.18503333,
+        4.27729857,
+        2.82956604,
+    ]);
+    let b = poly([
+        0.10667330,
+        12.64194608,
+        -60.58204836,
+        110.36276771,
+        -89.90310912,
+        27.34824973,
+    ]);
+    [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+}
+
+/// Writes a turbo-coloured view of `d` over its finite range and returns that range.
+pub fn write_colour(path: &Path, d: &Disparity) -> anyhow::Result<(f32, f32)> {
+    let finite = d.data.iter().copied().filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 0.0) };
+    let span = (hi - lo).max(1e-6);
+    let mut rgb = Vec::with_capacity(d.data.len() * 3);
+    for &v in &d.data {
+        rgb.extend_from_slice(&if v.is_finite() {
+            turbo((v - lo) / span)
+        } else {
+            [0, 0, 0]
+        });
+    }
+    let mut bytes = Vec::new();
+    use image::ImageEncoder;
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(
+            &rgb,
+            d.width as u32,
+            d.height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .with_context(|| format!("encoding {}", path.display()))?;
+    phasor_graph::write_atomic(path, &bytes)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok((lo, hi))
+}

@@ -177,3 +177,262 @@ fn missing_inputs_are_clear_errors() {
     assert_eq!(o.status.code(), Some(1));
     assert!(!text(&o).1.contains("panicked"));
 }
+
+fn exported(name: &str, extra: &[&str]) -> PathBuf {
+    let model = tmp(name);
+    let mut args = vec![model.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let e = Command::new(env!("CARGO_BIN_EXE_phasor-export"))
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", text(&e).1);
+    model
+}
+
+#[test]
+fn infer_writes_every_format_for_any_image_kind() {
+    let model = exported("infer.onnx", &["--max-disp", "32"]);
+    let dir = tmp("infer");
+    std::fs::create_dir_all(&dir).unwrap();
+    // an odd size, and gray / RGBA / 16-bit inputs
+    let (w, h) = (67u32, 65u32);
+    let rgb = image::RgbImage::from_fn(w, h, |x, y| {
+        image::Rgb([(x * 3) as u8, (y * 5) as u8, ((x + y) * 2) as u8])
+    });
+    let (l, r) = (dir.join("l.png"), dir.join("r.jpg"));
+    rgb.save(&l).unwrap();
+    rgb.save(&r).unwrap();
+    let gray = dir.join("g.png");
+    image::DynamicImage::ImageRgb8(rgb.clone())
+        .to_luma16()
+        .save(&gray)
+        .unwrap();
+    let rgba = dir.join("a.png");
+    image::DynamicImage::ImageRgb8(rgb.clone())
+        .to_rgba8()
+        .save(&rgba)
+        .unwrap();
+    for (left, right, out) in [
+        (&l, &r, "d.pfm"),
+        (&gray, &rgba, "d.png"),
+        (&rgba, &l, "d.npy"),
+    ] {
+        let out = dir.join(out);
+        let colour = dir.join("c.png");
+        let o = phasor(&[
+            "infer",
+            "--model",
+            model.to_str().unwrap(),
+            "--backend",
+            "ort",
+            left.to_str().unwrap(),
+            right.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--color",
+            colour.to_str().unwrap(),
+        ]);
+        let (_, err) = text(&o);
+        assert!(o.status.success(), "{err}");
+        assert!(err.contains("turbo colours span"), "{err}");
+        let d = phasor_eval::read_disparity(&out).unwrap();
+        assert_eq!((d.width, d.height), (w as usize, h as usize));
+        assert_eq!(image::open(&colour).unwrap().to_rgb8().dimensions(), (w, h));
+    }
+    // batch: folders and a list
+    let (ld, rd, od) = (dir.join("left"), dir.join("right"), dir.join("out"));
+    for d in [&ld, &rd] {
+        std::fs::create_dir_all(d).unwrap();
+        rgb.save(d.join("a.png")).unwrap();
+        rgb.save(d.join("b.png")).unwrap();
+    }
+    let o = phasor(&[
+        "infer",
+        "--model",
+        model.to_str().unwrap(),
+        "--backend",
+        "tract",
+        "--left-dir",
+        ld.to_str().unwrap(),
+        "--right-dir",
+        rd.to_str().unwrap(),
+        "-o",
+        od.to_str().unwrap(),
+        "--format",
+        "npy",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert!(od.join("a.npy").exists() && od.join("b.npy").exists());
+    let list = dir.join("list.txt");
+    std::fs::write(
+        &list,
+        format!(
+            "# left right out\n{} {} {}\n",
+            l.display(),
+            r.display(),
+            dir.join("listed.pfm").display()
+        ),
+    )
+    .unwrap();
+    let o = phasor(&[
+        "infer",
+        "--model",
+        model.to_str().unwrap(),
+        "--list",
+        list.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert!(dir.join("listed.pfm").exists());
+}
+
+#[test]
+fn infer_errors_are_clear_and_exit_non_zero() {
+    let model = exported("errors.onnx", &["--max-disp", "32"]);
+    let dir = tmp("errs");
+    std::fs::create_dir_all(&dir).unwrap();
+    let a = dir.join("a.png");
+    image::RgbImage::new(64, 64).save(&a).unwrap();
+    let b = dir.join("b.png");
+    image::RgbImage::new(64, 72).save(&b).unwrap();
+    let junk = dir.join("junk.png");
+    std::fs::write(&junk, b"not an image").unwrap();
+    let zoo = dir.join("zoo");
+    let z = Command::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../target/release/phasor-test-graphs"
+    ))
+    .arg(&zoo)
+    .output();
+    let m = model.to_str().unwrap();
+    let out = dir.join("o.pfm");
+    let o = out.to_str().unwrap();
+    let mut cases: Vec<(Vec<&str>, String)> = vec![
+        (
+            vec![
+                "infer",
+                "--model",
+                m,
+                "/no/l.png",
+                a.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            "/no/l.png: no such image file".into(),
+        ),
+        (
+            vec![
+                "infer",
+                "--model",
+                m,
+                junk.to_str().unwrap(),
+                a.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            format!("{}: not a readable PNG or JPEG image", junk.display()),
+        ),
+        (
+            vec![
+                "infer",
+                "--model",
+                m,
+                a.to_str().unwrap(),
+                b.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            "is 64x64 but right".into(),
+        ),
+        (
+            vec![
+                "infer",
+                "--model",
+                m,
+                a.to_str().unwrap(),
+                a.to_str().unwrap(),
+                "-o",
+                "/no/dir/o.pfm",
+            ],
+            "cannot write /no/dir/o.pfm".into(),
+        ),
+        (
+            vec![
+                "infer",
+                "--model",
+                "/no/model.onnx",
+                a.to_str().unwrap(),
+                a.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            "cannot read model /no/model.onnx: no such file".into(),
+        ),
+    ];
+    let conv = zoo.join("conv_stack.onnx");
+    if z.map(|z| z.status.success()).unwrap_or(false) {
+        cases.push((
+            vec![
+                "infer",
+                "--model",
+                conv.to_str().unwrap(),
+                a.to_str().unwrap(),
+                a.to_str().unwrap(),
+                "-o",
+                o,
+            ],
+            "is not a PhasorNet export: its inputs are [x]".into(),
+        ));
+    }
+    for (args, want) in &cases {
+        let r = phasor(args);
+        let (_, err) = text(&r);
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains(want.as_str()) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!out.exists(), "a failed run left an output");
+    // a custom-op model when the onnxruntime library cannot be found
+    let r = Command::new(env!("CARGO_BIN_EXE_phasor"))
+        .args([
+            "infer",
+            "--model",
+            m,
+            a.to_str().unwrap(),
+            a.to_str().unwrap(),
+            "-o",
+            o,
+        ])
+        .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(1));
+    assert!(
+        text(&r).1.contains(
+            "ORT_DYLIB_PATH is set to `/nonexistent/libonnxruntime.so`, but no file is there"
+        ),
+        "{}",
+        text(&r).1
+    );
+}
+
+#[test]
+fn check_certifies_agreement_and_fails_beyond_the_tolerance() {
+    let model = exported("check.onnx", &["--max-disp", "32"]);
+    let m = model.to_str().unwrap();
+    let o = phasor(&["check", "--model", m, "--size", "64x64"]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        out.contains("model (tract)")
+            && out.contains("disparity_quarter")
+            && out.contains("certified"),
+        "{out}"
+    );
+    // tract and onnxruntime round differently, so a zero tolerance must fail
+    let o = phasor(&["check", "--model", m, "--size", "64x64", "--tolerance", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).0.contains("FAIL") && text(&o).1.contains("disagree beyond the tolerance"));
+}

@@ -44,10 +44,15 @@ impl Disparity {
 
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
-    #[error("cannot read {}: {source}", path.display())]
+    #[error("cannot read {}: {error}", path.display())]
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
+    },
+    #[error("cannot write {}: {error}", path.display())]
+    Write {
+        path: PathBuf,
+        error: std::io::Error,
     },
     #[error("{}: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
@@ -94,16 +99,16 @@ pub fn write_disparity(path: &Path, d: &Disparity) -> Result<(), FormatError> {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
-    std::fs::read(path).map_err(|source| FormatError::Io {
+    std::fs::read(path).map_err(|error| FormatError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 
 fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
-    phasor_graph::write_atomic(path, bytes).map_err(|source| FormatError::Io {
+    phasor_graph::write_atomic(path, bytes).map_err(|error| FormatError::Write {
         path: path.to_path_buf(),
-        source,
+        error,
     })
 }
 

@@ -167,9 +167,9 @@ pub fn generate(
     max_disp: f64,
     seed: u64,
 ) -> Result<(), FormatError> {
-    let io = |p: &Path, source| FormatError::Io {
+    let io = |p: &Path, error| FormatError::Write {
         path: p.to_path_buf(),
-        source,
+        error,
     };
     let mut rng = Rng((seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
     for s in 0..count {

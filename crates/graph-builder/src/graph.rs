@@ -660,10 +660,10 @@ impl Graph {
     /// Encodes the model and writes it atomically to `path`.
     pub fn save(&self, path: &Path) -> Result<(), SaveError> {
         let model = self.to_model()?;
-        write_atomic(path, &pb::prost::Message::encode_to_vec(&model)).map_err(|source| {
+        write_atomic(path, &pb::prost::Message::encode_to_vec(&model)).map_err(|error| {
             SaveError::Io {
                 path: path.to_path_buf(),
-                source,
+                error,
             }
         })
     }
@@ -673,10 +673,10 @@ impl Graph {
 pub enum SaveError {
     #[error(transparent)]
     Graph(#[from] GraphError),
-    #[error("cannot write {}: {source}", path.display())]
+    #[error("cannot write {}: {error}", path.display())]
     Io {
         path: std::path::PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 

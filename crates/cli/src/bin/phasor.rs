@@ -37,6 +37,13 @@ impl From<BackendArg> for Backend {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run an exported model on an image pair (or many) and write the disparity.
+    ///
+    /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
+    /// KITTI: disparity*256) or .npy. Images: PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA.
+    Infer(InferArgs),
+    /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.
+    Check(CheckArgs),
     /// Score disparities: one prediction against its ground truth, or a model over a dataset.
     ///
     /// Metrics over valid ground-truth pixels: EPE (AvgErr), RMS, Bad 0.5/1/2/3/4 (% with error
@@ -45,6 +52,56 @@ enum Command {
     Eval(EvalArgs),
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
     Synth(SynthArgs),
+}
+
+#[derive(clap::Args)]
+struct InferArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long, value_enum, default_value = "ort")]
+    backend: BackendArg,
+    /// Intra-op threads for onnxruntime (0: its default)
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// The left image (with RIGHT and -o)
+    #[arg(requires_all = ["right", "output"], conflicts_with_all = ["left_dir", "list"])]
+    left: Option<PathBuf>,
+    right: Option<PathBuf>,
+    /// Output file, or the output folder in batch mode
+    #[arg(short = 'o', long = "output")]
+    output: Option<PathBuf>,
+    /// Also write a turbo-coloured PNG of the disparity (its range is printed)
+    #[arg(long, value_name = "FILE.png")]
+    color: Option<PathBuf>,
+    /// Batch: left images; the right image of the same name is read from --right-dir
+    #[arg(long, requires_all = ["right_dir", "output"])]
+    left_dir: Option<PathBuf>,
+    #[arg(long)]
+    right_dir: Option<PathBuf>,
+    /// Batch: a file of lines `LEFT RIGHT OUT`
+    #[arg(long, conflicts_with = "left_dir")]
+    list: Option<PathBuf>,
+    /// Batch: the extension of the outputs
+    #[arg(long, default_value = "pfm", value_parser = ["pfm", "png", "npy"])]
+    format: String,
+}
+
+#[derive(clap::Args)]
+struct CheckArgs {
+    #[arg(long)]
+    model: PathBuf,
+    /// Run on these images instead of a deterministic synthetic pair
+    #[arg(long, num_args = 2, value_names = ["LEFT", "RIGHT"])]
+    images: Option<Vec<PathBuf>>,
+    /// Also compare a standard-op export of the same model
+    #[arg(long, value_name = "STANDARD.onnx")]
+    against: Option<PathBuf>,
+    /// The largest max |difference| / max |reference| accepted per output
+    #[arg(long, default_value_t = 1e-5)]
+    tolerance: f64,
+    /// Size of the synthetic pair, HxW
+    #[arg(long, default_value = "96x160", value_parser = parse_size)]
+    size: (usize, usize),
 }
 
 #[derive(clap::Args)]
@@ -263,10 +320,205 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn write_output(
+    stereo: &mut phasor_cli::Stereo,
+    left: &Path,
+    right: &Path,
+    out: &Path,
+    colour: Option<&Path>,
+) -> anyhow::Result<()> {
+    let d = stereo.run_files(left, right)?;
+    phasor_eval::write_disparity(out, &d)?;
+    if let Some(c) = colour {
+        let (lo, hi) = phasor_cli::write_colour(c, &d)?;
+        eprintln!(
+            "{}: turbo colours span {lo:.2} px (blue) to {hi:.2} px (red)",
+            c.display()
+        );
+    }
+    Ok(())
+}
+
+fn infer(a: InferArgs) -> anyhow::Result<()> {
+    let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
+    if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
+        jobs.push((l.clone(), r.clone(), o.clone()));
+    } else if let (Some(ld), Some(rd), Some(out)) = (&a.left_dir, &a.right_dir, &a.output) {
+        let mut lefts: Vec<PathBuf> = std::fs::read_dir(ld)
+            .with_context(|| format!("cannot list {}", ld.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str())
+                })
+            })
+            .collect();
+        lefts.sort();
+        if lefts.is_empty() {
+            bail!("{}: no PNG or JPEG images", ld.display());
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        for l in lefts {
+            let name = l.file_name().unwrap();
+            let stem = l.file_stem().unwrap().to_string_lossy().to_string();
+            jobs.push((
+                l.clone(),
+                rd.join(name),
+                out.join(format!("{stem}.{}", a.format)),
+            ));
+        }
+    } else if let Some(list) = &a.list {
+        let text = std::fs::read_to_string(list)
+            .with_context(|| format!("cannot read {}", list.display()))?;
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'))
+        {
+            let parts: Vec<&str> = line.split_whitespace().collect();
+            let [l, r, o] = parts.as_slice() else {
+                bail!(
+                    "{}:{}: expected `LEFT RIGHT OUT`, got `{line}`",
+                    list.display(),
+                    i + 1
+                );
+            };
+            jobs.push((l.into(), r.into(), o.into()));
+        }
+    } else {
+        bail!("give LEFT RIGHT -o OUT, or --left-dir/--right-dir with -o DIR, or --list FILE");
+    }
+    let mut stereo = phasor_cli::Stereo::load(&a.model, a.backend.into(), a.threads)?;
+    if jobs.len() == 1 {
+        let (l, r, o) = &jobs[0];
+        return write_output(&mut stereo, l, r, o, a.color.as_deref());
+    }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    for (l, r, o) in &jobs {
+        bar.set_message(l.display().to_string());
+        write_output(&mut stereo, l, r, o, None)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    eprintln!("wrote {} disparities", jobs.len());
+    Ok(())
+}
+
+/// A deterministic textured pair whose right view is the left shifted by 4 px.
+fn synthetic_pair(h: usize, w: usize) -> (ndarray::ArrayD<f32>, ndarray::ArrayD<f32>) {
+    let f = |c: usize, y: usize, x: usize| {
+        let (fx, fy) = (x as f32, y as f32);
+        127.5
+            + 60.0 * (0.37 * fx + 0.11 * fy + c as f32).sin()
+            + 50.0 * (0.05 * fx * fy.sqrt() + 0.7 * c as f32).cos()
+    };
+    let l = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x)).into_dyn();
+    let r = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x + 4)).into_dyn();
+    (l, r)
+}
+
+fn check(a: CheckArgs) -> anyhow::Result<()> {
+    let (l, r) = match &a.images {
+        Some(p) => {
+            let (l, r) = (phasor_cli::read_rgb(&p[0])?, phasor_cli::read_rgb(&p[1])?);
+            if l.shape() != r.shape() {
+                bail!("{} and {} differ in size", p[0].display(), p[1].display());
+            }
+            (l.into_dyn(), r.into_dyn())
+        }
+        None => synthetic_pair(a.size.0, a.size.1),
+    };
+    let mut runs: Vec<(String, Vec<(String, ndarray::ArrayD<f32>)>)> = Vec::new();
+    let mut models = vec![("model", a.model.clone())];
+    if let Some(s) = &a.against {
+        models.push(("standard", s.clone()));
+    }
+    for (label, path) in &models {
+        for backend in [Backend::Ort, Backend::Tract] {
+            let mut s =
+                phasor_runtime::Session::load(path, backend, &phasor_runtime::Options::default())
+                    .with_context(|| format!("loading {} with {backend}", path.display()))?;
+            let out = s
+                .run(&[l.view(), r.view()])
+                .with_context(|| format!("running {} with {backend}", path.display()))?;
+            runs.push((format!("{label} ({backend})"), out));
+        }
+    }
+    let (ref_name, reference) = &runs[0];
+    println!(
+        "reference: {ref_name}; tolerance {:e} of each output's max |value|",
+        a.tolerance
+    );
+    println!(
+        "{:<24} {:<18} {:>12} {:>12} {:>12}  worst pixel (n, c, y, x)",
+        "run", "output", "max |diff|", "mean |diff|", "relative"
+    );
+    let mut failed = false;
+    for (name, out) in &runs[1..] {
+        if out.len() != reference.len() {
+            bail!(
+                "{name} has {} outputs, {ref_name} {}",
+                out.len(),
+                reference.len()
+            );
+        }
+        for ((o, a_), (_, b)) in out.iter().zip(reference) {
+            if a_.shape() != b.shape() {
+                bail!(
+                    "{name} output {o} has shape {:?}, {ref_name} {:?}",
+                    a_.shape(),
+                    b.shape()
+                );
+            }
+            let (mut worst, mut at, mut sum) = (0f64, 0usize, 0f64);
+            for (i, (x, y)) in a_.iter().zip(b.iter()).enumerate() {
+                let d = (*x as f64 - *y as f64).abs();
+                let d = if d.is_nan() { f64::INFINITY } else { d };
+                sum += d;
+                if d > worst || i == 0 {
+                    worst = d;
+                    at = i;
+                }
+            }
+            let scale = b
+                .iter()
+                .fold(0f64, |m, v| m.max(v.abs() as f64))
+                .max(f64::MIN_POSITIVE);
+            let rel = worst / scale;
+            let s = b.shape();
+            let idx = (
+                at / (s[1] * s[2] * s[3]),
+                at / (s[2] * s[3]) % s[1],
+                at / s[3] % s[2],
+                at % s[3],
+            );
+            let mark = if rel > a.tolerance { "  FAIL" } else { "" };
+            failed |= rel > a.tolerance;
+            println!(
+                "{name:<24} {o:<18} {worst:>12.3e} {:>12.3e} {rel:>12.3e}  {idx:?}{mark}",
+                sum / b.len() as f64
+            );
+        }
+    }
+    if failed {
+        bail!(
+            "the runtimes disagree beyond the tolerance {:e}",
+            a.tolerance
+        );
+    }
+    println!(
+        "certified: every run agrees with {ref_name} within {:e}",
+        a.tolerance
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(a) => eval(a),
+        Command::Infer(a) => infer(a),
+        Command::Check(a) => check(a),
         Command::Synth(s) => {
             phasor_eval::synth::generate(&s.out, s.count, s.size.0, s.size.1, s.max_disp, s.seed)
                 .map(|()| eprintln!("wrote {} scenes to {}", s.count, s.out.display()))
