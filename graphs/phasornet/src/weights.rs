@@ -155,11 +155,10 @@ impl Weights {
                         .push((name.to_string(), dtype.clone()));
                     Tensor::f32(shape, vec![0.0; n])
                 }
-                Some(Ok((s, v))) if s != shape => {
+                Some(Ok((s, _))) if s != shape => {
                     self.problems
                         .misshaped
                         .push((name.to_string(), shape.to_vec(), s.clone()));
-                    let _ = v;
                     Tensor::f32(shape, vec![0.0; n])
                 }
                 Some(Ok((_, v))) => Tensor::f32(shape, v.clone()),
