@@ -127,9 +127,8 @@ impl Dim {
             exact.add_term(m.clone(), q);
             rest.add_term(m.clone(), r);
         }
-        if let Some(r) = rest.as_const() {
-            // 0 <= r < d
-            let _ = r;
+        // a constant remainder lies in [0, d): its floor division is 0
+        if rest.is_const() {
             return exact;
         }
         // floor(floor(x/a)/b) = floor(x/(a*b))

@@ -193,8 +193,10 @@ mod tract_impl {
             let tvals: TVec<TValue> = inputs
                 .iter()
                 .map(|a| {
-                    let data: Vec<f32> = a.iter().copied().collect();
-                    Tensor::from_shape(a.shape(), &data).map(|t| t.into_tvalue())
+                    // one copy: from a row-major view straight into tract's tensor
+                    let a = a.as_standard_layout();
+                    Tensor::from_shape(a.shape(), a.as_slice().expect("standard layout"))
+                        .map(|t| t.into_tvalue())
                 })
                 .collect::<TractResult<_>>()
                 .map_err(err)?;

@@ -591,11 +591,10 @@ pub fn idwt2(
             let c = channels_of(g, &ctx, bands[0])?;
             let [_, _, rec_lo, rec_hi] = wavelet.filters();
             let l = wavelet.len() as i64;
-            let mut opts = ConvOpts::valid()
+            let opts = ConvOpts::valid()
                 .stride(2)
                 .pads(&[l - 2, l - 2, l - 2, l - 2])
                 .groups(c as i64);
-            opts.output_padding = vec![];
             let mut acc: Option<Value> = None;
             for (b, rows, cols) in [
                 (bands[0], &rec_lo, &rec_lo),

@@ -193,7 +193,9 @@ impl<K: Kernel> EvalOp for TractOp<K> {
         }
         let outs = guarded(K::OP_TYPE, || self.0.evaluate(&views)).map_err(|e| anyhow!("{e}"))?;
         outs.into_iter()
-            .map(|(shape, data)| Ok(Tensor::from_shape(&shape, &data)?.into_tvalue()))
+            .map(|(shape, data)| {
+                Ok(tract_ndarray::ArrayD::from_shape_vec(shape, data)?.into_tvalue())
+            })
             .collect()
     }
 }

@@ -239,17 +239,19 @@ fn mask_of(path: &Path, w: usize, h: usize) -> anyhow::Result<Vec<bool>> {
     Ok(m)
 }
 
+/// Scores `pred` against the ground-truth file, restricted to a mask file's 255 pixels if given.
+fn score(pred: &phasor_eval::Disparity, gt: &Path, mask: Option<&Path>) -> anyhow::Result<Metrics> {
+    let g = formats::read_disparity(gt)?;
+    let mask = mask.map(|m| mask_of(m, g.width, g.height)).transpose()?;
+    Ok(metrics::evaluate(pred, &g, mask.as_deref())
+        .with_context(|| format!("against {}", gt.display()))?)
+}
+
 fn eval(a: EvalArgs) -> anyhow::Result<()> {
     if let (Some(pred), Some(gt)) = (&a.pred, &a.gt) {
         let p = formats::read_disparity(pred)?;
-        let g = formats::read_disparity(gt)?;
-        let mask = a
-            .mask
-            .as_ref()
-            .map(|m| mask_of(m, g.width, g.height))
-            .transpose()?;
-        let m = metrics::evaluate(&p, &g, mask.as_deref())
-            .with_context(|| format!("scoring {} against {}", pred.display(), gt.display()))?;
+        let m = score(&p, gt, a.mask.as_deref())
+            .with_context(|| format!("scoring {}", pred.display()))?;
         let name = pred.display().to_string();
         if a.json.is_some() {
             println!("{}", serde_json::to_string_pretty(&json_of(&name, &m))?);
@@ -277,13 +279,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         let pred = stereo
             .run_files(&s.left, &s.right)
             .with_context(|| format!("sample {}", s.name))?;
-        let gt = formats::read_disparity(&s.gt)?;
-        let mask = s
-            .mask
-            .as_ref()
-            .map(|m| mask_of(m, gt.width, gt.height))
-            .transpose()?;
-        let m = metrics::evaluate(&pred, &gt, mask.as_deref())
+        let m = score(&pred, &s.gt, s.mask.as_deref())
             .with_context(|| format!("scoring {}", s.name))?;
         results.push((s.name.clone(), m));
         bar.inc(1);
