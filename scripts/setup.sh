@@ -20,7 +20,7 @@ venv() {
 }
 
 # The main environment: the references for the tests, and libonnxruntime for the Rust runtime.
-venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0
+venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0
 # The oldest onnxruntime the plugin is claimed to support, for its test.
 venv .venv-ort120 onnxruntime==1.20.1 numpy==2.1.3 PyWavelets==1.8.0
 

@@ -7,6 +7,8 @@ use ndarray::{Array4, ArrayD};
 use phasor_eval::Disparity;
 use phasor_runtime::{Backend, Options, Session};
 
+pub mod bench;
+
 /// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255).
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
@@ -51,6 +53,12 @@ impl Stereo {
             },
         )
         .with_context(|| format!("loading {} with {backend}", model.display()))?;
+        let output = Self::disparity_output(&session, model)?;
+        Ok(Stereo { session, output })
+    }
+
+    /// The index of the `disparity` output, or why `session` is not a PhasorNet export.
+    pub fn disparity_output(session: &Session, model: &Path) -> anyhow::Result<usize> {
         if session.input_names() != ["left", "right"] {
             bail!(
                 "{} is not a PhasorNet export: its inputs are [{}], expected [left, right]",
@@ -58,13 +66,16 @@ impl Stereo {
                 session.input_names().join(", ")
             );
         }
-        let Some(output) = session.output_names().iter().position(|n| n == "disparity") else {
-            bail!(
-                "{} is not a PhasorNet export: it has no `disparity` output",
-                model.display()
-            );
-        };
-        Ok(Stereo { session, output })
+        session
+            .output_names()
+            .iter()
+            .position(|n| n == "disparity")
+            .with_context(|| {
+                format!(
+                    "{} is not a PhasorNet export: it has no `disparity` output",
+                    model.display()
+                )
+            })
     }
 
     /// The full-resolution disparity of a pair of images.

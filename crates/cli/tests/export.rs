@@ -82,6 +82,23 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
     );
     assert_eq!(m.metadata("ai.phasornet.version"), Some("1"));
     assert_eq!(m.metadata("phasornet.weights"), Some("seeded:0"));
+    // the per-pixel FLOPs that `phasor bench` reads, at 384x1248, equal the --summary total
+    let per_pixel: f64 = m
+        .metadata("phasornet.flops_per_pixel")
+        .unwrap()
+        .parse()
+        .unwrap();
+    let summary = export(&[tmp("summary.onnx").to_str().unwrap(), "--summary"]);
+    let text = String::from_utf8_lossy(&summary.stdout);
+    let total: f64 = text
+        .lines()
+        .find_map(|l| l.strip_prefix("| total |"))
+        .and_then(|r| r.split('|').nth(1))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no total row in\n{text}"));
+    let gflops = per_pixel * 384.0 * 1248.0 / 1e9;
+    // the summary prints two decimals
+    assert!((gflops - total).abs() < 0.006, "{gflops} vs {total}");
     assert!(m
         .metadata("phasornet.config")
         .unwrap()

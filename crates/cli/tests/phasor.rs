@@ -1,4 +1,4 @@
-//! `phasor eval` and `phasor synth` as a user runs them.
+//! `phasor eval`, `synth`, `infer`, `check` and `bench` as a user runs them.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -435,4 +435,100 @@ fn check_certifies_agreement_and_fails_beyond_the_tolerance() {
     let o = phasor(&["check", "--model", m, "--size", "64x64", "--tolerance", "0"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).0.contains("FAIL") && text(&o).1.contains("disagree beyond the tolerance"));
+}
+
+#[test]
+fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
+    let model = exported("bench.onnx", &[]);
+    let json = tmp("bench.json");
+    let o = phasor(&[
+        "bench",
+        "--model",
+        model.to_str().unwrap(),
+        "--size",
+        "64x96",
+        "--runs",
+        "2",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(out.contains("tract/onnxruntime median latency"), "{out}");
+    let reports: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let backends: Vec<&str> = reports
+        .iter()
+        .map(|r| r["backend"].as_str().unwrap())
+        .collect();
+    assert_eq!(backends, ["onnxruntime", "tract"]);
+    for r in &reports {
+        let runs: Vec<f64> = r["runs_ms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(runs.len(), 2);
+        let (min, median, max) = (
+            r["min_ms"].as_f64().unwrap(),
+            r["median_ms"].as_f64().unwrap(),
+            r["max_ms"].as_f64().unwrap(),
+        );
+        assert!(min > 0.0 && min <= median && median <= max, "{r}");
+        assert_eq!(median, (runs[0] + runs[1]) / 2.0);
+        // a 5.3M-parameter model in f32 is 21 MB: the peak is at least that, and far from GBs
+        let rss = r["peak_rss_bytes"].as_f64().unwrap();
+        assert!((21e6..2e9).contains(&rss), "peak RSS {rss}");
+        // the counted FLOPs scale with the padded pixels (64x96 is already a multiple of 32):
+        // scaled to 384x1248 they are the 576.07 of `phasor-export --summary`
+        let gflops = r["gflops"].as_f64().unwrap();
+        assert!(
+            (gflops * 384.0 * 1248.0 / (64.0 * 96.0) - 576.07).abs() < 0.01,
+            "{gflops}"
+        );
+        let kinds: std::collections::HashMap<String, f64> = r["by_kind"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| (p[0].as_str().unwrap().to_string(), p[1].as_f64().unwrap()))
+            .collect();
+        for kind in [
+            "PhaseOnly (FFT)",
+            "Dwt2/Idwt2 (wavelets)",
+            "ODConv",
+            "convs",
+        ] {
+            assert!(
+                kinds.get(kind).is_some_and(|t| *t > 0.0),
+                "{kind} missing in {kinds:?}"
+            );
+        }
+        let total = |key: &str| -> f64 {
+            r[key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p[1].as_f64().unwrap())
+                .sum()
+        };
+        // both views split the same profiled run
+        assert!((total("by_kind") - total("by_module")).abs() < 1e-6 * total("by_kind"));
+    }
+}
+
+#[test]
+fn bench_errors_are_clear() {
+    let o = phasor(&["bench", "--model", tmp("absent.onnx").to_str().unwrap()]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success());
+    assert!(err.contains("absent.onnx: no such model file"), "{err}");
+    let model = exported("bench-err.onnx", &[]);
+    let o = phasor(&["bench", "--model", model.to_str().unwrap(), "--runs", "0"]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success() && err.contains("--runs"), "{err}");
+    let o = phasor(&["bench", "--model", model.to_str().unwrap(), "--size", "64"]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success() && err.contains("is not HxW"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }

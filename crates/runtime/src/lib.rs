@@ -42,10 +42,25 @@ impl std::fmt::Display for Backend {
 
 #[derive(Clone, Debug, Default)]
 pub struct Options {
-    /// Intra-op threads; 0 leaves the backend's default.
+    /// Intra-op threads. 0: onnxruntime's default (one per physical core), and for tract one per
+    /// available core. tract threads its matrix products (tract-linalg `multithread-mm`).
     pub threads: usize,
     /// The onnxruntime library to load; found by [`ort_library::find`] when unset.
     pub ort_library: Option<PathBuf>,
+    /// Record the time of every node, for [`Session::take_profile`]. onnxruntime writes its
+    /// profiler's JSON to a temporary file, read and removed by `take_profile`.
+    pub profile: bool,
+}
+
+/// Time spent in one node of the executed (optimised) graph in the last profiled run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeTime {
+    /// The node's name after the backend's optimisations: the exported name, sometimes with a
+    /// suffix (onnxruntime's `_nchwc`, tract's `.conv`) or a generated name for inserted nodes.
+    pub node: String,
+    /// The kernel's op type as the backend names it (`Conv`, `FusedConv`, `PhaseOnly`, ...).
+    pub op: String,
+    pub micros: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -118,6 +133,15 @@ impl Session {
         &self.outputs
     }
 
+    /// The per-node times of the last run of a session loaded with [`Options::profile`]. Ends
+    /// profiling (onnxruntime profiles one span per session).
+    pub fn take_profile(&mut self) -> Result<Vec<NodeTime>> {
+        match &mut self.inner {
+            Inner::Tract(s) => s.take_profile(),
+            Inner::Ort(s) => s.take_profile(),
+        }
+    }
+
     /// Runs the model on float32 inputs given in the graph's input order; returns every output,
     /// named, in the graph's output order.
     pub fn run(&mut self, inputs: &[ArrayViewD<f32>]) -> Result<Vec<(String, ArrayD<f32>)>> {
@@ -139,10 +163,27 @@ impl Session {
 
 mod tract_impl {
     use super::*;
+    use std::collections::HashMap;
+    use std::sync::Arc;
+    use tract_linalg::multithread::Executor;
     use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::plan::SimpleState;
+    use tract_onnx::tract_core::runtime::RunOptions;
 
+    /// Plans kept per input shape; a new shape beyond this evicts the oldest.
+    const PLANS: usize = 4;
+
+    /// tract chooses its fastest kernels (depthwise convs above all: 13x slower through im2col
+    /// at symbolic sizes) only for concrete shapes, so the session keeps the decluttered model
+    /// with its symbols and optimises a plan for each input shape it meets.
     pub struct TractSession {
-        plan: std::sync::Arc<TypedSimplePlan>,
+        path: PathBuf,
+        model: TypedModel,
+        run_options: RunOptions,
+        plans: Vec<(Vec<Vec<usize>>, Arc<TypedSimplePlan>)>,
+        profile: bool,
+        /// The last profiled run's node times: (name, op, micros).
+        times: Option<Vec<(String, String, f64)>>,
         pub inputs: Vec<String>,
         pub outputs: Vec<String>,
     }
@@ -152,7 +193,7 @@ mod tract_impl {
     }
 
     impl TractSession {
-        pub fn load(path: &Path, _opts: &Options) -> Result<TractSession> {
+        pub fn load(path: &Path, opts: &Options) -> Result<TractSession> {
             let mut onnx = tract_onnx::onnx();
             phasor_ops_tract::register(&mut onnx);
             let model = onnx.model_for_path(path).map_err(|e| RuntimeError::Model {
@@ -176,20 +217,110 @@ mod tract_impl {
                         .unwrap_or_else(|| model.node(o.node).name.clone())
                 })
                 .collect();
-            let plan = model
-                .into_optimized()
-                .and_then(|m| m.into_runnable())
-                .map_err(|e| {
-                    RuntimeError::Tract(format!("optimising {}: {e:#}", path.display()))
-                })?;
+            let model = model
+                .into_typed()
+                .and_then(|m| m.into_decluttered())
+                .map_err(|e| RuntimeError::Tract(format!("typing {}: {e:#}", path.display())))?;
+            let threads = match opts.threads {
+                0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+                n => n,
+            };
+            let run_options = RunOptions {
+                executor: (threads > 1).then(|| Executor::multithread(threads)),
+                ..Default::default()
+            };
             Ok(TractSession {
-                plan,
+                path: path.to_path_buf(),
+                model,
+                run_options,
+                plans: Vec::new(),
+                profile: opts.profile,
+                times: None,
                 inputs,
                 outputs,
             })
         }
 
+        /// The optimised plan for these input shapes: the model's symbols set from them.
+        fn plan(&mut self, shapes: &[Vec<usize>]) -> Result<Arc<TypedSimplePlan>> {
+            if let Some((_, p)) = self.plans.iter().find(|(s, _)| s == shapes) {
+                return Ok(p.clone());
+            }
+            let mut values: HashMap<Symbol, TDim> = HashMap::new();
+            for (i, (outlet, shape)) in self
+                .model
+                .input_outlets()
+                .map_err(err)?
+                .iter()
+                .zip(shapes)
+                .enumerate()
+            {
+                let fact = self.model.outlet_fact(*outlet).map_err(err)?;
+                if fact.rank() != shape.len() {
+                    return Err(RuntimeError::Input(format!(
+                        "input `{}` has rank {}, the model expects {}",
+                        self.inputs[i],
+                        shape.len(),
+                        fact.rank()
+                    )));
+                }
+                for (d, &n) in fact.shape.iter().zip(shape) {
+                    if let TDim::Sym(s) = d {
+                        if let Some(prev) = values.insert(s.clone(), TDim::Val(n as i64)) {
+                            if prev != TDim::Val(n as i64) {
+                                return Err(RuntimeError::Input(format!(
+                                    "input `{}`: dimension {s} is {n} here but {prev} in an \
+                                     earlier input",
+                                    self.inputs[i]
+                                )));
+                            }
+                        }
+                    } else if d.to_i64().is_ok_and(|v| v != n as i64) {
+                        return Err(RuntimeError::Input(format!(
+                            "input `{}` has shape {shape:?}, the model expects {:?}",
+                            self.inputs[i], fact.shape
+                        )));
+                    }
+                }
+            }
+            let plan = self
+                .model
+                .set_symbols(&values)
+                .and_then(|m| m.into_optimized())
+                .and_then(|m| m.into_runnable_with_options(&self.run_options))
+                .map_err(|e| {
+                    RuntimeError::Tract(format!(
+                        "optimising {} for inputs {shapes:?}: {e:#}",
+                        self.path.display()
+                    ))
+                })?;
+            if self.plans.len() == PLANS {
+                self.plans.remove(0);
+            }
+            self.plans.push((shapes.to_vec(), plan.clone()));
+            Ok(plan)
+        }
+
+        pub fn take_profile(&mut self) -> Result<Vec<NodeTime>> {
+            if !std::mem::take(&mut self.profile) {
+                return Err(err(
+                    "the session was not loaded with Options::profile, or its profile was taken",
+                ));
+            }
+            let times = self
+                .times
+                .take()
+                .ok_or_else(|| err("no run was profiled"))?;
+            Ok(times
+                .into_iter()
+                .filter(|t| t.2 > 0.0)
+                .map(|(node, op, micros)| NodeTime { node, op, micros })
+                .collect())
+        }
+
         pub fn run(&mut self, inputs: &[ArrayViewD<f32>]) -> Result<Vec<ArrayD<f32>>> {
+            let shapes: Vec<Vec<usize>> = inputs.iter().map(|a| a.shape().to_vec()).collect();
+            let plan = self.plan(&shapes)?;
             let tvals: TVec<TValue> = inputs
                 .iter()
                 .map(|a| {
@@ -200,10 +331,26 @@ mod tract_impl {
                 })
                 .collect::<TractResult<_>>()
                 .map_err(err)?;
-            let outs = self
-                .plan
-                .run(tvals)
-                .map_err(|e| RuntimeError::Tract(format!("{e:#}")))?;
+            let outs = if self.profile {
+                let mut times: Vec<(String, String, f64)> = plan
+                    .model()
+                    .nodes()
+                    .iter()
+                    .map(|n| (n.name.clone(), n.op().name().to_string(), 0.0))
+                    .collect();
+                let mut state = SimpleState::new(&plan).map_err(err)?;
+                let outs = state.run_plan_with_eval(tvals, |ctx, op_state, node, inputs| {
+                    let start = std::time::Instant::now();
+                    let out = tract_onnx::tract_core::plan::eval(ctx, op_state, node, inputs);
+                    times[node.id].2 += start.elapsed().as_secs_f64() * 1e6;
+                    out
+                });
+                self.times = Some(times);
+                outs
+            } else {
+                plan.run(tvals)
+            }
+            .map_err(|e| RuntimeError::Tract(format!("{e:#}")))?;
             outs.iter()
                 .map(|t| {
                     let view = t.to_plain_array_view::<f32>().map_err(err)?;
@@ -225,6 +372,7 @@ mod ort_impl {
         session: OrtRaw,
         pub inputs: Vec<String>,
         pub outputs: Vec<String>,
+        profiling: bool,
     }
 
     fn err(e: impl std::fmt::Display) -> RuntimeError {
@@ -285,9 +433,20 @@ mod ort_impl {
                 .0
                 .clone();
             let _creating = CREATING.lock().unwrap_or_else(|p| p.into_inner());
-            let mut builder = OrtRaw::builder(env).map_err(err)?;
+            // Memory patterns pre-plan one block per input shape on top of the arena: 3.4 GB
+            // peak at 384x1248 with them, 1.9 GB without, at the same speed (docs/performance.md).
+            let mut builder = OrtRaw::builder(env)
+                .map_err(err)?
+                .with_memory_pattern(false)
+                .map_err(err)?;
             if opts.threads > 0 {
                 builder = builder.with_intra_threads(opts.threads).map_err(err)?;
+            }
+            if opts.profile {
+                // onnxruntime appends a timestamp and `.json` to this prefix
+                let prefix =
+                    std::env::temp_dir().join(format!("phasor-ort-{}", std::process::id()));
+                builder = builder.with_profiling(prefix).map_err(err)?;
             }
             let session = builder
                 .with_operators(domain)
@@ -311,7 +470,21 @@ mod ort_impl {
                 session,
                 inputs,
                 outputs,
+                profiling: opts.profile,
             })
+        }
+
+        pub fn take_profile(&mut self) -> Result<Vec<NodeTime>> {
+            if !std::mem::take(&mut self.profiling) {
+                return Err(err(
+                    "the session was not loaded with Options::profile, or its profile was taken",
+                ));
+            }
+            let file = PathBuf::from(self.session.end_profiling().map_err(err)?);
+            let text = std::fs::read_to_string(&file);
+            let _ = std::fs::remove_file(&file);
+            let text = text.map_err(|e| err(format!("profile {}: {e}", file.display())))?;
+            parse_profile(&text).map_err(|e| err(format!("profile {}: {e}", file.display())))
         }
 
         pub fn run(&mut self, inputs: &[ArrayViewD<f32>]) -> Result<Vec<ArrayD<f32>>> {
@@ -337,5 +510,67 @@ mod ort_impl {
                 })
                 .collect()
         }
+    }
+
+    /// The kernel times of the last run in onnxruntime's profiler JSON (Chrome trace events:
+    /// a `model_run` event per run, then `<node>_kernel_time` events), summed per node.
+    pub(crate) fn parse_profile(text: &str) -> std::result::Result<Vec<NodeTime>, String> {
+        let events: Vec<serde_json::Value> =
+            serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let last_run = events
+            .iter()
+            .filter(|e| e["name"] == "model_run")
+            .filter_map(|e| e["ts"].as_f64())
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut order: Vec<NodeTime> = Vec::new();
+        let mut index = std::collections::HashMap::new();
+        for e in events
+            .iter()
+            .filter(|e| e["ts"].as_f64().is_some_and(|t| t >= last_run))
+        {
+            let (Some("Node"), Some(name)) = (e["cat"].as_str(), e["name"].as_str()) else {
+                continue;
+            };
+            let Some(node) = name.strip_suffix("_kernel_time") else {
+                continue;
+            };
+            let micros = e["dur"].as_f64().unwrap_or(0.0);
+            let op = e["args"]["op_name"].as_str().unwrap_or("?");
+            let i = *index.entry(node.to_string()).or_insert_with(|| {
+                order.push(NodeTime {
+                    node: node.to_string(),
+                    op: op.to_string(),
+                    micros: 0.0,
+                });
+                order.len() - 1
+            });
+            order[i].micros += micros;
+        }
+        Ok(order)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn profile_events_sum_per_node() {
+        // two runs: only the second (from ts 1000) counts
+        let json = r#"[
+            {"cat":"Session","name":"model_run","ts":0,"dur":900},
+            {"cat":"Node","name":"a/Conv_kernel_time","ts":10,"dur":999,"args":{"op_name":"Conv"}},
+            {"cat":"Session","name":"model_run","ts":1000,"dur":900},
+            {"cat":"Node","name":"a/Conv_kernel_time","ts":1010,"dur":120,"args":{"op_name":"Conv"}},
+            {"cat":"Node","name":"a/Conv_fence_before","ts":1011,"dur":3,"args":{"op_name":"Conv"}},
+            {"cat":"Node","name":"b/PhaseOnly_kernel_time","ts":1200,"dur":50,"args":{"op_name":"PhaseOnly"}},
+            {"cat":"Node","name":"a/Conv_kernel_time","ts":1300,"dur":80,"args":{"op_name":"Conv"}}
+        ]"#;
+        let t = super::ort_impl::parse_profile(json).unwrap();
+        assert_eq!(t.len(), 2);
+        assert_eq!(
+            (t[0].node.as_str(), t[0].op.as_str(), t[0].micros),
+            ("a/Conv", "Conv", 200.0)
+        );
+        assert_eq!((t[1].node.as_str(), t[1].micros), ("b/PhaseOnly", 50.0));
+        assert!(super::ort_impl::parse_profile("{not json").is_err());
     }
 }

@@ -120,6 +120,72 @@ impl Net<'_> {
         })
     }
 
+    /// `conv` over the channel concatenation of `parts` (stride 1, no groups), with the
+    /// concatenation's weight: each part meets its slice of the weight and the convs are summed,
+    /// so the concatenation (at full resolution, up to 225 channels) is never written.
+    fn conv_over(
+        &mut self,
+        name: &str,
+        parts: &[Value],
+        cout: usize,
+        k: usize,
+        bias: bool,
+    ) -> Result<Value> {
+        let cins: Vec<usize> = parts.iter().map(|p| c_of(&self.g, *p)).collect();
+        let cin: usize = cins.iter().sum();
+        self.scoped(name, |n| {
+            let fan_in = cin * k * k;
+            let w = n.param("weight", &[cout, cin, k, k], Init::Uniform { fan_in })?;
+            let mut b = if bias {
+                Some(n.param("bias", &[cout], Init::Uniform { fan_in })?)
+            } else {
+                None
+            };
+            let opts = ConvOpts::same(k as i64);
+            let mut sum: Option<Value> = None;
+            let mut start = 0i64;
+            for (part, c) in parts.iter().zip(&cins) {
+                let end = start + *c as i64;
+                let wp = n.g.slice(w, &[(1, Dim::from(start), Dim::from(end))])?;
+                let y = n.g.conv(*part, wp, b.take(), &opts)?;
+                sum = Some(match sum {
+                    Some(acc) => n.g.add(acc, y)?,
+                    None => y,
+                });
+                start = end;
+            }
+            sum.ok_or_else(|| n.g.begin("Conv").err("a conv over no inputs"))
+        })
+    }
+
+    /// The weight of the bias-free conv `name`: `nn.Conv2d(.., bias=False).weight`.
+    fn conv_weight(&mut self, name: &str, shape: [usize; 4]) -> Result<Value> {
+        let fan_in = shape[1] * shape[2] * shape[3];
+        self.scoped(name, |n| {
+            n.param("weight", &shape, Init::Uniform { fan_in })
+        })
+    }
+
+    /// Output channels `[start, start + len)` of a pointwise conv followed by a 3x3 depthwise
+    /// conv (Restormer's projections), from those rows of both weights. The parts of a split
+    /// projection are computed apart: the same FLOPs, and no `Split` copies the full-resolution
+    /// result (0.5 s in onnxruntime, 4 s of Slices in tract at 384x1248).
+    fn projection_part(
+        &mut self,
+        x: Value,
+        pointwise: Value,
+        depthwise: Value,
+        start: usize,
+        len: usize,
+    ) -> Result<Value> {
+        let (a, b) = (Dim::from(start), Dim::from(start + len));
+        let wp = self.g.slice(pointwise, &[(0, a.clone(), b.clone())])?;
+        let wd = self.g.slice(depthwise, &[(0, a, b)])?;
+        let y = self.g.conv(x, wp, None, &ConvOpts::valid())?;
+        self.g
+            .conv(y, wd, None, &ConvOpts::same(3).groups(len as i64))
+    }
+
     /// A constant [1, C, 1, 1] view of a per-channel parameter.
     fn per_channel(&mut self, leaf: &str, c: usize, init: Init) -> Result<Value> {
         let p = self.param(leaf, &[c], init)?;
@@ -189,11 +255,12 @@ impl Net<'_> {
         let c = c_of(&self.g, x);
         let hidden = (c as f32 * self.cfg.ffn_factor) as usize;
         self.scoped("ffn", |n| {
-            let h = n.conv("project_in", x, 2 * hidden, 1, 1, 1, false)?;
-            let h = n.conv("dwconv", h, 2 * hidden, 3, 1, 2 * hidden, false)?;
-            let parts = n.g.split(h, 1, &[hidden as i64, hidden as i64])?;
-            let a = n.g.gelu(parts[0])?;
-            let y = n.g.mul(a, parts[1])?;
+            let w_in = n.conv_weight("project_in", [2 * hidden, c, 1, 1])?;
+            let w_dw = n.conv_weight("dwconv", [2 * hidden, 1, 3, 3])?;
+            let x1 = n.projection_part(x, w_in, w_dw, 0, hidden)?;
+            let x2 = n.projection_part(x, w_in, w_dw, hidden, hidden)?;
+            let a = n.g.gelu(x1)?;
+            let y = n.g.mul(a, x2)?;
             n.conv("project_out", y, c, 1, 1, 1, false)
         })
     }
@@ -205,23 +272,25 @@ impl Net<'_> {
         let (ol, or) = self.scoped("attn", |n| {
             let nl = n.norm("norm", xl)?;
             let nr = n.norm("norm", xr)?;
-            let mut qkv = Vec::new();
-            for t in [nl, nr] {
-                let p = n.conv("qkv", t, 3 * c, 1, 1, 1, false)?;
-                let p = n.conv("qkv_dwconv", p, 3 * c, 3, 1, 3 * c, false)?;
-                qkv.push(n.g.split(p, 1, &[c as i64; 3])?);
-            }
+            // Only Q_L, K_R, V_L and V_R are used: each is computed alone from its rows of the
+            // shared qkv projection (q, k, v), Q_R and K_L not at all.
+            let w_qkv = n.conv_weight("qkv", [3 * c, c, 1, 1])?;
+            let w_dw = n.conv_weight("qkv_dwconv", [3 * c, 1, 3, 3])?;
+            let q_l = n.projection_part(nl, w_qkv, w_dw, 0, c)?;
+            let v_l = n.projection_part(nl, w_qkv, w_dw, 2 * c, c)?;
+            let k_r = n.projection_part(nr, w_qkv, w_dw, c, c)?;
+            let v_r = n.projection_part(nr, w_qkv, w_dw, 2 * c, c)?;
             // phi(x) = Re(IFFT2(F/(|F|+eps))), projected to the embedding, added to Q_L and K_R
             let mut phase = Vec::new();
             for t in [xl, xr] {
                 let phi = phasor_ops::phase_only::phase_only(&mut n.g, t, 1e-5, n.form)?;
                 phase.push(n.conv("phase_proj", phi, c, 1, 1, 1, false)?);
             }
-            let ql = n.g.add(qkv[0][0], phase[0])?;
-            let kr = n.g.add(qkv[1][1], phase[1])?;
+            let ql = n.g.add(q_l, phase[0])?;
+            let kr = n.g.add(k_r, phase[1])?;
             let a = n.attention_weights(ql, kr, heads)?;
             let mut outs = Vec::new();
-            for (v, x) in [(qkv[0][2], xl), (qkv[1][2], xr)] {
+            for (v, x) in [(v_l, xl), (v_r, xr)] {
                 let av = n.apply_attention(a, v, heads)?;
                 let p = n.conv("project_out", av, c, 1, 1, 1, false)?;
                 outs.push(n.g.add(p, x)?);
@@ -291,24 +360,28 @@ impl Net<'_> {
     }
 
     /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels.
+    /// Written as max, exp and one 1x1 conv giving both sums: onnxruntime's Softmax over a
+    /// non-last axis transposes the whole volume twice (6.6 of 20 s at 384x1248).
     fn soft_argmin(&mut self, cv: Value, step: f32) -> Result<Value> {
         let d = c_of(&self.g, cv);
-        let p = self.g.softmax(cv, 1)?;
-        let idx = self.g.constant(Tensor::f32(
-            &[1, d, 1, 1],
-            (0..d).map(|i| i as f32 * step).collect(),
-        ))?;
-        let e = self.g.mul(p, idx)?;
-        self.g.reduce_sum(e, &[1], true)
+        let m = self.g.reduce_max(cv, &[1], true)?;
+        let shifted = self.g.sub(cv, m)?;
+        let e = self.g.exp(shifted)?;
+        let sums = (0..d)
+            .map(|_| 1.0)
+            .chain((0..d).map(|i| i as f32 * step))
+            .collect();
+        let sums = self.g.constant(Tensor::f32(&[2, d, 1, 1], sums))?;
+        let sums = self.g.conv(e, sums, None, &ConvOpts::valid())?;
+        let parts = self.g.split(sums, 1, &[1, 1])?;
+        self.g.div(parts[1], parts[0])
     }
 
-    /// Upsamples a volume by two in space (bilinear) and along disparity (linear, a fixed 1x1
-    /// conv: hypothesis 2i is i, 2i+1 the mean of i and i+1).
+    /// Upsamples a volume by two along disparity (linear, a fixed 1x1 conv: hypothesis 2i is i,
+    /// 2i+1 the mean of i and i+1), then in space (bilinear). The two maps commute; this order
+    /// runs the conv at a quarter of the pixels.
     fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
         let d = c_of(&self.g, cv);
-        let up = self
-            .g
-            .resize(cv, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")?;
         let mut m = vec![0f32; 2 * d * d];
         for i in 0..d {
             m[(2 * i) * d + i] = 1.0;
@@ -316,7 +389,9 @@ impl Net<'_> {
             m[(2 * i + 1) * d + (i + 1).min(d - 1)] += 0.5;
         }
         let wv = self.g.constant(Tensor::f32(&[2 * d, d, 1, 1], m))?;
-        self.g.conv(up, wv, None, &ConvOpts::valid())
+        let deeper = self.g.conv(cv, wv, None, &ConvOpts::valid())?;
+        self.g
+            .resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")
     }
 
     /// CVR: fuse a volume with the left features, refine with light convs and LeakyReLU, as a
@@ -331,9 +406,8 @@ impl Net<'_> {
     ) -> Result<Value> {
         let d = c_of(&self.g, cv);
         self.scoped(name, |n| {
-            let x = n.g.concat(&[cv, feat], 1)?;
             let k_outer = if bottleneck { 1 } else { 3 };
-            let y = n.conv("0", x, hidden, k_outer, 1, 1, true)?;
+            let y = n.conv_over("0", &[cv, feat], hidden, k_outer, true)?;
             let y = n.lrelu(y)?;
             let y = n.conv("1", y, hidden, 3, 1, 1, true)?;
             let y = n.lrelu(y)?;
@@ -375,11 +449,12 @@ impl Net<'_> {
             let q = phasor_ops::wavelet::idwt2(&mut n.g, bands, &wavelet, n.form)?;
             // the inverse of an odd length is one longer; the crop also gives tract x's dims
             let q = n.g.crop_like(q, x, &[2, 3])?;
-            let kv = n.conv("kv", x, 2 * c, 1, 1, 1, false)?;
-            let kv = n.conv("kv_dwconv", kv, 2 * c, 3, 1, 2 * c, false)?;
-            let kv = n.g.split(kv, 1, &[c as i64, c as i64])?;
-            let a = n.attention_weights(q, kv[0], heads)?;
-            let y = n.apply_attention(a, kv[1], heads)?;
+            let w_kv = n.conv_weight("kv", [2 * c, c, 1, 1])?;
+            let w_dw = n.conv_weight("kv_dwconv", [2 * c, 1, 3, 3])?;
+            let k = n.projection_part(x, w_kv, w_dw, 0, c)?;
+            let v = n.projection_part(x, w_kv, w_dw, c, c)?;
+            let a = n.attention_weights(q, k, heads)?;
+            let y = n.apply_attention(a, v, heads)?;
             n.conv("project_out", y, c, 1, 1, 1, false)
         })
     }
@@ -534,12 +609,13 @@ impl Net<'_> {
         })
     }
 
-    /// pi: three 3x3 convs with ReLU (Stream-1 stage).
-    fn pi(&mut self, name: &str, x: Value) -> Result<Value> {
+    /// pi: three 3x3 convs with ReLU (Stream-1 stage) over the concatenation of `parts`.
+    fn pi(&mut self, name: &str, parts: &[Value]) -> Result<Value> {
         let cs = self.cfg.stream1_channels;
         self.scoped(name, |n| {
-            let mut y = x;
-            for i in 0..3 {
+            let mut y = n.conv_over("0", parts, cs, 3, true)?;
+            y = n.g.relu(y)?;
+            for i in 1..3 {
                 y = n.conv(&i.to_string(), y, cs, 3, 1, 1, true)?;
                 y = n.g.relu(y)?;
             }
@@ -591,22 +667,19 @@ impl Net<'_> {
         let heads = self.cfg.refine_heads;
         self.scoped("refine", |n| {
             // Stream-1 input and Stream-2 input projection
-            let s1_in = n.g.concat(&[f1, d_init], 1)?;
-            let s1_in = n.conv("stream1.input", s1_in, cs, 1, 1, 1, true)?;
-            let mut x = n.pi("stream1.stages.0", s1_in)?;
-            let s2_in = n.g.concat(&[cv1, f1, d_init], 1)?;
-            let mut cur = n.conv("input", s2_in, cg, 1, 1, 1, true)?;
+            let s1_in = n.conv_over("stream1.input", &[f1, d_init], cs, 1, true)?;
+            let mut x = n.pi("stream1.stages.0", &[s1_in])?;
+            let mut cur = n.conv_over("input", &[cv1, f1, d_init], cg, 1, true)?;
             let mut skips = Vec::new();
             let mut stage = 1;
             for level in 0..3 {
                 let c = cg << level;
                 let xd = n.phi_down(&format!("encoder.{level}.down_stream1"), x, level, cs)?;
-                let fused = n.g.concat(&[cur, xd], 1)?;
-                let fused = n.conv(&format!("encoder.{level}.fuse"), fused, c, 1, 1, 1, true)?;
+                let fused =
+                    n.conv_over(&format!("encoder.{level}.fuse"), &[cur, xd], c, 1, true)?;
                 let e = n.wqa_block(&format!("encoder.{level}.block"), fused, heads[level])?;
                 let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), e, level)?;
-                let xin = n.g.concat(&[x, y], 1)?;
-                x = n.pi(&format!("stream1.stages.{stage}"), xin)?;
+                x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
                 stage += 1;
                 skips.push(e);
                 cur = n.conv(
@@ -634,16 +707,19 @@ impl Net<'_> {
                 })?;
                 let skip = n.cdga(&format!("decoder.{level}.cdga"), skips[level])?;
                 let xd = n.phi_down(&format!("decoder.{level}.down_stream1"), x, level, c)?;
-                let fused = n.g.concat(&[up, skip, xd], 1)?;
-                let fused = n.conv(&format!("decoder.{level}.fuse"), fused, c, 1, 1, 1, true)?;
+                let fused = n.conv_over(
+                    &format!("decoder.{level}.fuse"),
+                    &[up, skip, xd],
+                    c,
+                    1,
+                    true,
+                )?;
                 z = n.wqa_block(&format!("decoder.{level}.block"), fused, heads[level])?;
                 let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), z, level)?;
-                let xin = n.g.concat(&[x, y], 1)?;
-                x = n.pi(&format!("stream1.stages.{stage}"), xin)?;
+                x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
                 stage += 1;
             }
-            let both = n.g.concat(&[z, x], 1)?;
-            let residual = n.conv("output", both, 1, 1, 1, 1, true)?;
+            let residual = n.conv_over("output", &[z, x], 1, 1, true)?;
             n.g.add(d_init, residual)
         })
     }

@@ -166,6 +166,22 @@ fn run(args: Args) -> anyhow::Result<()> {
             phasor_ops::DOMAIN_VERSION.to_string(),
         ),
     ];
+    // Every counted FLOP scales with the padded pixels (convs, and attention transposed to
+    // channels), so one figure per pixel gives `phasor bench` the GFLOPs at any size.
+    let (fh, fw) = size.unwrap_or((384, 1248));
+    let pad =
+        |v: usize| v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize;
+    let sym = |s: &str| match s {
+        "N" => Some(1),
+        "H" => Some(fh as i64),
+        "W" => Some(fw as i64),
+        _ => None,
+    };
+    let flops: f64 = g.node_flops(&sym).iter().map(|(_, _, f)| f).sum();
+    g.metadata.push((
+        "phasornet.flops_per_pixel".into(),
+        format!("{}", flops / (pad(fh) * pad(fw)) as f64),
+    ));
     if form == OpForm::Custom {
         g.metadata
             .push(("ai.phasornet.plugin".into(), "libphasornet_ops.so".into()));

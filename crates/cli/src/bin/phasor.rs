@@ -52,6 +52,12 @@ enum Command {
     Eval(EvalArgs),
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
     Synth(SynthArgs),
+    /// Measure latency, peak memory and the time per op kind, per backend.
+    ///
+    /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
+    /// runs, one more run is profiled per node (onnxruntime's profiler, tract's per-node timer)
+    /// and summed by op kind and by the paper's modules.
+    Bench(BenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -138,6 +144,39 @@ struct EvalArgs {
     /// Datasets: also write per-image metrics as CSV to this file
     #[arg(long)]
     csv: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long)]
+    model: PathBuf,
+    /// Input size, HxW
+    #[arg(long, default_value = "384x1248", value_parser = parse_size)]
+    size: (usize, usize),
+    /// Backends to measure, comma-separated
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "ort,tract")]
+    backend: Vec<BackendArg>,
+    /// Intra-op threads (0: the backend's default, one per core)
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Timed runs (the median, min and max are reported)
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+    runs: u32,
+    /// Untimed runs first
+    #[arg(long, default_value_t = 1)]
+    warmup: u32,
+    /// Skip the per-node profile
+    #[arg(long)]
+    no_profile: bool,
+    /// List this many of the profiled run's slowest nodes
+    #[arg(long, default_value_t = 12)]
+    top: usize,
+    /// Also write the reports as JSON (atomically)
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Measure the one backend in this process and print its report as JSON
+    #[arg(long, hide = true)]
+    child: bool,
 }
 
 #[derive(clap::Args)]
@@ -400,19 +439,6 @@ fn infer(a: InferArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A deterministic textured pair whose right view is the left shifted by 4 px.
-fn synthetic_pair(h: usize, w: usize) -> (ndarray::ArrayD<f32>, ndarray::ArrayD<f32>) {
-    let f = |c: usize, y: usize, x: usize| {
-        let (fx, fy) = (x as f32, y as f32);
-        127.5
-            + 60.0 * (0.37 * fx + 0.11 * fy + c as f32).sin()
-            + 50.0 * (0.05 * fx * fy.sqrt() + 0.7 * c as f32).cos()
-    };
-    let l = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x)).into_dyn();
-    let r = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x + 4)).into_dyn();
-    (l, r)
-}
-
 fn check(a: CheckArgs) -> anyhow::Result<()> {
     let (l, r) = match &a.images {
         Some(p) => {
@@ -422,7 +448,7 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
             }
             (l.into_dyn(), r.into_dyn())
         }
-        None => synthetic_pair(a.size.0, a.size.1),
+        None => phasor_cli::bench::synthetic_pair(a.size.0, a.size.1),
     };
     let mut runs: Vec<(String, Vec<(String, ndarray::ArrayD<f32>)>)> = Vec::new();
     let mut models = vec![("model", a.model.clone())];
@@ -509,12 +535,88 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn bench(a: BenchArgs) -> anyhow::Result<()> {
+    use phasor_cli::bench;
+    let (h, w) = a.size;
+    if !a.model.is_file() {
+        bail!("{}: no such model file", a.model.display());
+    }
+    let mut reports = Vec::new();
+    if a.child || a.backend.len() == 1 {
+        let plan = bench::Plan {
+            model: &a.model,
+            backend: a.backend[0].into(),
+            threads: a.threads,
+            size: a.size,
+            warmup: a.warmup as usize,
+            runs: a.runs as usize,
+            profile: !a.no_profile,
+            top: a.top,
+        };
+        let report = bench::measure(&plan)?;
+        if a.child {
+            println!("{}", serde_json::to_string(&report)?);
+            return Ok(());
+        }
+        reports.push(report);
+    } else {
+        let exe = std::env::current_exe().context("cannot find the phasor executable")?;
+        for b in &a.backend {
+            let name = Backend::from(*b).name();
+            eprintln!("measuring {name} in its own process ...");
+            let mut cmd = std::process::Command::new(&exe);
+            cmd.arg("bench")
+                .arg("--model")
+                .arg(&a.model)
+                .args(["--size", &format!("{h}x{w}")])
+                .args([
+                    "--backend",
+                    b.to_possible_value().expect("named").get_name(),
+                ])
+                .args(["--threads", &a.threads.to_string()])
+                .args(["--runs", &a.runs.to_string()])
+                .args(["--warmup", &a.warmup.to_string()])
+                .args(["--top", &a.top.to_string()])
+                .arg("--child")
+                .stderr(std::process::Stdio::inherit());
+            if a.no_profile {
+                cmd.arg("--no-profile");
+            }
+            let out = cmd
+                .output()
+                .with_context(|| format!("cannot run {}", exe.display()))?;
+            if !out.status.success() {
+                bail!("measuring {name} failed ({})", out.status);
+            }
+            let report: bench::Report = serde_json::from_slice(&out.stdout)
+                .with_context(|| format!("the {name} measurement printed no report"))?;
+            reports.push(report);
+        }
+    }
+    for r in &reports {
+        print!("{}", bench::render(r));
+    }
+    let of = |b: Backend| reports.iter().find(|r| r.backend == b.name());
+    if let (Some(ort), Some(tract)) = (of(Backend::Ort), of(Backend::Tract)) {
+        println!(
+            "tract/onnxruntime median latency: {:.2}x",
+            tract.median_ms / ort.median_ms
+        );
+    }
+    if let Some(p) = &a.json {
+        phasor_graph::write_atomic(p, serde_json::to_string_pretty(&reports)?.as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(a) => eval(a),
         Command::Infer(a) => infer(a),
         Command::Check(a) => check(a),
+        Command::Bench(a) => bench(a),
         Command::Synth(s) => {
             phasor_eval::synth::generate(&s.out, s.count, s.size.0, s.size.1, s.max_disp, s.seed)
                 .map(|()| eprintln!("wrote {} scenes to {}", s.count, s.out.display()))

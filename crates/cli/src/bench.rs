@@ -1,0 +1,395 @@
+//! `phasor bench`: latency, peak memory and the time per op kind of a PhasorNet export.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Context;
+use ndarray::ArrayD;
+use phasor_runtime::{Backend, NodeTime, Options, Session};
+use serde::{Deserialize, Serialize};
+
+/// What one backend measured.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Report {
+    pub backend: String,
+    /// The threads asked for (0: the backend's default).
+    pub threads: usize,
+    pub height: usize,
+    pub width: usize,
+    pub load_seconds: f64,
+    /// The first run, untimed otherwise: it includes tract's plan optimisation for the shape
+    /// and onnxruntime's arena growth. `None` without warm-up.
+    pub first_run_ms: Option<f64>,
+    pub warmup: usize,
+    /// Latency of each timed run, in milliseconds.
+    pub runs_ms: Vec<f64>,
+    pub median_ms: f64,
+    pub min_ms: f64,
+    pub max_ms: f64,
+    /// The process's peak resident memory over loading, warm-up and the timed runs (Linux
+    /// VmHWM, reset before loading); `None` where the platform cannot say.
+    pub peak_rss_bytes: Option<u64>,
+    /// The model's counted GFLOPs at this size (from its `phasornet.flops_per_pixel`).
+    pub gflops: Option<f64>,
+    /// Time per op kind (see [`op_kind`]) and per paper module (see [`module`]) in one profiled
+    /// run, in milliseconds, largest first.
+    pub by_kind: Vec<(String, f64)>,
+    pub by_module: Vec<(String, f64)>,
+    /// The same run by the backend's own op types (after its fusions), the 15 largest.
+    pub by_op: Vec<(String, f64)>,
+    /// The profiled run's slowest nodes: (node, op, ms).
+    pub slowest: Vec<(String, String, f64)>,
+}
+
+impl Report {
+    pub fn gflops_per_second(&self) -> Option<f64> {
+        self.gflops.map(|g| g / (self.median_ms / 1e3))
+    }
+}
+
+/// The op kinds of the issue and the paper's breakdown, from a node's name and op type.
+/// Custom and standard-op exports sort alike: their lowerings keep the `phase_only`, `dwt2` and
+/// `idwt2` scopes.
+pub fn op_kind(node: &str, op: &str) -> &'static str {
+    let scope = node.rsplit_once('/').map_or("", |(s, _)| s);
+    let leaf = node.rsplit('/').next().unwrap_or(node);
+    if op == "PhaseOnly" || scope.ends_with(".phase_only") || leaf.starts_with("PhaseOnly") {
+        "PhaseOnly (FFT)"
+    } else if matches!(op, "Dwt2" | "Idwt2")
+        || scope.ends_with(".dwt2")
+        || scope.ends_with(".idwt2")
+        || leaf.starts_with("Dwt2")
+        || leaf.starts_with("Idwt2")
+    {
+        "Dwt2/Idwt2 (wavelets)"
+    } else if scope.contains(".odconv") {
+        "ODConv"
+    } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose") || leaf.starts_with("Conv") {
+        "convs"
+    } else if scope.contains(".attn") && !scope.contains(".attn.norm") {
+        "attention maps"
+    } else if matches!(op, "ReorderInput" | "ReorderOutput") {
+        "layout (NCHWc reorders)"
+    } else {
+        "other (norms, activations, copies)"
+    }
+}
+
+/// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest).
+pub fn module(node: &str) -> &'static str {
+    let scope = node.split('/').next().unwrap_or(node);
+    if scope.starts_with("feature.stages") {
+        "PAT (transformer blocks)"
+    } else if scope.starts_with("feature") {
+        "features (stem, down)"
+    } else if scope.starts_with("cost_volume") || scope.starts_with("c2f") {
+        "cost volume and C2F"
+    } else if scope.contains(".cdga") {
+        "GCFRM CDGA"
+    } else if scope.starts_with("refine")
+        && (scope.contains(".block") || scope.contains("bottleneck"))
+    {
+        "GCFRM WQA blocks"
+    } else if scope.starts_with("refine") {
+        "GCFRM Stream-1 and fusion"
+    } else {
+        "input, output, layout"
+    }
+}
+
+fn totals<'a>(times: &'a [NodeTime], key: impl Fn(&'a NodeTime) -> &'a str) -> Vec<(String, f64)> {
+    let mut m: std::collections::HashMap<&str, f64> = Default::default();
+    for t in times {
+        *m.entry(key(t)).or_default() += t.micros / 1e3;
+    }
+    let mut v: Vec<(String, f64)> = m.into_iter().map(|(k, t)| (k.to_string(), t)).collect();
+    v.sort_by(|a, b| b.1.total_cmp(&a.1));
+    v
+}
+
+/// The process's peak resident memory since the last [`reset_peak_rss`], in bytes.
+pub fn peak_rss() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Resets the peak to the current resident size (Linux `clear_refs` 5); false if it cannot.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// The model's `phasornet.flops_per_pixel` metadata, if it has one.
+pub fn flops_per_pixel(model: &Path) -> anyhow::Result<Option<f64>> {
+    use prost::Message;
+    let bytes = std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
+    let m = phasor_onnx_proto::ModelProto::decode(bytes.as_slice())
+        .with_context(|| format!("{} is not an ONNX model", model.display()))?;
+    Ok(m.metadata("phasornet.flops_per_pixel")
+        .and_then(|v| v.parse().ok()))
+}
+
+/// A deterministic pair, a textured left view and its shift by 4 px.
+pub fn synthetic_pair(h: usize, w: usize) -> (ArrayD<f32>, ArrayD<f32>) {
+    let f = |c: usize, y: usize, x: usize| {
+        let (fx, fy) = (x as f32, y as f32);
+        127.5
+            + 60.0 * (0.37 * fx + 0.11 * fy + c as f32).sin()
+            + 50.0 * (0.05 * fx * fy.sqrt() + 0.7 * c as f32).cos()
+    };
+    let l = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x)).into_dyn();
+    let r = ndarray::Array4::from_shape_fn((1, 3, h, w), |(_, c, y, x)| f(c, y, x + 4)).into_dyn();
+    (l, r)
+}
+
+pub struct Plan<'a> {
+    pub model: &'a Path,
+    pub backend: Backend,
+    pub threads: usize,
+    pub size: (usize, usize),
+    pub warmup: usize,
+    pub runs: usize,
+    /// Also profile one run per node (onnxruntime: in a second session, after the timed runs).
+    pub profile: bool,
+    /// How many of the slowest nodes to list.
+    pub top: usize,
+}
+
+/// Loads the model, warms up, times the runs, then profiles one run.
+pub fn measure(p: &Plan) -> anyhow::Result<Report> {
+    let (h, w) = p.size;
+    let (l, r) = synthetic_pair(h, w);
+    let opts = Options {
+        threads: p.threads,
+        ..Default::default()
+    };
+    let reset = reset_peak_rss();
+    let start = Instant::now();
+    let mut session = Session::load(p.model, p.backend, &opts)
+        .with_context(|| format!("loading {} with {}", p.model.display(), p.backend))?;
+    crate::Stereo::disparity_output(&session, p.model)?;
+    let load_seconds = start.elapsed().as_secs_f64();
+    let run = |s: &mut Session| -> anyhow::Result<f64> {
+        let t = Instant::now();
+        s.run(&[l.view(), r.view()])
+            .with_context(|| format!("running {} with {}", p.model.display(), p.backend))?;
+        Ok(t.elapsed().as_secs_f64() * 1e3)
+    };
+    let mut first_run_ms = None;
+    for _ in 0..p.warmup {
+        let t = run(&mut session)?;
+        first_run_ms.get_or_insert(t);
+    }
+    let mut runs_ms = Vec::with_capacity(p.runs);
+    for _ in 0..p.runs {
+        runs_ms.push(run(&mut session)?);
+    }
+    let peak_rss_bytes = if reset { peak_rss() } else { None };
+    let mut sorted = runs_ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median_ms = if sorted.len() % 2 == 1 {
+        sorted[sorted.len() / 2]
+    } else {
+        (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2]) / 2.0
+    };
+    let (mut by_kind, mut by_module, mut by_op, mut slowest) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    if p.profile {
+        // the timed session goes first: two at once would inflate nothing measured above, but
+        // would double the memory of the profiled one
+        drop(session);
+        let mut prof = Session::load(
+            p.model,
+            p.backend,
+            &Options {
+                profile: true,
+                ..opts
+            },
+        )?;
+        // the profile keeps the last run; the first pays for the session's allocations
+        run(&mut prof)?;
+        run(&mut prof)?;
+        let times = prof.take_profile()?;
+        by_kind = totals(&times, |t| op_kind(&t.node, &t.op));
+        by_module = totals(&times, |t| module(&t.node));
+        by_op = totals(&times, |t| t.op.as_str());
+        by_op.truncate(15);
+        let mut nodes: Vec<&NodeTime> = times.iter().collect();
+        nodes.sort_by(|a, b| b.micros.total_cmp(&a.micros));
+        slowest = nodes
+            .iter()
+            .take(p.top)
+            .map(|t| (t.node.clone(), t.op.clone(), t.micros / 1e3))
+            .collect();
+    }
+    let pad = |v: usize| v.div_ceil(32) * 32;
+    let gflops = flops_per_pixel(p.model)?.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
+    Ok(Report {
+        backend: p.backend.name().into(),
+        threads: p.threads,
+        height: h,
+        width: w,
+        load_seconds,
+        first_run_ms,
+        warmup: p.warmup,
+        median_ms,
+        min_ms: sorted[0],
+        max_ms: sorted[sorted.len() - 1],
+        runs_ms,
+        peak_rss_bytes,
+        gflops,
+        by_kind,
+        by_module,
+        by_op,
+        slowest,
+    })
+}
+
+/// The report as the terminal shows it.
+pub fn render(r: &Report) -> String {
+    let mut s = String::new();
+    let threads = if r.threads == 0 {
+        "default threads".to_string()
+    } else {
+        format!("{} threads", r.threads)
+    };
+    s += &format!(
+        "{} ({threads}) at {}x{}: load {:.2} s, {} warm-up, {} timed runs\n",
+        r.backend,
+        r.height,
+        r.width,
+        r.load_seconds,
+        r.warmup,
+        r.runs_ms.len()
+    );
+    if let Some(f) = r.first_run_ms {
+        s += &format!("  first run (plan, allocations): {f:.1} ms\n");
+    }
+    s += &format!(
+        "  latency: median {:.1} ms, min {:.1} ms, max {:.1} ms\n",
+        r.median_ms, r.min_ms, r.max_ms
+    );
+    if let (Some(g), Some(rate)) = (r.gflops, r.gflops_per_second()) {
+        s += &format!("  compute: {g:.1} GFLOPs counted, {rate:.1} GFLOP/s\n");
+    }
+    match r.peak_rss_bytes {
+        Some(b) => s += &format!("  peak RSS: {:.2} GB\n", b as f64 / 1e9),
+        None => s += "  peak RSS: not available on this platform\n",
+    }
+    let total: f64 = r.by_kind.iter().map(|(_, t)| t).sum();
+    for (title, rows) in [
+        ("op kind", &r.by_kind),
+        ("module", &r.by_module),
+        ("backend op (largest 15)", &r.by_op),
+    ] {
+        if rows.is_empty() {
+            continue;
+        }
+        s += &format!("  profiled run by {title} (total {total:.0} ms):\n");
+        for (k, t) in rows.iter() {
+            s += &format!("    {k:<36} {t:>9.1} ms {:>5.1}%\n", 100.0 * t / total);
+        }
+    }
+    if !r.slowest.is_empty() {
+        s += "  slowest nodes:\n";
+        for (n, op, t) in &r.slowest {
+            s += &format!("    {t:>8.1} ms  {op:<14} {n}\n");
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nodes_sort_into_the_papers_kinds() {
+        let cases = [
+            (
+                "feature.stages.0.0.attn/PhaseOnly",
+                "PhaseOnly",
+                "PhaseOnly (FFT)",
+            ),
+            (
+                "feature.stages.0.0.attn.phase_only/DFT_2",
+                "DFT",
+                "PhaseOnly (FFT)",
+            ),
+            (
+                "refine.encoder.0.block.attn/Idwt2",
+                "Idwt2",
+                "Dwt2/Idwt2 (wavelets)",
+            ),
+            (
+                "refine.encoder.0.block.attn.dwt2/Conv_3",
+                "Conv",
+                "Dwt2/Idwt2 (wavelets)",
+            ),
+            ("refine.decoder.0.cdga.odconv/MatMul", "MatMul", "ODConv"),
+            (
+                "refine.decoder.0.cdga.odconv.kernel_fc/Conv",
+                "Conv",
+                "ODConv",
+            ),
+            ("c2f.cvr2/LeakyRelu_nchwc", "Conv", "convs"),
+            (
+                "feature.stages.1.0.attn/Conv_2.matmul",
+                "OptMatMul",
+                "convs",
+            ),
+            (
+                "feature.stages.1.0.attn/Softmax",
+                "Softmax",
+                "attention maps",
+            ),
+            (
+                "feature.stages.1.0.attn.norm/Div",
+                "Div",
+                "other (norms, activations, copies)",
+            ),
+            (
+                "ReorderOutput_token_12",
+                "ReorderOutput",
+                "layout (NCHWc reorders)",
+            ),
+        ];
+        for (node, op, kind) in cases {
+            assert_eq!(op_kind(node, op), kind, "{node}");
+        }
+        assert_eq!(
+            module("feature.stages.2.3.ffn/Gelu"),
+            "PAT (transformer blocks)"
+        );
+        assert_eq!(module("refine.decoder.1.cdga.conv/Conv"), "GCFRM CDGA");
+        assert_eq!(module("refine.bottleneck.attn/Dwt2"), "GCFRM WQA blocks");
+        assert_eq!(
+            module("refine.stream1.stages.3.0/Conv"),
+            "GCFRM Stream-1 and fusion"
+        );
+        assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
+    }
+
+    #[test]
+    fn totals_sum_per_key_largest_first() {
+        let t = |node: &str, op: &str, micros: f64| NodeTime {
+            node: node.into(),
+            op: op.into(),
+            micros,
+        };
+        let times = [
+            t("a.attn/PhaseOnly", "PhaseOnly", 1000.0),
+            t("b/Conv", "Conv", 3000.0),
+            t("c/Conv_2", "Conv", 500.0),
+        ];
+        let v = totals(&times, |t| op_kind(&t.node, &t.op));
+        assert_eq!(
+            v,
+            [
+                ("convs".to_string(), 3.5),
+                ("PhaseOnly (FFT)".to_string(), 1.0)
+            ]
+        );
+    }
+}

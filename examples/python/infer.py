@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Run a PhasorNet export on an image pair with Python onnxruntime and the PhasorNet plugin.
+
+    python infer.py --model model.onnx --plugin libphasornet_ops.so LEFT.png RIGHT.png -o OUT.npy
+
+Images: 8-bit gray, RGB or RGBA, or 16-bit gray PNG/JPEG, as `phasor infer` reads them (RGB in
+0..255, gray replicated, alpha dropped, 16 bit scaled by 255/65535). The disparity in pixels is
+written as an [H, W] float32 .npy, or as a .pfm (bottom-to-top rows, little-endian scale -1).
+A standard-op export (`phasor-export --ops standard`) needs no --plugin.
+"""
+import argparse
+import os
+import sys
+
+import numpy as np
+import onnxruntime as ort
+from PIL import Image
+
+
+def read_rgb(path):
+    """[1, 3, H, W] float32, RGB in 0..255."""
+    with Image.open(path) as img:
+        if img.mode in ("I;16", "I;16B", "I;16L", "I"):
+            gray = np.asarray(img, dtype=np.float64) * (255.0 / 65535.0)
+            rgb = np.repeat(gray[:, :, None], 3, axis=2)
+        else:
+            rgb = np.asarray(img.convert("RGB"), dtype=np.float64)
+    return np.ascontiguousarray(rgb.transpose(2, 0, 1)[None].astype(np.float32))
+
+
+def write_disparity(path, d):
+    tmp = path + ".tmp"
+    if path.endswith(".npy"):
+        with open(tmp, "wb") as f:
+            np.save(f, d.astype(np.float32))
+    elif path.endswith(".pfm"):
+        with open(tmp, "wb") as f:
+            f.write(b"Pf\n%d %d\n-1\n" % (d.shape[1], d.shape[0]))
+            f.write(np.flipud(d).astype("<f4").tobytes())
+    else:
+        raise SystemExit(f"{path}: the output must end in .npy or .pfm")
+    os.replace(tmp, path)  # atomic: no half-written output
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", required=True)
+    p.add_argument("--plugin", help="libphasornet_ops.so (needed by custom-op exports)")
+    p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: default)")
+    p.add_argument("left")
+    p.add_argument("right")
+    p.add_argument("-o", "--output", required=True)
+    a = p.parse_args()
+
+    for f in (a.model, a.left, a.right) + ((a.plugin,) if a.plugin else ()):
+        if not os.path.isfile(f):
+            raise SystemExit(f"error: {f}: no such file")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = a.threads
+    if a.plugin:
+        opts.register_custom_ops_library(os.path.abspath(a.plugin))
+    try:
+        session = ort.InferenceSession(a.model, opts, providers=["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises its own exception types
+        hint = "" if a.plugin else " (a custom-op export needs --plugin libphasornet_ops.so)"
+        raise SystemExit(f"error: cannot load {a.model}: {e}{hint}")
+    names = [i.name for i in session.get_inputs()]
+    if names != ["left", "right"]:
+        raise SystemExit(f"error: {a.model} is not a PhasorNet export (inputs {names})")
+
+    left, right = read_rgb(a.left), read_rgb(a.right)
+    if left.shape != right.shape:
+        raise SystemExit(
+            f"error: left {a.left} is {left.shape[3]}x{left.shape[2]} but "
+            f"right {a.right} is {right.shape[3]}x{right.shape[2]}"
+        )
+    (disparity,) = session.run(["disparity"], {"left": left, "right": right})
+    write_disparity(a.output, disparity[0, 0])
+    print(f"wrote {a.output}: {disparity.shape[3]}x{disparity.shape[2]}, "
+          f"disparity {disparity.min():.2f} to {disparity.max():.2f} px", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
