@@ -1,14 +1,26 @@
 //! One interface over two ONNX runtimes: tract (pure Rust) and onnxruntime (through `ort`), both
 //! with the `ai.phasornet` custom operators registered in-process.
 //!
+//! Load a model once, run it on many inputs. tract optimises one plan per input shape on its
+//! first run at that shape; onnxruntime is loaded from the library [`ort_library::find`] locates.
+//!
 //! ```no_run
-//! use ndarray::ArrayD;
+//! use ndarray::Array4;
 //! use phasor_runtime::{Backend, Options, Session};
-//! let mut session = Session::load("model.onnx".as_ref(), Backend::Tract, &Options::default())?;
-//! let left = ArrayD::<f32>::zeros(vec![1, 3, 96, 160]);
-//! let right = left.clone();
-//! let outputs = session.run(&[left.view(), right.view()])?;
-//! println!("{} has shape {:?}", outputs[0].0, outputs[0].1.shape());
+//!
+//! let opts = Options { threads: 2, ..Default::default() };
+//! let mut session = Session::load("model.onnx".as_ref(), Backend::Tract, &opts)?;
+//! assert_eq!(session.input_names(), ["left", "right"]);
+//! // any size: float32 [N, 3, H, W], RGB in 0..255
+//! for (h, w) in [(375, 1242), (376, 1241)] {
+//!     let left = Array4::<f32>::from_elem((1, 3, h, w), 128.0).into_dyn();
+//!     let right = left.clone();
+//!     let outputs = session.run(&[left.view(), right.view()])?;
+//!     let (name, disparity) = &outputs[0];
+//!     assert_eq!((name.as_str(), disparity.shape()), ("disparity", &[1, 1, h, w][..]));
+//! }
+//! // the same file in onnxruntime, with the ops in-process (no plugin file)
+//! let _ort = Session::load("model.onnx".as_ref(), Backend::Ort, &opts)?;
 //! # Ok::<(), phasor_runtime::RuntimeError>(())
 //! ```
 

@@ -11,7 +11,7 @@ use phasor_runtime::Backend;
 #[derive(Parser)]
 #[command(
     version,
-    about = "PhasorNet tools: benchmark evaluation and synthetic stereo data"
+    about = "PhasorNet tools: inference on image pairs, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data"
 )]
 struct Cli {
     #[command(subcommand)]
