@@ -196,8 +196,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     let (mut by_kind, mut by_module, mut by_op, mut slowest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     if p.profile {
-        // the timed session goes first: two at once would inflate nothing measured above, but
-        // would double the memory of the profiled one
+        // the profiled session gets the memory to itself
         drop(session);
         let mut prof = Session::load(
             p.model,
@@ -223,7 +222,8 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
             .map(|t| (t.node.clone(), t.op.clone(), t.micros / 1e3))
             .collect();
     }
-    let pad = |v: usize| v.div_ceil(32) * 32;
+    let pad =
+        |v: usize| v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize;
     let gflops = flops_per_pixel(p.model)?.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
     Ok(Report {
         backend: p.backend.name().into(),

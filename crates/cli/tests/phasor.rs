@@ -476,7 +476,12 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
             r["max_ms"].as_f64().unwrap(),
         );
         assert!(min > 0.0 && min <= median && median <= max, "{r}");
-        assert_eq!(median, (runs[0] + runs[1]) / 2.0);
+        // serde_json's default float parser may miss the last bit of a printed value
+        let mean = (runs[0] + runs[1]) / 2.0;
+        assert!(
+            (median - mean).abs() <= 1e-12 * mean,
+            "median {median} of {runs:?}"
+        );
         // a 5.3M-parameter model in f32 is 21 MB: the peak is at least that, and far from GBs
         let rss = r["peak_rss_bytes"].as_f64().unwrap();
         assert!((21e6..2e9).contains(&rss), "peak RSS {rss}");
