@@ -164,6 +164,9 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         threads: p.threads,
         ..Default::default()
     };
+    // read before loading: a file without the metadata fails nothing, an unreadable one fails
+    // before any measuring
+    let flops = flops_per_pixel(p.model)?;
     let reset = reset_peak_rss();
     let start = Instant::now();
     let mut session = Session::load(p.model, p.backend, &opts)
@@ -224,7 +227,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     }
     let pad =
         |v: usize| v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize;
-    let gflops = flops_per_pixel(p.model)?.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
+    let gflops = flops.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
     Ok(Report {
         backend: p.backend.name().into(),
         threads: p.threads,

@@ -307,80 +307,35 @@ fn infer_errors_are_clear_and_exit_non_zero() {
     let m = model.to_str().unwrap();
     let out = dir.join("o.pfm");
     let o = out.to_str().unwrap();
+    let (a, b, junk) = (
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        junk.to_str().unwrap(),
+    );
+    let infer = |model, left, right, out| vec!["infer", "--model", model, left, right, "-o", out];
     let mut cases: Vec<(Vec<&str>, String)> = vec![
         (
-            vec![
-                "infer",
-                "--model",
-                m,
-                "/no/l.png",
-                a.to_str().unwrap(),
-                "-o",
-                o,
-            ],
+            infer(m, "/no/l.png", a, o),
             "/no/l.png: no such image file".into(),
         ),
         (
-            vec![
-                "infer",
-                "--model",
-                m,
-                junk.to_str().unwrap(),
-                a.to_str().unwrap(),
-                "-o",
-                o,
-            ],
-            format!("{}: not a readable PNG or JPEG image", junk.display()),
+            infer(m, junk, a, o),
+            format!("{junk}: not a readable PNG or JPEG image"),
         ),
+        (infer(m, a, b, o), "is 64x64 but right".into()),
         (
-            vec![
-                "infer",
-                "--model",
-                m,
-                a.to_str().unwrap(),
-                b.to_str().unwrap(),
-                "-o",
-                o,
-            ],
-            "is 64x64 but right".into(),
-        ),
-        (
-            vec![
-                "infer",
-                "--model",
-                m,
-                a.to_str().unwrap(),
-                a.to_str().unwrap(),
-                "-o",
-                "/no/dir/o.pfm",
-            ],
+            infer(m, a, a, "/no/dir/o.pfm"),
             "cannot write /no/dir/o.pfm".into(),
         ),
         (
-            vec![
-                "infer",
-                "--model",
-                "/no/model.onnx",
-                a.to_str().unwrap(),
-                a.to_str().unwrap(),
-                "-o",
-                o,
-            ],
+            infer("/no/model.onnx", a, a, o),
             "cannot read model /no/model.onnx: no such file".into(),
         ),
     ];
     let conv = zoo.join("conv_stack.onnx");
     if z.map(|z| z.status.success()).unwrap_or(false) {
         cases.push((
-            vec![
-                "infer",
-                "--model",
-                conv.to_str().unwrap(),
-                a.to_str().unwrap(),
-                a.to_str().unwrap(),
-                "-o",
-                o,
-            ],
+            infer(conv.to_str().unwrap(), a, a, o),
             "is not a PhasorNet export: its inputs are [x]".into(),
         ));
     }
@@ -396,15 +351,7 @@ fn infer_errors_are_clear_and_exit_non_zero() {
     assert!(!out.exists(), "a failed run left an output");
     // a custom-op model when the onnxruntime library cannot be found
     let r = Command::new(env!("CARGO_BIN_EXE_phasor"))
-        .args([
-            "infer",
-            "--model",
-            m,
-            a.to_str().unwrap(),
-            a.to_str().unwrap(),
-            "-o",
-            o,
-        ])
+        .args(infer(m, a, a, o))
         .env("ORT_DYLIB_PATH", "/nonexistent/libonnxruntime.so")
         .output()
         .unwrap();

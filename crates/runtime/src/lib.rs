@@ -99,8 +99,6 @@ enum Inner {
 /// A model loaded once and run many times.
 pub struct Session {
     inner: Inner,
-    inputs: Vec<String>,
-    outputs: Vec<String>,
 }
 
 impl Session {
@@ -111,23 +109,11 @@ impl Session {
                 message: "no such file".into(),
             });
         }
-        let (inner, inputs, outputs) = match backend {
-            Backend::Tract => {
-                let s = tract_impl::TractSession::load(path, opts)?;
-                let (i, o) = (s.inputs.clone(), s.outputs.clone());
-                (Inner::Tract(s), i, o)
-            }
-            Backend::Ort => {
-                let s = ort_impl::OrtSession::load(path, opts)?;
-                let (i, o) = (s.inputs.clone(), s.outputs.clone());
-                (Inner::Ort(s), i, o)
-            }
+        let inner = match backend {
+            Backend::Tract => Inner::Tract(tract_impl::TractSession::load(path, opts)?),
+            Backend::Ort => Inner::Ort(ort_impl::OrtSession::load(path, opts)?),
         };
-        Ok(Session {
-            inner,
-            inputs,
-            outputs,
-        })
+        Ok(Session { inner })
     }
 
     pub fn backend(&self) -> Backend {
@@ -138,11 +124,17 @@ impl Session {
     }
 
     pub fn input_names(&self) -> &[String] {
-        &self.inputs
+        match &self.inner {
+            Inner::Tract(s) => &s.inputs,
+            Inner::Ort(s) => &s.inputs,
+        }
     }
 
     pub fn output_names(&self) -> &[String] {
-        &self.outputs
+        match &self.inner {
+            Inner::Tract(s) => &s.outputs,
+            Inner::Ort(s) => &s.outputs,
+        }
     }
 
     /// The per-node times of the last run of a session loaded with [`Options::profile`]. Ends
@@ -157,11 +149,12 @@ impl Session {
     /// Runs the model on float32 inputs given in the graph's input order; returns every output,
     /// named, in the graph's output order.
     pub fn run(&mut self, inputs: &[ArrayViewD<f32>]) -> Result<Vec<(String, ArrayD<f32>)>> {
-        if inputs.len() != self.inputs.len() {
+        let names = self.input_names();
+        if inputs.len() != names.len() {
             return Err(RuntimeError::Input(format!(
                 "the model takes {} inputs ({}), {} were given",
-                self.inputs.len(),
-                self.inputs.join(", "),
+                names.len(),
+                names.join(", "),
                 inputs.len()
             )));
         }
@@ -169,7 +162,7 @@ impl Session {
             Inner::Tract(s) => s.run(inputs)?,
             Inner::Ort(s) => s.run(inputs)?,
         };
-        Ok(self.outputs.iter().cloned().zip(arrays).collect())
+        Ok(self.output_names().iter().cloned().zip(arrays).collect())
     }
 }
 

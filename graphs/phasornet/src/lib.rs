@@ -78,6 +78,25 @@ impl Net<'_> {
         Ok(v)
     }
 
+    /// The parameters of `nn.Conv2d` (weight `[cout, cin/groups, kh, kw]`) or `nn.ConvTranspose2d`
+    /// (`[cin, cout, kh, kw]`) `name`: `weight`, and `bias` of `bias` elements if asked, with
+    /// PyTorch's uniform initialisation over the fan-in `shape[1] * kh * kw`.
+    fn conv_params(
+        &mut self,
+        name: &str,
+        shape: [usize; 4],
+        bias: Option<usize>,
+    ) -> Result<(Value, Option<Value>)> {
+        let fan_in = shape[1] * shape[2] * shape[3];
+        self.scoped(name, |n| {
+            let w = n.param("weight", &shape, Init::Uniform { fan_in })?;
+            let b = bias
+                .map(|len| n.param("bias", &[len], Init::Uniform { fan_in }))
+                .transpose()?;
+            Ok((w, b))
+        })
+    }
+
     /// `nn.Conv2d(cin, cout, k, stride, padding=k//2, groups, bias)` named `name`.
     fn conv(
         &mut self,
@@ -90,34 +109,22 @@ impl Net<'_> {
         bias: bool,
     ) -> Result<Value> {
         let cin = c_of(&self.g, x);
-        self.scoped(name, |n| {
-            let fan_in = cin / groups * k * k;
-            let w = n.param(
-                "weight",
-                &[cout, cin / groups, k, k],
-                Init::Uniform { fan_in },
-            )?;
-            let b = if bias {
-                Some(n.param("bias", &[cout], Init::Uniform { fan_in })?)
-            } else {
-                None
-            };
-            // PyTorch's padding=k//2. Strided, the end pad shrinks to k-s-k//2: for sizes divisible
-            // by the stride (all of them here) the dropped row is never read, so the values are
-            // PyTorch's, and the output size is an exact division that tract can prove.
-            let (k, s) = (k as i64, stride as i64);
-            let (pb, pe) = (k / 2, (k - s - k / 2).max(0));
-            let pads = if s == 1 {
-                [pb, pb, pb, pb]
-            } else {
-                [pb, pb, pe, pe]
-            };
-            let opts = ConvOpts::same(k)
-                .pads(&pads)
-                .stride(s)
-                .groups(groups as i64);
-            n.g.conv(x, w, b, &opts)
-        })
+        let (w, b) = self.conv_params(name, [cout, cin / groups, k, k], bias.then_some(cout))?;
+        // PyTorch's padding=k//2. Strided, the end pad shrinks to k-s-k//2: for sizes divisible
+        // by the stride (all of them here) the dropped row is never read, so the values are
+        // PyTorch's, and the output size is an exact division that tract can prove.
+        let (k, s) = (k as i64, stride as i64);
+        let (pb, pe) = (k / 2, (k - s - k / 2).max(0));
+        let pads = if s == 1 {
+            [pb, pb, pb, pb]
+        } else {
+            [pb, pb, pe, pe]
+        };
+        let opts = ConvOpts::same(k)
+            .pads(&pads)
+            .stride(s)
+            .groups(groups as i64);
+        self.scoped(name, |n| n.g.conv(x, w, b, &opts))
     }
 
     /// `conv` over the channel concatenation of `parts` (stride 1, no groups), with the
@@ -133,20 +140,18 @@ impl Net<'_> {
     ) -> Result<Value> {
         let cins: Vec<usize> = parts.iter().map(|p| c_of(&self.g, *p)).collect();
         let cin: usize = cins.iter().sum();
+        let (w, mut b) = self.conv_params(name, [cout, cin, k, k], bias.then_some(cout))?;
+        let opts = ConvOpts::same(k as i64);
         self.scoped(name, |n| {
-            let fan_in = cin * k * k;
-            let w = n.param("weight", &[cout, cin, k, k], Init::Uniform { fan_in })?;
-            let mut b = if bias {
-                Some(n.param("bias", &[cout], Init::Uniform { fan_in })?)
-            } else {
-                None
-            };
-            let opts = ConvOpts::same(k as i64);
             let mut sum: Option<Value> = None;
             let mut start = 0i64;
             for (part, c) in parts.iter().zip(&cins) {
                 let end = start + *c as i64;
-                let wp = n.g.slice(w, &[(1, Dim::from(start), Dim::from(end))])?;
+                let wp = if parts.len() == 1 {
+                    w
+                } else {
+                    n.g.slice(w, &[(1, Dim::from(start), Dim::from(end))])?
+                };
                 let y = n.g.conv(*part, wp, b.take(), &opts)?;
                 sum = Some(match sum {
                     Some(acc) => n.g.add(acc, y)?,
@@ -155,14 +160,6 @@ impl Net<'_> {
                 start = end;
             }
             sum.ok_or_else(|| n.g.begin("Conv").err("a conv over no inputs"))
-        })
-    }
-
-    /// The weight of the bias-free conv `name`: `nn.Conv2d(.., bias=False).weight`.
-    fn conv_weight(&mut self, name: &str, shape: [usize; 4]) -> Result<Value> {
-        let fan_in = shape[1] * shape[2] * shape[3];
-        self.scoped(name, |n| {
-            n.param("weight", &shape, Init::Uniform { fan_in })
         })
     }
 
@@ -255,8 +252,8 @@ impl Net<'_> {
         let c = c_of(&self.g, x);
         let hidden = (c as f32 * self.cfg.ffn_factor) as usize;
         self.scoped("ffn", |n| {
-            let w_in = n.conv_weight("project_in", [2 * hidden, c, 1, 1])?;
-            let w_dw = n.conv_weight("dwconv", [2 * hidden, 1, 3, 3])?;
+            let w_in = n.conv_params("project_in", [2 * hidden, c, 1, 1], None)?.0;
+            let w_dw = n.conv_params("dwconv", [2 * hidden, 1, 3, 3], None)?.0;
             let x1 = n.projection_part(x, w_in, w_dw, 0, hidden)?;
             let x2 = n.projection_part(x, w_in, w_dw, hidden, hidden)?;
             let a = n.g.gelu(x1)?;
@@ -274,8 +271,8 @@ impl Net<'_> {
             let nr = n.norm("norm", xr)?;
             // Only Q_L, K_R, V_L and V_R are used: each is computed alone from its rows of the
             // shared qkv projection (q, k, v), Q_R and K_L not at all.
-            let w_qkv = n.conv_weight("qkv", [3 * c, c, 1, 1])?;
-            let w_dw = n.conv_weight("qkv_dwconv", [3 * c, 1, 3, 3])?;
+            let w_qkv = n.conv_params("qkv", [3 * c, c, 1, 1], None)?.0;
+            let w_dw = n.conv_params("qkv_dwconv", [3 * c, 1, 3, 3], None)?.0;
             let q_l = n.projection_part(nl, w_qkv, w_dw, 0, c)?;
             let v_l = n.projection_part(nl, w_qkv, w_dw, 2 * c, c)?;
             let k_r = n.projection_part(nr, w_qkv, w_dw, c, c)?;
@@ -449,8 +446,8 @@ impl Net<'_> {
             let q = phasor_ops::wavelet::idwt2(&mut n.g, bands, &wavelet, n.form)?;
             // the inverse of an odd length is one longer; the crop also gives tract x's dims
             let q = n.g.crop_like(q, x, &[2, 3])?;
-            let w_kv = n.conv_weight("kv", [2 * c, c, 1, 1])?;
-            let w_dw = n.conv_weight("kv_dwconv", [2 * c, 1, 3, 3])?;
+            let w_kv = n.conv_params("kv", [2 * c, c, 1, 1], None)?.0;
+            let w_dw = n.conv_params("kv_dwconv", [2 * c, 1, 3, 3], None)?.0;
             let k = n.projection_part(x, w_kv, w_dw, 0, c)?;
             let v = n.projection_part(x, w_kv, w_dw, c, c)?;
             let a = n.attention_weights(q, k, heads)?;
@@ -630,22 +627,9 @@ impl Net<'_> {
         }
         let s = 1usize << level;
         let cin = c_of(&self.g, x);
+        let (w, b) = self.conv_params(name, [cout, cin, s, s], Some(cout))?;
         self.scoped(name, |n| {
-            let w = n.param(
-                "weight",
-                &[cout, cin, s, s],
-                Init::Uniform {
-                    fan_in: cin * s * s,
-                },
-            )?;
-            let b = n.param(
-                "bias",
-                &[cout],
-                Init::Uniform {
-                    fan_in: cin * s * s,
-                },
-            )?;
-            n.g.conv(x, w, Some(b), &ConvOpts::valid().stride(s as i64))
+            n.g.conv(x, w, b, &ConvOpts::valid().stride(s as i64))
         })
     }
 
@@ -695,15 +679,11 @@ impl Net<'_> {
             let mut z = n.wqa_block("bottleneck", cur, heads[3])?;
             for level in (0..3).rev() {
                 let c = cg << level;
-                let up = n.scoped(&format!("decoder.{level}.up"), |n| {
-                    let cin = c_of(&n.g, z);
-                    let w = n.param(
-                        "weight",
-                        &[cin, 2 * c, 2, 2],
-                        Init::Uniform { fan_in: 2 * c * 4 },
-                    )?;
-                    let b = n.param("bias", &[2 * c], Init::Uniform { fan_in: 2 * c * 4 })?;
-                    n.g.conv_transpose(z, w, Some(b), &ConvOpts::valid().stride(2))
+                let up_name = format!("decoder.{level}.up");
+                let cin = c_of(&n.g, z);
+                let (w, b) = n.conv_params(&up_name, [cin, 2 * c, 2, 2], Some(2 * c))?;
+                let up = n.scoped(&up_name, |n| {
+                    n.g.conv_transpose(z, w, b, &ConvOpts::valid().stride(2))
                 })?;
                 let skip = n.cdga(&format!("decoder.{level}.cdga"), skips[level])?;
                 let xd = n.phi_down(&format!("decoder.{level}.down_stream1"), x, level, c)?;
