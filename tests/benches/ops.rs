@@ -30,17 +30,17 @@ fn time_graph(
     x: &ndarray::ArrayD<f32>,
     runs: usize,
 ) -> f64 {
-    let path = std::env::temp_dir().join(format!(
-        "phasor-bench-{}-{}.onnx",
-        std::process::id(),
-        g.num_nodes()
-    ));
+    let path = tempfile::Builder::new()
+        .suffix(".onnx")
+        .tempfile()
+        .unwrap()
+        .into_temp_path();
     g.save(&path).unwrap();
     let mut s = Session::load(
         &path,
         backend,
         &Options {
-            threads: if backend == Backend::Ort { threads } else { 0 },
+            threads,
             ..Default::default()
         },
     )
@@ -67,7 +67,10 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(2);
-    println!("onnxruntime intra-op threads: {threads}; tract: 1 thread; custom kernels: rayon, {} threads\n", rayon_threads());
+    println!(
+        "onnxruntime and tract threads: {threads}; custom kernels: rayon, {} threads\n",
+        rayon_threads()
+    );
     println!("| op | shape | runner | ms (median) |");
     println!("|---|---|---|---|");
     let mut rng = Rng::new(3);

@@ -60,7 +60,7 @@ fn phase_only_custom_and_standard_agree_in_both_runtimes() {
         for path in [&custom, &standard] {
             for (b, outs) in run_all(path, &x) {
                 let err = relative_to_scale(&outs[0], &want);
-                let tol = if path == &standard && b == Backend::Ort {
+                let tol = if std::ptr::eq(path, &standard) && b == Backend::Ort {
                     TOL_ORT_DFT
                 } else {
                     TOL
@@ -208,7 +208,7 @@ fn sessions_load_concurrently() {
     for _round in 0..5 {
         let threads: Vec<_> = (0..12)
             .map(|i| {
-                let p = paths[i % 3].clone();
+                let p = paths[i % 3].to_path_buf();
                 std::thread::spawn(move || {
                     Session::load(&p, Backend::Ort, &Options::default())
                         .map(|_| ())

@@ -153,8 +153,8 @@ fn saved_weights(seed: u64) -> BTreeMap<String, (safetensors::Dtype, Vec<usize>,
 
 #[test]
 fn weights_round_trip_by_name() {
-    let dir = std::env::temp_dir().join(format!("phasornet-weights-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
     let path = dir.join("w.safetensors");
     let mut w = Weights::seeded(7);
     let g1 = build(OpForm::Custom, &mut w);
@@ -190,8 +190,8 @@ fn weights_round_trip_by_name() {
 
 #[test]
 fn half_precision_weights_convert() {
-    let dir = std::env::temp_dir().join(format!("phasornet-half-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
     let f32s = saved_weights(3);
     for (dtype, conv) in [
         (
@@ -249,8 +249,8 @@ fn half_precision_weights_convert() {
 
 #[test]
 fn every_weight_problem_is_listed() {
-    let dir = std::env::temp_dir().join(format!("phasornet-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = tempfile::tempdir().unwrap();
+    let dir = scratch.path();
     let mut t = saved_weights(0);
     t.remove("feature.stem.bias");
     let (d, s, _) = t["c2f.cvr4.0.bias"].clone();

@@ -496,11 +496,14 @@ pub fn relative_to_scale(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
     max_abs_diff(a, b) / max_abs(b)
 }
 
-/// Saves `g` as `name.onnx` in a per-process temporary folder.
-pub fn save_temp(g: &Graph, name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("phasor-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(format!("{name}.onnx"));
+/// Saves `g` as a temporary `name-*.onnx`, removed when the returned path is dropped.
+pub fn save_temp(g: &Graph, name: &str) -> tempfile::TempPath {
+    let path = tempfile::Builder::new()
+        .prefix(&format!("{name}-"))
+        .suffix(".onnx")
+        .tempfile()
+        .unwrap()
+        .into_temp_path();
     g.save(&path).unwrap();
     path
 }

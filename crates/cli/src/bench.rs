@@ -39,6 +39,127 @@ pub struct Report {
     pub by_op: Vec<(String, f64)>,
     /// The profiled run's slowest nodes: (node, op, ms).
     pub slowest: Vec<(String, String, f64)>,
+    /// The plain conv stack measured in the same process right after the model; `None` with
+    /// `--no-reference`.
+    #[serde(default)]
+    pub reference: Option<Reference>,
+}
+
+/// The yardstick of the throughput target: a plain stack of [`REFERENCE_LAYERS`] 3x3
+/// convs, [`REFERENCE_CHANNELS`] -> [`REFERENCE_CHANNELS`] with bias, on a quarter of the padded
+/// input size (1x64x96x312 for 384x1248, the stack of the shared notes). Measured in the same
+/// sitting as the model, because this VM's speed drifts by 2x between sittings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Reference {
+    /// The stack's input and output, NCHW.
+    pub shape: [usize; 4],
+    pub gflops: f64,
+    pub median_ms: f64,
+}
+
+pub const REFERENCE_LAYERS: usize = 10;
+pub const REFERENCE_CHANNELS: usize = 64;
+
+impl Reference {
+    pub fn gflops_per_second(&self) -> f64 {
+        self.gflops / (self.median_ms / 1e3)
+    }
+}
+
+/// The reference conv stack for a model input of `h` x `w`, padded as the model pads it.
+pub fn reference_stack(h: usize, w: usize) -> anyhow::Result<(phasor_graph::Graph, [usize; 4])> {
+    let c = REFERENCE_CHANNELS;
+    let shape = [1, c, pad(h) / 4, pad(w) / 4];
+    Ok((conv_stack(shape, 3, REFERENCE_LAYERS)?, shape))
+}
+
+/// `layers` convs `k` x `k`, C -> C with bias and same padding, on an input of `shape` (NCHW),
+/// with fixed weights that keep the activations' scale (standard deviation 1/sqrt(fan-in)).
+pub fn conv_stack(
+    shape: [usize; 4],
+    k: usize,
+    layers: usize,
+) -> anyhow::Result<phasor_graph::Graph> {
+    use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor};
+    let c = shape[1];
+    let mut g = Graph::new("conv_stack");
+    let dims: Vec<Dim> = shape.iter().map(|&d| Dim::from(d as i64)).collect();
+    let mut y = g.input("x", DType::F32, &dims)?;
+    let fan_in = c * k * k;
+    let amplitude = (2.0 / fan_in as f32).sqrt();
+    for layer in 0..layers {
+        let weights = (0..c * fan_in)
+            .map(|i| amplitude * (0.7 * i as f32 + layer as f32).sin())
+            .collect();
+        let wt = g.initializer(
+            &format!("conv{layer}.weight"),
+            Tensor::f32(&[c, c, k, k], weights),
+        )?;
+        let bias = (0..c).map(|i| 0.01 * (i as f32).cos()).collect();
+        let b = g.initializer(&format!("conv{layer}.bias"), Tensor::f32(&[c], bias))?;
+        y = g.conv(y, wt, Some(b), &ConvOpts::same(k as i64))?;
+    }
+    g.output(y, "y")?;
+    Ok(g)
+}
+
+/// The model's padded size: the export pads to a multiple of [`phasornet::PAD_MULTIPLE`].
+fn pad(v: usize) -> usize {
+    v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize
+}
+
+/// Times the reference stack with the model's backend and options.
+fn measure_reference(p: &Plan, opts: &Options) -> anyhow::Result<Reference> {
+    let (g, shape) = reference_stack(p.size.0, p.size.1)?;
+    let (gflops, median_ms) = time_stack(&g, shape, p.backend, opts, p.runs)
+        .context("timing the reference conv stack")?;
+    Ok(Reference {
+        shape,
+        gflops,
+        median_ms,
+    })
+}
+
+/// Counted GFLOPs and the median of `runs` timed runs after one warm-up of a one-input graph.
+pub fn time_stack(
+    g: &phasor_graph::Graph,
+    shape: [usize; 4],
+    backend: Backend,
+    opts: &Options,
+    runs: usize,
+) -> anyhow::Result<(f64, f64)> {
+    let gflops = g.node_flops(&|_| None).iter().map(|n| n.2).sum::<f64>() / 1e9;
+    let file = tempfile::Builder::new()
+        .prefix("phasor-conv-stack-")
+        .suffix(".onnx")
+        .tempfile()
+        .context("cannot create a temporary model file")?
+        .into_temp_path();
+    g.save(&file)
+        .with_context(|| format!("cannot write {}", file.display()))?;
+    let mut s = Session::load(&file, backend, opts)?;
+    let x = ArrayD::from_shape_fn(&shape[..], |i| {
+        ((i[1] * 7 + i[2] * 3 + i[3]) % 17) as f32 / 8.5 - 1.0
+    });
+    let mut times = Vec::with_capacity(runs);
+    for i in 0..=runs {
+        let t = Instant::now();
+        s.run(&[x.view()])?;
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    Ok((gflops, median(&mut times)))
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
 }
 
 impl Report {
@@ -154,6 +275,8 @@ pub struct Plan<'a> {
     pub profile: bool,
     /// How many of the slowest nodes to list.
     pub top: usize,
+    /// Also time the reference conv stack (see [`Reference`]).
+    pub reference: bool,
 }
 
 /// Loads the model, warms up, times the runs, then profiles one run.
@@ -189,24 +312,19 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         runs_ms.push(run(&mut session)?);
     }
     let peak_rss_bytes = if reset { peak_rss() } else { None };
+    // the profiled session and the reference get the memory to themselves
+    drop(session);
     let mut sorted = runs_ms.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median_ms = if sorted.len() % 2 == 1 {
-        sorted[sorted.len() / 2]
-    } else {
-        (sorted[sorted.len() / 2 - 1] + sorted[sorted.len() / 2]) / 2.0
-    };
+    let median_ms = median(&mut sorted);
     let (mut by_kind, mut by_module, mut by_op, mut slowest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     if p.profile {
-        // the profiled session gets the memory to itself
-        drop(session);
         let mut prof = Session::load(
             p.model,
             p.backend,
             &Options {
                 profile: true,
-                ..opts
+                ..opts.clone()
             },
         )?;
         // the profile keeps the last run; the first pays for the session's allocations
@@ -225,8 +343,11 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
             .map(|t| (t.node.clone(), t.op.clone(), t.micros / 1e3))
             .collect();
     }
-    let pad =
-        |v: usize| v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize;
+    let reference = if p.reference {
+        Some(measure_reference(p, &opts)?)
+    } else {
+        None
+    };
     let gflops = flops.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
     Ok(Report {
         backend: p.backend.name().into(),
@@ -246,6 +367,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         by_module,
         by_op,
         slowest,
+        reference,
     })
 }
 
@@ -275,6 +397,21 @@ pub fn render(r: &Report) -> String {
     );
     if let (Some(g), Some(rate)) = (r.gflops, r.gflops_per_second()) {
         s += &format!("  compute: {g:.1} GFLOPs counted, {rate:.1} GFLOP/s\n");
+    }
+    if let Some(re) = &r.reference {
+        let [_, c, h, w] = re.shape;
+        s += &format!(
+            "  reference: {REFERENCE_LAYERS} Conv3x3 {c}->{c} on 1x{c}x{h}x{w}, {:.1} GFLOPs: median {:.1} ms, {:.1} GFLOP/s\n",
+            re.gflops,
+            re.median_ms,
+            re.gflops_per_second()
+        );
+        if let Some(rate) = r.gflops_per_second() {
+            s += &format!(
+                "  the model's throughput is {:.1}% of the reference's\n",
+                100.0 * rate / re.gflops_per_second()
+            );
+        }
     }
     match r.peak_rss_bytes {
         Some(b) => s += &format!("  peak RSS: {:.2} GB\n", b as f64 / 1e9),
@@ -372,6 +509,19 @@ mod tests {
             "GCFRM Stream-1 and fusion"
         );
         assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
+    }
+
+    #[test]
+    fn the_reference_is_the_notes_conv_stack_at_a_quarter_of_the_padded_size() {
+        let (g, shape) = reference_stack(384, 1248).unwrap();
+        assert_eq!(shape, [1, 64, 96, 312]);
+        let flops: Vec<f64> = g.node_flops(&|_| None).iter().map(|n| n.2).collect();
+        assert_eq!(flops.len(), REFERENCE_LAYERS);
+        // 2 * 64 * 64 * 9 multiply-adds per output pixel and layer: 22.08 GFLOPs in all
+        let want = 2.0 * 64.0 * 64.0 * 9.0 * 96.0 * 312.0;
+        assert!(flops.iter().all(|f| *f == want), "{flops:?}");
+        // odd sizes are padded as the model pads them: 67x131 runs at 96x160
+        assert_eq!(reference_stack(67, 131).unwrap().1, [1, 64, 24, 40]);
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! `phasor-export` as a user runs it: the files it writes, its metadata, and its errors.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use prost::Message;
@@ -12,10 +12,12 @@ fn export(args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phasor-export-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A folder for one test's files, removed when the test ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("phasor-export-tests-")
+        .tempdir()
+        .unwrap()
 }
 
 fn stderr(o: &Output) -> String {
@@ -45,7 +47,8 @@ fn dims(v: &phasor_onnx_proto::ValueInfoProto) -> Vec<String> {
 
 #[test]
 fn the_default_export_is_symbolic_and_carries_its_metadata() {
-    let out = tmp("default.onnx");
+    let tmp = scratch();
+    let out = tmp.path().join("default.onnx");
     let o = export(&[out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let m = load(&out);
@@ -88,7 +91,10 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
         .unwrap()
         .parse()
         .unwrap();
-    let summary = export(&[tmp("summary.onnx").to_str().unwrap(), "--summary"]);
+    let summary = export(&[
+        tmp.path().join("summary.onnx").to_str().unwrap(),
+        "--summary",
+    ]);
     let text = String::from_utf8_lossy(&summary.stdout);
     let total: f64 = text
         .lines()
@@ -106,14 +112,15 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
     assert_eq!(m.opset_version(""), Some(20));
     assert_eq!(m.opset_version("ai.phasornet"), Some(1));
     // the same seed gives the same bytes
-    let again = tmp("default2.onnx");
+    let again = tmp.path().join("default2.onnx");
     assert!(export(&[again.to_str().unwrap()]).status.success());
     assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&again).unwrap());
 }
 
 #[test]
 fn standard_fixed_size_and_options() {
-    let out = tmp("fixed.onnx");
+    let tmp = scratch();
+    let out = tmp.path().join("fixed.onnx");
     let o = export(&[
         out.to_str().unwrap(),
         "--ops",
@@ -149,7 +156,8 @@ fn standard_fixed_size_and_options() {
 
 #[test]
 fn saved_weights_load_back_and_name_every_parameter() {
-    let (out, w) = (tmp("a.onnx"), tmp("a.safetensors"));
+    let tmp = scratch();
+    let (out, w) = (tmp.path().join("a.onnx"), tmp.path().join("a.safetensors"));
     assert!(export(&[
         out.to_str().unwrap(),
         "--seed",
@@ -159,7 +167,7 @@ fn saved_weights_load_back_and_name_every_parameter() {
     ])
     .status
     .success());
-    let back = tmp("b.onnx");
+    let back = tmp.path().join("b.onnx");
     let o = export(&[back.to_str().unwrap(), "--weights", w.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (a, b) = (load(&out), load(&back));
@@ -175,7 +183,8 @@ fn saved_weights_load_back_and_name_every_parameter() {
 
 #[test]
 fn bad_arguments_fail_clearly_and_write_nothing() {
-    let out = tmp("never.onnx");
+    let tmp = scratch();
+    let out = tmp.path().join("never.onnx");
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (
             vec!["--weights", "/no/such/weights.safetensors"],
@@ -211,7 +220,7 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
         assert!(!e.contains("panicked"), "{e}");
         assert!(!out.exists(), "{args:?} left a file");
     }
-    let cfg = tmp("bad.json");
+    let cfg = tmp.path().join("bad.json");
     std::fs::write(&cfg, r#"{"feature_chanels": 8}"#).unwrap();
     let e = stderr(&export(&[
         out.to_str().unwrap(),

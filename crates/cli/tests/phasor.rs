@@ -10,10 +10,12 @@ fn phasor(args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("phasor-cli-tests-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A folder for one test's files, removed when the test ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("phasor-cli-tests-")
+        .tempdir()
+        .unwrap()
 }
 
 /// `phasor eval --model M --dataset D --root R` plus `extra`.
@@ -45,12 +47,13 @@ fn text(o: &Output) -> (String, String) {
 
 #[test]
 fn single_files_print_a_table_or_json() {
+    let tmp = scratch();
     let gt = phasor_eval::Disparity::new(10, 10, vec![20.0; 100]);
     let mut pred = gt.clone();
     for i in 0..13 {
         pred.data[i * 7] = 30.0; // 13% off by 10 px
     }
-    let (pp, gp) = (tmp("pred.npy"), tmp("gt.pfm"));
+    let (pp, gp) = (tmp.path().join("pred.npy"), tmp.path().join("gt.pfm"));
     phasor_eval::write_disparity(&pp, &pred).unwrap();
     phasor_eval::write_disparity(&gp, &gt).unwrap();
     let o = phasor(&[
@@ -84,7 +87,8 @@ fn single_files_print_a_table_or_json() {
 
 #[test]
 fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
-    let root = tmp("synth");
+    let tmp = scratch();
+    let root = tmp.path().join("synth");
     let o = phasor(&[
         "synth",
         root.to_str().unwrap(),
@@ -96,13 +100,13 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
         "24",
     ]);
     assert!(o.status.success(), "{}", text(&o).1);
-    let model = tmp("m.onnx");
+    let model = tmp.path().join("m.onnx");
     let e = Command::new(env!("CARGO_BIN_EXE_phasor-export"))
         .args([model.to_str().unwrap(), "--max-disp", "32"])
         .output()
         .unwrap();
     assert!(e.status.success(), "{}", text(&e).1);
-    let (json, csv) = (tmp("r.json"), tmp("r.csv"));
+    let (json, csv) = (tmp.path().join("r.json"), tmp.path().join("r.csv"));
     let mut totals = Vec::new();
     for split in ["all", "noc"] {
         let o = eval_dataset(
@@ -178,8 +182,8 @@ fn missing_inputs_are_clear_errors() {
     assert!(!text(&o).1.contains("panicked"));
 }
 
-fn exported(name: &str, extra: &[&str]) -> PathBuf {
-    let model = tmp(name);
+fn exported(dir: &std::path::Path, name: &str, extra: &[&str]) -> PathBuf {
+    let model = dir.join(name);
     let mut args = vec![model.to_str().unwrap()];
     args.extend_from_slice(extra);
     let e = Command::new(env!("CARGO_BIN_EXE_phasor-export"))
@@ -192,8 +196,9 @@ fn exported(name: &str, extra: &[&str]) -> PathBuf {
 
 #[test]
 fn infer_writes_every_format_for_any_image_kind() {
-    let model = exported("infer.onnx", &["--max-disp", "32"]);
-    let dir = tmp("infer");
+    let tmp = scratch();
+    let model = exported(tmp.path(), "infer.onnx", &["--max-disp", "32"]);
+    let dir = tmp.path().join("infer");
     std::fs::create_dir_all(&dir).unwrap();
     // an odd size, and gray / RGBA / 16-bit inputs
     let (w, h) = (67u32, 65u32);
@@ -288,8 +293,9 @@ fn infer_writes_every_format_for_any_image_kind() {
 
 #[test]
 fn infer_errors_are_clear_and_exit_non_zero() {
-    let model = exported("errors.onnx", &["--max-disp", "32"]);
-    let dir = tmp("errs");
+    let tmp = scratch();
+    let model = exported(tmp.path(), "errors.onnx", &["--max-disp", "32"]);
+    let dir = tmp.path().join("errs");
     std::fs::create_dir_all(&dir).unwrap();
     let a = dir.join("a.png");
     image::RgbImage::new(64, 64).save(&a).unwrap();
@@ -367,7 +373,8 @@ fn infer_errors_are_clear_and_exit_non_zero() {
 
 #[test]
 fn check_certifies_agreement_and_fails_beyond_the_tolerance() {
-    let model = exported("check.onnx", &["--max-disp", "32"]);
+    let tmp = scratch();
+    let model = exported(tmp.path(), "check.onnx", &["--max-disp", "32"]);
     let m = model.to_str().unwrap();
     let o = phasor(&["check", "--model", m, "--size", "64x64"]);
     let (out, err) = text(&o);
@@ -386,8 +393,9 @@ fn check_certifies_agreement_and_fails_beyond_the_tolerance() {
 
 #[test]
 fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
-    let model = exported("bench.onnx", &[]);
-    let json = tmp("bench.json");
+    let tmp = scratch();
+    let model = exported(tmp.path(), "bench.onnx", &[]);
+    let json = tmp.path().join("bench.json");
     let o = phasor(&[
         "bench",
         "--model",
@@ -466,16 +474,71 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         };
         // both views split the same profiled run
         assert!((total("by_kind") - total("by_module")).abs() < 1e-6 * total("by_kind"));
+        // the reference: 10 Conv3x3 64->64 on a quarter of 64x96, 2 FLOPs per multiply-add
+        let re = &r["reference"];
+        let shape: Vec<u64> = re["shape"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d.as_u64().unwrap())
+            .collect();
+        assert_eq!(shape, [1, 64, 16, 24]);
+        let want = 2.0 * 10.0 * (64.0 * 64.0 * 9.0) * (16.0 * 24.0) / 1e9;
+        assert!(
+            (re["gflops"].as_f64().unwrap() - want).abs() < 1e-9 * want,
+            "{re}"
+        );
+        assert!(re["median_ms"].as_f64().unwrap() > 0.0, "{re}");
     }
+    assert!(out.contains("(the reference conv stack: "), "{out}");
+    assert!(out.contains("of the reference's"), "{out}");
+}
+
+#[test]
+fn bench_skips_the_profile_and_the_reference_when_asked() {
+    let tmp = scratch();
+    let model = exported(tmp.path(), "bench-lean.onnx", &[]);
+    let json = tmp.path().join("lean.json");
+    let o = phasor(&[
+        "bench",
+        "--model",
+        model.to_str().unwrap(),
+        "--size",
+        "64x64",
+        "--backend",
+        "ort",
+        "--runs",
+        "1",
+        "--no-profile",
+        "--no-reference",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        !out.contains("reference") && !out.contains("profiled run"),
+        "{out}"
+    );
+    let reports: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(reports.len(), 1);
+    assert!(reports[0]["reference"].is_null(), "{}", reports[0]);
+    assert!(reports[0]["by_kind"].as_array().unwrap().is_empty());
 }
 
 #[test]
 fn bench_errors_are_clear() {
-    let o = phasor(&["bench", "--model", tmp("absent.onnx").to_str().unwrap()]);
+    let tmp = scratch();
+    let o = phasor(&[
+        "bench",
+        "--model",
+        tmp.path().join("absent.onnx").to_str().unwrap(),
+    ]);
     let (_, err) = text(&o);
     assert!(!o.status.success());
     assert!(err.contains("absent.onnx: no such model file"), "{err}");
-    let model = exported("bench-err.onnx", &[]);
+    let model = exported(tmp.path(), "bench-err.onnx", &[]);
     let o = phasor(&["bench", "--model", model.to_str().unwrap(), "--runs", "0"]);
     let (_, err) = text(&o);
     assert!(!o.status.success() && err.contains("--runs"), "{err}");

@@ -2,10 +2,12 @@
 
 use phasor_eval::formats::*;
 
-fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("phasor-formats-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+/// A folder for one test's files, removed when the test ends.
+fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("phasor-formats-")
+        .tempdir()
+        .unwrap()
 }
 
 fn sample() -> Disparity {
@@ -14,6 +16,7 @@ fn sample() -> Disparity {
 
 #[test]
 fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
+    let tmp = scratch();
     // 2x2, rows stored bottom to top: the file's first row is the image's last
     let values = [[3.0f32, 4.0], [1.0, 2.0]];
     for (magic_scale, le) in [("-1.0", true), ("1.0", false), ("-0.5", true)] {
@@ -23,7 +26,7 @@ fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
                 bytes.extend_from_slice(&if le { v.to_le_bytes() } else { v.to_be_bytes() });
             }
         }
-        let p = tmp(&format!("hand{magic_scale}.pfm"));
+        let p = tmp.path().join(&format!("hand{magic_scale}.pfm"));
         std::fs::write(&p, bytes).unwrap();
         let d = read_pfm(&p).unwrap();
         assert_eq!((d.width, d.height), (2, 2));
@@ -34,20 +37,21 @@ fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
     for v in [7.0f32, 8.0, 9.0] {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    let p = tmp("rgb.pfm");
+    let p = tmp.path().join("rgb.pfm");
     std::fs::write(&p, bytes).unwrap();
     assert_eq!(read_pfm(&p).unwrap().data, vec![7.0]);
 }
 
 #[test]
 fn every_format_round_trips() {
+    let tmp = scratch();
     for ext in ["pfm", "npy"] {
-        let p = tmp(&format!("rt.{ext}"));
+        let p = tmp.path().join(&format!("rt.{ext}"));
         write_disparity(&p, &sample()).unwrap();
         assert_eq!(read_disparity(&p).unwrap(), sample(), "{ext}");
     }
     // KITTI: 1/256 px steps; a valid 0 is written as 1/256, since 0 means unknown
-    let p = tmp("rt.png");
+    let p = tmp.path().join("rt.png");
     write_disparity(&p, &sample()).unwrap();
     let d = read_disparity(&p).unwrap();
     assert_eq!(
@@ -58,9 +62,10 @@ fn every_format_round_trips() {
 
 #[test]
 fn kitti_png_is_value_over_256_with_0_unknown() {
+    let tmp = scratch();
     let raw: Vec<u16> = vec![0, 256, 1000, 65535];
     let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(4, 1, raw).unwrap();
-    let p = tmp("kitti.png");
+    let p = tmp.path().join("kitti.png");
     img.save(&p).unwrap();
     let d = read_kitti_png(&p).unwrap();
     assert_eq!(
@@ -68,7 +73,7 @@ fn kitti_png_is_value_over_256_with_0_unknown() {
         vec![f32::INFINITY, 1.0, 1000.0 / 256.0, 65535.0 / 256.0]
     );
     let rgb = image::RgbImage::new(2, 2);
-    let p = tmp("rgb8.png");
+    let p = tmp.path().join("rgb8.png");
     rgb.save(&p).unwrap();
     assert!(read_kitti_png(&p)
         .unwrap_err()
@@ -78,7 +83,8 @@ fn kitti_png_is_value_over_256_with_0_unknown() {
 
 #[test]
 fn npy_header_is_what_numpy_writes() {
-    let p = tmp("h.npy");
+    let tmp = scratch();
+    let p = tmp.path().join("h.npy");
     write_npy(&p, &Disparity::new(2, 1, vec![1.0, 2.0])).unwrap();
     let b = std::fs::read(&p).unwrap();
     assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
@@ -94,7 +100,8 @@ fn npy_header_is_what_numpy_writes() {
 
 #[test]
 fn bad_files_name_the_file() {
-    let p = tmp("junk.pfm");
+    let tmp = scratch();
+    let p = tmp.path().join("junk.pfm");
     std::fs::write(&p, b"P6\n1 1\n").unwrap();
     assert_eq!(
         read_disparity(&p).unwrap_err().to_string(),
@@ -103,18 +110,18 @@ fn bad_files_name_the_file() {
             p.display()
         )
     );
-    let p = tmp("short.pfm");
+    let p = tmp.path().join("short.pfm");
     std::fs::write(&p, b"Pf\n4 4\n-1\n\0\0\0\0").unwrap();
     assert!(read_disparity(&p)
         .unwrap_err()
         .to_string()
         .contains("needs 64 data bytes"));
-    let p = tmp("x.tiff");
+    let p = tmp.path().join("x.tiff");
     assert!(read_disparity(&p)
         .unwrap_err()
         .to_string()
         .contains("unknown disparity format"));
-    let p = tmp("missing.pfm");
+    let p = tmp.path().join("missing.pfm");
     assert!(read_disparity(&p)
         .unwrap_err()
         .to_string()

@@ -37,7 +37,8 @@ fn photometric_error(dir: &std::path::Path, offset: f32) -> (f64, usize) {
 
 #[test]
 fn ground_truth_aligns_the_views() {
-    let out = std::env::temp_dir().join(format!("phasor-synth-{}", std::process::id()));
+    let scratch = tempfile::tempdir().unwrap();
+    let out = scratch.path().join("a");
     phasor_eval::synth::generate(&out, 3, 96, 160, 40.0, 1).unwrap();
     for s in 0..3 {
         let dir = out.join(format!("scene_{s:03}"));
@@ -54,7 +55,7 @@ fn ground_truth_aligns_the_views() {
         );
     }
     // the same seed, the same files
-    let again = std::env::temp_dir().join(format!("phasor-synth-b-{}", std::process::id()));
+    let again = scratch.path().join("b");
     phasor_eval::synth::generate(&again, 1, 96, 160, 40.0, 1).unwrap();
     for f in ["im0.png", "im1.png", "disp0GT.pfm", "mask0nocc.png"] {
         assert_eq!(

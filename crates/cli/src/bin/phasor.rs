@@ -168,6 +168,9 @@ struct BenchArgs {
     /// Skip the per-node profile
     #[arg(long)]
     no_profile: bool,
+    /// Skip the reference conv stack (the yardstick of the throughput target)
+    #[arg(long)]
+    no_reference: bool,
     /// List this many of the profiled run's slowest nodes
     #[arg(long, default_value_t = 12)]
     top: usize,
@@ -552,6 +555,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             runs: a.runs as usize,
             profile: !a.no_profile,
             top: a.top,
+            reference: !a.no_reference,
         };
         let report = bench::measure(&plan)?;
         if a.child {
@@ -582,6 +586,9 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             if a.no_profile {
                 cmd.arg("--no-profile");
             }
+            if a.no_reference {
+                cmd.arg("--no-reference");
+            }
             let out = cmd
                 .output()
                 .with_context(|| format!("cannot run {}", exe.display()))?;
@@ -598,10 +605,17 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
     }
     let of = |b: Backend| reports.iter().find(|r| r.backend == b.name());
     if let (Some(ort), Some(tract)) = (of(Backend::Ort), of(Backend::Tract)) {
-        println!(
+        let mut line = format!(
             "tract/onnxruntime median latency: {:.2}x",
             tract.median_ms / ort.median_ms
         );
+        if let (Some(a), Some(b)) = (&ort.reference, &tract.reference) {
+            line += &format!(
+                " (the reference conv stack: {:.2}x)",
+                b.median_ms / a.median_ms
+            );
+        }
+        println!("{line}");
     }
     if let Some(p) = &a.json {
         phasor_graph::write_atomic(p, serde_json::to_string_pretty(&reports)?.as_bytes())
