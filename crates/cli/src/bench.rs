@@ -128,6 +128,7 @@ pub fn time_stack(
     opts: &Options,
     runs: usize,
 ) -> anyhow::Result<(f64, f64)> {
+    anyhow::ensure!(runs > 0, "timing needs at least one run");
     let gflops = g.node_flops(&|_| None).iter().map(|n| n.2).sum::<f64>() / 1e9;
     let file = tempfile::Builder::new()
         .prefix("phasor-conv-stack-")
@@ -277,10 +278,13 @@ pub struct Plan<'a> {
     pub top: usize,
     /// Also time the reference conv stack (see [`Reference`]).
     pub reference: bool,
+    /// Print a line to stderr as each stage and run ends: a full-size run can take a minute.
+    pub progress: bool,
 }
 
 /// Loads the model, warms up, times the runs, then profiles one run.
 pub fn measure(p: &Plan) -> anyhow::Result<Report> {
+    anyhow::ensure!(p.runs > 0, "timing needs at least one run");
     let (h, w) = p.size;
     let (l, r) = synthetic_pair(h, w);
     let opts = Options {
@@ -296,6 +300,13 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         .with_context(|| format!("loading {} with {}", p.model.display(), p.backend))?;
     crate::Stereo::disparity_output(&session, p.model)?;
     let load_seconds = start.elapsed().as_secs_f64();
+    let name = p.backend.name();
+    let say = |what: String| {
+        if p.progress {
+            eprintln!("  {name}: {what}");
+        }
+    };
+    say(format!("loaded in {load_seconds:.2} s"));
     let run = |s: &mut Session| -> anyhow::Result<f64> {
         let t = Instant::now();
         s.run(&[l.view(), r.view()])
@@ -303,13 +314,16 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         Ok(t.elapsed().as_secs_f64() * 1e3)
     };
     let mut first_run_ms = None;
-    for _ in 0..p.warmup {
+    for i in 0..p.warmup {
         let t = run(&mut session)?;
+        say(format!("warm-up {}/{}: {t:.1} ms", i + 1, p.warmup));
         first_run_ms.get_or_insert(t);
     }
     let mut runs_ms = Vec::with_capacity(p.runs);
-    for _ in 0..p.runs {
-        runs_ms.push(run(&mut session)?);
+    for i in 0..p.runs {
+        let t = run(&mut session)?;
+        say(format!("run {}/{}: {t:.1} ms", i + 1, p.runs));
+        runs_ms.push(t);
     }
     let peak_rss_bytes = if reset { peak_rss() } else { None };
     // the profiled session and the reference get the memory to themselves
@@ -319,6 +333,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     let (mut by_kind, mut by_module, mut by_op, mut slowest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     if p.profile {
+        say("profiling one more run".into());
         let mut prof = Session::load(
             p.model,
             p.backend,
@@ -344,6 +359,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
             .collect();
     }
     let reference = if p.reference {
+        say("timing the reference conv stack".into());
         Some(measure_reference(p, &opts)?)
     } else {
         None

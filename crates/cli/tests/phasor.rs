@@ -491,6 +491,14 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         assert!(re["median_ms"].as_f64().unwrap() > 0.0, "{re}");
     }
     assert!(out.contains("(the reference conv stack: "), "{out}");
+    // progress goes to stderr as each run ends, so the JSON on the children's stdout stays clean
+    for line in [
+        "onnxruntime: run 2/2: ",
+        "tract: run 2/2: ",
+        "tract: timing the reference",
+    ] {
+        assert!(err.contains(line), "{line} not in {err}");
+    }
     assert!(out.contains("of the reference's"), "{out}");
 }
 

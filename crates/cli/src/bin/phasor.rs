@@ -556,6 +556,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             profile: !a.no_profile,
             top: a.top,
             reference: !a.no_reference,
+            progress: true,
         };
         let report = bench::measure(&plan)?;
         if a.child {
