@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use phasor_ops::OpForm;
 use phasor_runtime::{Backend, Options, Session};
-use phasor_tests::{phase_only_graph, wavelet_graph, Rng};
+use phasor_tests::{phase_only_graph, save_temp, wavelet_graph, Rng};
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
     f();
@@ -30,12 +30,7 @@ fn time_graph(
     x: &ndarray::ArrayD<f32>,
     runs: usize,
 ) -> f64 {
-    let path = tempfile::Builder::new()
-        .suffix(".onnx")
-        .tempfile()
-        .unwrap()
-        .into_temp_path();
-    g.save(&path).unwrap();
+    let path = save_temp(g, "bench");
     let mut s = Session::load(
         &path,
         backend,
