@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::Context;
 use ndarray::ArrayD;
 use phasor_runtime::{Backend, NodeTime, Options, Session};
+use phasornet::padded_size as pad;
 use serde::{Deserialize, Serialize};
 
 /// What one backend measured.
@@ -101,11 +102,6 @@ pub fn conv_stack(
     }
     g.output(y, "y")?;
     Ok(g)
-}
-
-/// The model's padded size: the export pads to a multiple of [`phasornet::PAD_MULTIPLE`].
-fn pad(v: usize) -> usize {
-    v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize
 }
 
 /// Times the reference stack with the model's backend and options.

@@ -14,6 +14,11 @@ pub use weights::{Init, Weights, WeightsError};
 /// The input multiple the network needs: 1/4 features, the 1/8 GCFRM bottleneck whose WQA
 /// wavelet pair must see even sizes, and headroom. Inputs are padded to it inside the graph.
 pub const PAD_MULTIPLE: i64 = 32;
+
+/// The size one image side is padded to inside the graph.
+pub fn padded_size(v: usize) -> usize {
+    v.div_ceil(PAD_MULTIPLE as usize) * PAD_MULTIPLE as usize
+}
 pub const MIN_SIZE: usize = 64;
 
 /// What to build.

@@ -169,8 +169,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     // Every counted FLOP scales with the padded pixels (convs, and attention transposed to
     // channels), so one figure per pixel gives `phasor bench` the GFLOPs at any size.
     let (fh, fw) = size.unwrap_or((384, 1248));
-    let pad =
-        |v: usize| v.div_ceil(phasornet::PAD_MULTIPLE as usize) * phasornet::PAD_MULTIPLE as usize;
+    let pad = phasornet::padded_size;
     let sym = |s: &str| match s {
         "N" => Some(1),
         "H" => Some(fh as i64),
