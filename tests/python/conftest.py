@@ -32,3 +32,15 @@ def session(path, plugin=None):
     if plugin:
         opts.register_custom_ops_library(plugin)
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+
+def record(suite, case, returncode, seconds, ok):
+    """Appends one hostile case's outcome to $PHASOR_CAMPAIGN_LOG (JSON lines), when it is set:
+    the campaign's counts in docs/deploy.md come from this log."""
+    log = os.environ.get("PHASOR_CAMPAIGN_LOG")
+    if log:
+        import json
+
+        with open(log, "a") as f:
+            f.write(json.dumps({"suite": suite, "case": case, "returncode": returncode,
+                                "seconds": round(seconds, 3), "output": ok}) + "\n")

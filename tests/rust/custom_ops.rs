@@ -145,6 +145,84 @@ fn an_unknown_wavelet_is_refused_by_both_runtimes() {
 }
 
 #[test]
+fn attributes_of_another_type_are_refused_by_both_runtimes() {
+    use phasor_graph::{attr_float, attr_int, attr_string};
+    let cases = [
+        (
+            "PhaseOnly",
+            attr_int("epsilon", 1000),
+            "attribute `epsilon`: has type INT; FLOAT is expected",
+        ),
+        (
+            "PhaseOnly",
+            attr_string("epsilon", "1"),
+            "attribute `epsilon`: has type STRING; FLOAT is expected",
+        ),
+        (
+            "Dwt2",
+            attr_int("wavelet", 3),
+            "attribute `wavelet`: has type INT; STRING is expected",
+        ),
+        (
+            "Dwt2",
+            attr_float("mode", 0.0),
+            "attribute `mode`: has type FLOAT; STRING is expected",
+        ),
+        (
+            "Dwt2",
+            attr_string("wavelet", "haar\0junk"),
+            "attribute `wavelet` contains a NUL byte",
+        ),
+    ];
+    for (op, attr, message) in cases {
+        let path = save_temp(&raw_op(op, vec![attr], Some(1)).unwrap(), "raw_attr");
+        for b in [Backend::Tract, Backend::Ort] {
+            let e = load_err(&path, b);
+            assert!(
+                e.contains(&format!("ai.phasornet.{op}: {message}")),
+                "{b}: {e}"
+            );
+        }
+    }
+    // absent: the defaults
+    let path = save_temp(
+        &raw_op("PhaseOnly", vec![], Some(1)).unwrap(),
+        "raw_default",
+    );
+    for b in [Backend::Tract, Backend::Ort] {
+        assert_eq!(load_err(&path, b), "", "{b}");
+    }
+}
+
+#[test]
+fn models_that_import_another_domain_version_or_none_are_refused() {
+    for (version, message) in [
+        (
+            Some(2),
+            "the model imports ai.phasornet version 2; these kernels implement version 1 only",
+        ),
+        (Some(100), "the model imports ai.phasornet version 100"),
+        (None, "the model does not import the ai.phasornet domain"),
+    ] {
+        let g = raw_op("PhaseOnly", vec![], Some(version.unwrap_or(1))).unwrap();
+        let path = save_temp(&g, "raw_version");
+        if version.is_none() {
+            // the builder refuses a node of an unimported domain, so the import is cut afterwards
+            use prost::Message;
+            let mut model = g.to_model().unwrap();
+            model
+                .opset_import
+                .retain(|o| o.domain.as_deref() != Some("ai.phasornet"));
+            std::fs::write(&path, model.encode_to_vec()).unwrap();
+        }
+        for b in [Backend::Tract, Backend::Ort] {
+            let e = load_err(&path, b);
+            assert!(e.contains(message), "{b} {version:?}: {e}");
+        }
+    }
+}
+
+#[test]
 fn mismatched_subbands_and_empty_inputs_are_errors_not_crashes() {
     let idwt = save_temp(&idwt_only_graph().unwrap(), "idwt_only");
     let po = save_temp(&phase_only_graph(OpForm::Custom).unwrap(), "po_err");

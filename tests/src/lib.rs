@@ -193,20 +193,42 @@ pub fn idwt_only_graph() -> Result<Graph> {
 
 /// A Dwt2 node with an arbitrary wavelet attribute, bypassing the builder's own check.
 pub fn dwt_with_attr(wavelet: &str) -> Result<Graph> {
-    let mut g = Graph::new("dwt_bad_attr");
+    raw_op(
+        "Dwt2",
+        vec![phasor_graph::attr_string("wavelet", wavelet)],
+        Some(phasor_ops::DOMAIN_VERSION),
+    )
+}
+
+/// One `PhaseOnly` or `Dwt2` node on an [N, 1, H, W] input with the attributes given as they are,
+/// in a model importing `ai.phasornet` at `domain_version` (or not at all).
+pub fn raw_op(
+    op: &str,
+    attrs: Vec<phasor_graph::proto::AttributeProto>,
+    domain_version: Option<i64>,
+) -> Result<Graph> {
+    let mut g = Graph::new("raw_op");
     let x = nchw(&mut g, "x", 1)?;
-    phasor_ops::import_domain(&mut g);
-    let ctx = g.begin("Dwt2");
-    let attrs = vec![phasor_graph::attr_string("wavelet", wavelet)];
-    let s = vec![Dim::sym("N"), 1.into(), Dim::sym("h"), Dim::sym("w")];
+    if let Some(v) = domain_version {
+        g.set_opset(phasor_ops::DOMAIN, v);
+    }
+    let ctx = g.begin(op);
+    let (n, s) = if op == "Dwt2" {
+        (
+            4,
+            vec![Dim::sym("N"), 1.into(), Dim::sym("h"), Dim::sym("w")],
+        )
+    } else {
+        (1, g.shape(x).to_vec())
+    };
     let outs = g.emit(
         &ctx,
         phasor_ops::DOMAIN,
         &[Some(x)],
         attrs,
-        vec![(DType::F32, s); 4],
+        vec![(DType::F32, s); n],
     )?;
-    g.output(outs[0], "ll")?;
+    g.output(outs[0], "y")?;
     Ok(g)
 }
 

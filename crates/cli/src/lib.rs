@@ -1,6 +1,6 @@
 //! What the command-line tools share: reading image pairs and running a PhasorNet export on them.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use ndarray::{Array4, ArrayD};
@@ -8,22 +8,33 @@ use phasor_eval::Disparity;
 use phasor_runtime::{Backend, Options, Session};
 
 pub mod bench;
+pub mod limits;
 
 /// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA
-/// (gray is replicated, alpha dropped, 16-bit scaled to 0..255).
+/// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
+/// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
+    if path.is_dir() {
+        bail!("{}: is a directory, not an image file", path.display());
+    }
     if !path.is_file() {
         bail!("{}: no such image file", path.display());
     }
-    let img = image::ImageReader::open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?
-        .with_guessed_format()
-        .with_context(|| format!("cannot read {}", path.display()))?
+    let open = || -> anyhow::Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+        image::ImageReader::open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?
+            .with_guessed_format()
+            .with_context(|| format!("cannot read {}", path.display()))
+    };
+    let (w, h) = open()?
+        .into_dimensions()
+        .with_context(|| format!("{}: not a readable PNG or JPEG image", path.display()))?;
+    let (w, h) = (w as usize, h as usize);
+    limits::check_model_input(&format!("image {}", path.display()), h, w)?;
+    let img = open()?
         .decode()
         .with_context(|| format!("{}: not a readable PNG or JPEG image", path.display()))?;
     let rgb = img.to_rgb32f();
-    let (w, h) = rgb.dimensions();
-    let (w, h) = (w as usize, h as usize);
     let raw = rgb.into_raw();
     let mut out = Array4::<f32>::zeros((1, 3, h, w));
     for y in 0..h {
@@ -39,6 +50,7 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
 /// A PhasorNet export loaded in one runtime, run on image pairs.
 pub struct Stereo {
     session: Session,
+    model: PathBuf,
     output: usize,
 }
 
@@ -54,7 +66,11 @@ impl Stereo {
         )
         .with_context(|| format!("loading {} with {backend}", model.display()))?;
         let output = Self::disparity_output(&session, model)?;
-        Ok(Stereo { session, output })
+        Ok(Stereo {
+            session,
+            model: model.to_path_buf(),
+            output,
+        })
     }
 
     /// The index of the `disparity` output, or why `session` is not a PhasorNet export.
@@ -78,6 +94,23 @@ impl Stereo {
             })
     }
 
+    /// Checks that a run's `disparity` is [N, 1, H, W] for inputs [N, 3, H, W].
+    pub fn check_disparity_shape(
+        model: &Path,
+        input: &[usize],
+        out: &[usize],
+    ) -> anyhow::Result<()> {
+        let expected = [input[0], 1, input[2], input[3]];
+        if out != expected {
+            bail!(
+                "{} is not a PhasorNet export: its `disparity` output has shape {out:?} for inputs \
+                 {input:?}; [N, 1, H, W] = {expected:?} is expected",
+                model.display()
+            );
+        }
+        Ok(())
+    }
+
     /// The full-resolution disparity of a pair of images.
     pub fn run_files(&mut self, left: &Path, right: &Path) -> anyhow::Result<Disparity> {
         let (l, r) = (read_rgb(left)?, read_rgb(right)?);
@@ -95,9 +128,28 @@ impl Stereo {
         self.run(&l.into_dyn(), &r.into_dyn())
     }
 
+    /// The disparity of one pair given as [1, 3, H, W] arrays.
     pub fn run(&mut self, left: &ArrayD<f32>, right: &ArrayD<f32>) -> anyhow::Result<Disparity> {
-        let mut out = self.session.run(&[left.view(), right.view()])?;
+        let shape = left.shape().to_vec();
+        if shape.len() != 4 || shape[0] != 1 || shape[1] != 3 || right.shape() != shape {
+            bail!(
+                "the pair must be two [1, 3, H, W] arrays, got {shape:?} and {:?}",
+                right.shape()
+            );
+        }
+        limits::check_model_input("the input", shape[2], shape[3])?;
+        let mut out = self
+            .session
+            .run(&[left.view(), right.view()])
+            .with_context(|| {
+                format!(
+                    "running {} with {}",
+                    self.model.display(),
+                    self.session.backend()
+                )
+            })?;
         let d = out.swap_remove(self.output).1;
+        Self::check_disparity_shape(&self.model, &shape, d.shape())?;
         let (h, w) = (d.shape()[2], d.shape()[3]);
         Ok(Disparity::new(w, h, d.iter().copied().collect()))
     }
@@ -134,8 +186,8 @@ pub fn turbo(t: f32) -> [u8; 3] {
     [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
-/// Writes a turbo-coloured view of `d` over its finite range and returns that range.
-pub fn write_colour(path: &Path, d: &Disparity) -> anyhow::Result<(f32, f32)> {
+/// A turbo-coloured PNG of `d` over its finite range, and that range.
+pub fn encode_colour(d: &Disparity) -> anyhow::Result<(Vec<u8>, f32, f32)> {
     let finite = d.data.iter().copied().filter(|v| v.is_finite());
     let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
@@ -159,8 +211,6 @@ pub fn write_colour(path: &Path, d: &Disparity) -> anyhow::Result<(f32, f32)> {
             d.height as u32,
             image::ExtendedColorType::Rgb8,
         )
-        .with_context(|| format!("encoding {}", path.display()))?;
-    phasor_graph::write_atomic(path, &bytes)
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok((lo, hi))
+        .context("encoding the colour view")?;
+    Ok((bytes, lo, hi))
 }

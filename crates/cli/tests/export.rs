@@ -192,7 +192,7 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
         ),
         (
             vec!["--max-disp", "190"],
-            "max_disp must be a positive multiple of 4, got 190",
+            "--max-disp 190: max_disp must be a multiple of 4 from 4 to 1024, got 190",
         ),
         (
             vec!["--opset", "17"],
@@ -200,7 +200,7 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
         ),
         (
             vec!["--height", "32", "--width", "64"],
-            "both must be at least 64",
+            "both must be from 64 to 16384",
         ),
         (
             vec!["--config", "/no/such/config.json"],

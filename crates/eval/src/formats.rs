@@ -88,17 +88,69 @@ pub fn read_disparity(path: &Path) -> Result<Disparity, FormatError> {
 
 /// Writes a disparity file, choosing the format by extension.
 pub fn write_disparity(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    write_bytes(path, &encode_disparity(path, d)?)
+}
+
+/// The bytes of a disparity file in the format `path`'s extension names, for callers that write
+/// it together with other files ([`phasor_graph::write_atomic_all`]).
+pub fn encode_disparity(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> {
     match ext(path).as_str() {
-        "pfm" => write_pfm(path, d),
-        "png" => write_kitti_png(path, d),
-        "npy" => write_npy(path, d),
+        "pfm" => Ok(encode_pfm(d)),
+        "png" => encode_kitti_png(path, d),
+        "npy" => Ok(encode_npy(d)),
         _ => Err(FormatError::UnknownFormat {
             path: path.to_path_buf(),
         }),
     }
 }
 
+/// The most pixels a disparity or mask file may declare: 2^28 (16384 x 16384), far beyond any
+/// benchmark's images, so that a forged header cannot make a reader allocate without bound.
+pub const MAX_PIXELS: usize = 1 << 28;
+
+/// `width * height` if it is within [`MAX_PIXELS`], else why not.
+fn checked_pixels(path: &Path, width: usize, height: usize) -> Result<usize, FormatError> {
+    match width.checked_mul(height) {
+        Some(n) if n <= MAX_PIXELS => Ok(n),
+        _ => Err(invalid(
+            path,
+            format!(
+                "{width}x{height} is more than the {MAX_PIXELS} pixels a disparity file may have"
+            ),
+        )),
+    }
+}
+
+/// The image crate's limits for reading `path`: at most [`MAX_PIXELS`] and 16384 per side.
+pub fn open_image(path: &Path) -> Result<image::DynamicImage, FormatError> {
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|error| FormatError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?
+        .with_guessed_format()
+        .map_err(|error| FormatError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(16384);
+    limits.max_image_height = Some(16384);
+    // 16-bit RGBA at the pixel limit, with the decoder's own buffers
+    limits.max_alloc = Some((MAX_PIXELS as u64) * 8 + (64 << 20));
+    reader.limits(limits);
+    reader
+        .decode()
+        .map_err(|e| invalid(path, format!("cannot decode image: {e}")))
+}
+
 fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
+    if path.is_dir() {
+        return Err(FormatError::Io {
+            path: path.to_path_buf(),
+            error: std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a directory"),
+        });
+    }
     std::fs::read(path).map_err(|error| FormatError::Io {
         path: path.to_path_buf(),
         error,
@@ -146,13 +198,12 @@ pub fn read_pfm(path: &Path) -> Result<Disparity, FormatError> {
     }
     // exactly one whitespace byte ends the header
     let start = p + 1;
-    let n = width * height * channels;
-    if bytes.len() < start + 4 * n {
+    let need = checked_pixels(path, width, height)? * channels * 4;
+    if bytes.len().saturating_sub(start) < need {
         return Err(invalid(
             path,
             format!(
-                "{width}x{height} PFM needs {} data bytes, the file has {}",
-                4 * n,
+                "{width}x{height} PFM needs {need} data bytes, the file has {}",
                 bytes.len().saturating_sub(start)
             ),
         ));
@@ -181,17 +232,21 @@ pub fn read_pfm(path: &Path) -> Result<Disparity, FormatError> {
 
 /// Writes a little-endian grayscale PFM (scale -1).
 pub fn write_pfm(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    write_bytes(path, &encode_pfm(d))
+}
+
+fn encode_pfm(d: &Disparity) -> Vec<u8> {
     let mut out = format!("Pf\n{} {}\n-1\n", d.width, d.height).into_bytes();
     for row in (0..d.height).rev() {
         for v in &d.data[row * d.width..(row + 1) * d.width] {
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
-    write_bytes(path, &out)
+    out
 }
 
 pub fn read_kitti_png(path: &Path) -> Result<Disparity, FormatError> {
-    let img = image::open(path).map_err(|e| invalid(path, format!("cannot decode PNG: {e}")))?;
+    let img = open_image(path)?;
     let gray = match img {
         image::DynamicImage::ImageLuma16(g) => g,
         other => {
@@ -226,6 +281,10 @@ pub fn read_kitti_png(path: &Path) -> Result<Disparity, FormatError> {
 /// Writes a KITTI 16-bit PNG: round(d * 256), clamped to 1..65535 (a valid 0 becomes 1/256, as
 /// 0 means unknown); unknown and negative values as 0.
 pub fn write_kitti_png(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    write_bytes(path, &encode_kitti_png(path, d)?)
+}
+
+fn encode_kitti_png(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> {
     let raw: Vec<u16> = d
         .data
         .iter()
@@ -246,7 +305,7 @@ pub fn write_kitti_png(path: &Path, d: &Disparity) -> Result<(), FormatError> {
         image::ImageFormat::Png,
     )
     .map_err(|e| invalid(path, e.to_string()))?;
-    write_bytes(path, &bytes)
+    Ok(bytes)
 }
 
 pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
@@ -309,16 +368,19 @@ pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
         }
     };
     let start = hstart + hlen;
-    let need = h * w * size;
-    let body = bytes.get(start..start + need).ok_or_else(|| {
-        invalid(
-            path,
-            format!(
-                "{h}x{w} needs {need} data bytes, the file has {}",
-                bytes.len().saturating_sub(start)
-            ),
-        )
-    })?;
+    let need = checked_pixels(path, w, h)? * size;
+    let body = bytes
+        .get(start..)
+        .and_then(|b| b.get(..need))
+        .ok_or_else(|| {
+            invalid(
+                path,
+                format!(
+                    "{h}x{w} needs {need} data bytes, the file has {}",
+                    bytes.len().saturating_sub(start)
+                ),
+            )
+        })?;
     let data = if size == 4 {
         body.chunks_exact(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -341,6 +403,10 @@ pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
 
 /// Writes a float32 (H, W) `.npy` (format 1.0).
 pub fn write_npy(path: &Path, d: &Disparity) -> Result<(), FormatError> {
+    write_bytes(path, &encode_npy(d))
+}
+
+fn encode_npy(d: &Disparity) -> Vec<u8> {
     let mut header = format!(
         "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
         d.height, d.width
@@ -356,7 +422,7 @@ pub fn write_npy(path: &Path, d: &Disparity) -> Result<(), FormatError> {
     for v in &d.data {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    write_bytes(path, &out)
+    out
 }
 
 /// An 8-bit mask (Middlebury/ETH3D `mask0nocc.png`, KITTI masks): `true` where the pixel counts.
@@ -365,7 +431,7 @@ pub fn read_mask(
     path: &Path,
     keep: impl Fn(u8) -> bool,
 ) -> Result<(usize, usize, Vec<bool>), FormatError> {
-    let img = image::open(path).map_err(|e| invalid(path, format!("cannot decode mask: {e}")))?;
+    let img = open_image(path)?;
     let g = img.to_luma8();
     let (w, h) = g.dimensions();
     Ok((

@@ -158,8 +158,43 @@ impl Scene {
     }
 }
 
-/// Writes `count` scenes of `height` x `width` under `out`, deterministic in `seed`.
+/// Writes `count` scenes of `height` x `width` under `out`, deterministic in `seed`, all or
+/// nothing: the scenes are drawn into a staging folder inside `out` and moved into place (over
+/// scenes of the same names) only once every one is written.
 pub fn generate(
+    out: &Path,
+    count: usize,
+    height: usize,
+    width: usize,
+    max_disp: f64,
+    seed: u64,
+) -> Result<(), FormatError> {
+    let io = |p: &Path, error| FormatError::Write {
+        path: p.to_path_buf(),
+        error,
+    };
+    let created = !out.exists();
+    let staging = out.join(format!(".synth-staging-{}", std::process::id()));
+    std::fs::create_dir_all(&staging).map_err(|e| io(&staging, e))?;
+    let result = draw_scenes(&staging, count, height, width, max_disp, seed).and_then(|()| {
+        for s in 0..count {
+            let name = format!("scene_{s:03}");
+            let dest = out.join(&name);
+            if dest.is_dir() {
+                std::fs::remove_dir_all(&dest).map_err(|e| io(&dest, e))?;
+            }
+            std::fs::rename(staging.join(&name), &dest).map_err(|e| io(&dest, e))?;
+        }
+        Ok(())
+    });
+    let _ = std::fs::remove_dir_all(&staging);
+    if result.is_err() && created {
+        let _ = std::fs::remove_dir(out);
+    }
+    result
+}
+
+fn draw_scenes(
     out: &Path,
     count: usize,
     height: usize,

@@ -1,5 +1,6 @@
 //! The graph under construction: values, nodes, initializers, scopes, and the ModelProto it becomes.
 
+use crate::atomic::write_atomic;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
@@ -683,32 +684,4 @@ pub enum SaveError {
 enum DimAtomOwned {
     Sym(String),
     FloorDiv(Dim, i64),
-}
-
-/// Writes `bytes` to a temporary file beside `path`, syncs it, then renames it over `path`, so that
-/// readers see either the old file or the whole new one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let file_name = path.file_name().ok_or_else(|| {
-        std::io::Error::new(std::io::ErrorKind::InvalidInput, "the path names no file")
-    })?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }

@@ -17,14 +17,16 @@
 //! assert_eq!(model.graph.unwrap().node.len(), 1);
 //! ```
 
+pub mod atomic;
 pub mod dim;
 pub mod graph;
 pub mod ops;
 pub mod tensor;
 
+pub use atomic::{write_atomic, write_atomic_all};
 pub use dim::Dim;
 pub use graph::{
-    format_shape, write_atomic, Graph, GraphError, NodeCtx, Result, SaveError, Value, DEFAULT_OPSET,
+    format_shape, Graph, GraphError, NodeCtx, Result, SaveError, Value, DEFAULT_OPSET,
 };
 pub use ops::{
     attr_float, attr_int, attr_ints, attr_string, broadcast, ConvOpts, PadMode, ResizeMode,

@@ -106,7 +106,11 @@ impl Session {
         if !path.is_file() {
             return Err(RuntimeError::Model {
                 path: path.to_path_buf(),
-                message: "no such file".into(),
+                message: if path.is_dir() {
+                    "is a directory".into()
+                } else {
+                    "no such file".into()
+                },
             });
         }
         let inner = match backend {
@@ -163,6 +167,44 @@ impl Session {
             Inner::Ort(s) => s.run(inputs)?,
         };
         Ok(self.output_names().iter().cloned().zip(arrays).collect())
+    }
+}
+
+/// Refuses a model that uses `ai.phasornet` ops without importing the domain at the version the
+/// kernels implement. tract's op builders check this per node; onnxruntime cannot (it matches
+/// custom kernels by name whatever version the model imports), so its loader calls this first.
+fn check_domain_import(path: &Path) -> Result<()> {
+    use phasor_ops::{DOMAIN, DOMAIN_VERSION};
+    use prost::Message;
+    let fail = |message: String| RuntimeError::Model {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let model = phasor_onnx_proto::ModelProto::decode(bytes.as_slice())
+        .map_err(|e| fail(format!("not an ONNX model: {e}")))?;
+    let nodes = model.graph.iter().flat_map(|g| &g.node);
+    let Some(node) = nodes
+        .into_iter()
+        .find(|n| n.domain.as_deref() == Some(DOMAIN))
+    else {
+        return Ok(());
+    };
+    let imported = model
+        .opset_import
+        .iter()
+        .find(|o| o.domain.as_deref() == Some(DOMAIN))
+        .map(|o| o.version.unwrap_or(0));
+    let name = node.name.as_deref().unwrap_or("");
+    match imported {
+        Some(DOMAIN_VERSION) => Ok(()),
+        Some(v) => Err(fail(format!(
+            "node `{name}`: the model imports {DOMAIN} version {v}; these kernels implement version {DOMAIN_VERSION} only"
+        ))),
+        None => Err(fail(format!(
+            "node `{name}`: op {DOMAIN}.{} is used but the model does not import the {DOMAIN} domain",
+            node.op_type.as_deref().unwrap_or("?")
+        ))),
     }
 }
 
@@ -357,8 +399,15 @@ mod tract_impl {
             }
             .map_err(|e| RuntimeError::Tract(format!("{e:#}")))?;
             outs.iter()
-                .map(|t| {
-                    let view = t.to_plain_array_view::<f32>().map_err(err)?;
+                .zip(&self.outputs)
+                .map(|(t, name)| {
+                    let view = t.to_plain_array_view::<f32>().map_err(|_| {
+                        err(format!(
+                            "model {}: output `{name}` is {:?}; the runtime reads float32 outputs only",
+                            self.path.display(),
+                            t.datum_type()
+                        ))
+                    })?;
                     let shape = view.shape().to_vec();
                     ArrayD::from_shape_vec(IxDyn(&shape), view.iter().copied().collect())
                         .map_err(err)
@@ -374,6 +423,7 @@ mod ort_impl {
     use ort::value::TensorRef;
 
     pub struct OrtSession {
+        path: PathBuf,
         session: OrtRaw,
         pub inputs: Vec<String>,
         pub outputs: Vec<String>,
@@ -426,6 +476,7 @@ mod ort_impl {
 
     impl OrtSession {
         pub fn load(path: &Path, opts: &Options) -> Result<OrtSession> {
+            check_domain_import(path)?;
             let env = environment(opts)?;
             let domain = DOMAIN
                 .get_or_init(|| {
@@ -472,6 +523,7 @@ mod ort_impl {
                 .map(|o| o.name().to_string())
                 .collect();
             Ok(OrtSession {
+                path: path.to_path_buf(),
                 session,
                 inputs,
                 outputs,
@@ -511,7 +563,14 @@ mod ort_impl {
                     let v = outputs
                         .get(name)
                         .ok_or_else(|| RuntimeError::Ort(format!("output `{name}` missing")))?;
-                    Ok(v.try_extract_array::<f32>().map_err(err)?.to_owned())
+                    Ok(v.try_extract_array::<f32>()
+                        .map_err(|e| {
+                            RuntimeError::Ort(format!(
+                                "model {}: output `{name}` is not float32 ({e}); the runtime reads float32 outputs only",
+                                self.path.display()
+                            ))
+                        })?
+                        .to_owned())
                 })
                 .collect()
         }

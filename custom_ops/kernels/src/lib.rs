@@ -50,10 +50,17 @@ pub struct TensorView<'a> {
     pub data: &'a [f32],
 }
 
-/// Attribute access as each runtime provides it.
+/// Attribute access as each runtime provides it. `Ok(None)`: the node has no such attribute, and
+/// the default applies. `Err`: it has one of another type ([`wrong_type`] words it), which is
+/// never replaced by the default. Strings come whole, NUL bytes included, for the kernel to refuse.
 pub trait Attrs {
     fn float(&self, name: &str) -> Result<Option<f32>, String>;
     fn string(&self, name: &str) -> Result<Option<String>, String>;
+}
+
+/// The message for an attribute of the wrong type, with ONNX's type names (`FLOAT`, `INT`, ...).
+pub fn wrong_type(found: &str, expected: &str) -> String {
+    format!("has type {found}; {expected} is expected")
 }
 
 /// No attributes at all: every default applies.
@@ -103,8 +110,8 @@ pub trait Kernel:
         let out_shapes = self.output_shapes(&shapes)?;
         let mut bufs: Vec<Vec<f32>> = out_shapes
             .iter()
-            .map(|s| vec![0.0; s.iter().product()])
-            .collect();
+            .map(|s| try_zeroed(Self::OP_TYPE, "an output", s.iter().product()))
+            .collect::<Result<_, _>>()?;
         {
             let mut views: Vec<&mut [f32]> = bufs.iter_mut().map(|b| b.as_mut_slice()).collect();
             self.compute(inputs, &mut views)?;
@@ -129,6 +136,50 @@ pub fn dtype_error(op: &'static str, index: usize, found: &str) -> OpError {
         op,
         format!("input {index} is {found}; only float32 is supported"),
     )
+}
+
+/// A zero-filled buffer of `len` elements, or an error naming the op and the size. Kernels never
+/// allocate with `vec!`: a failed allocation there aborts the process (and with it any host that
+/// loaded the plugin), which `catch_unwind` cannot stop.
+pub fn try_zeroed<T: Default + Clone>(
+    op: &'static str,
+    what: &str,
+    len: usize,
+) -> Result<Vec<T>, OpError> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(len).map_err(|_| {
+        let bytes = (len as u128) * std::mem::size_of::<T>() as u128;
+        OpError::new(
+            op,
+            format!("cannot allocate {what} of {len} elements ({bytes} bytes)"),
+        )
+    })?;
+    v.resize(len, T::default());
+    Ok(v)
+}
+
+/// Runs `f` on the kernels' own thread pool, built on first use. Building it can fail (threads
+/// are refused under memory or process limits); that is an error, and the next call tries again.
+/// rayon's global pool would panic instead, inside whatever iterator first needed it.
+pub fn in_pool<T: Send>(op: &'static str, f: impl FnOnce() -> T + Send) -> Result<T, OpError> {
+    use std::sync::{Arc, Mutex};
+    static POOL: Mutex<Option<Arc<rayon::ThreadPool>>> = Mutex::new(None);
+    let pool = {
+        let mut slot = POOL.lock().unwrap_or_else(|p| p.into_inner());
+        match &*slot {
+            Some(p) => p.clone(),
+            None => {
+                let p = rayon::ThreadPoolBuilder::new()
+                    .thread_name(|i| format!("phasornet-ops-{i}"))
+                    .build()
+                    .map_err(|e| {
+                        OpError::new(op, format!("cannot start the kernel threads: {e}"))
+                    })?;
+                slot.insert(Arc::new(p)).clone()
+            }
+        }
+    };
+    Ok(pool.install(f))
 }
 
 /// Runs `f`, turning a panic into an [`OpError`]: no unwind may cross into onnxruntime or a host.

@@ -24,7 +24,7 @@ use rustfft::{Fft, FftPlanner};
 
 use phasor_graph::{DType, Dim, Graph, Value};
 
-use crate::{Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhaseOnly {
@@ -96,9 +96,10 @@ impl PhaseOnly {
     ) -> Result<(), OpError> {
         let wc = w / 2 + 1;
         let err = |e: realfft::FftError| OpError::new(Self::OP_TYPE, format!("fft: {e}"));
-        let mut row = vec![0f32; w];
-        let mut spec = vec![Complex32::default(); h * wc];
-        let mut rscratch = p.r2c.make_scratch_vec();
+        let op = Self::OP_TYPE;
+        let mut row: Vec<f32> = try_zeroed(op, "a row buffer", w)?;
+        let mut spec: Vec<Complex32> = try_zeroed(op, "the spectrum of a plane", h * wc)?;
+        let mut rscratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", p.r2c.get_scratch_len())?;
         for r in 0..h {
             row.copy_from_slice(&x[r * w..(r + 1) * w]);
             p.r2c
@@ -106,18 +107,17 @@ impl PhaseOnly {
                 .map_err(err)?;
         }
         // columns contiguous for the transforms along H
-        let mut cols = vec![Complex32::default(); h * wc];
+        let mut cols: Vec<Complex32> = try_zeroed(op, "the transposed spectrum", h * wc)?;
         for r in 0..h {
             for c in 0..wc {
                 cols[c * h + r] = spec[r * wc + c];
             }
         }
-        let mut scratch = vec![
-            Complex32::default();
-            p.fwd
-                .get_inplace_scratch_len()
-                .max(p.inv.get_inplace_scratch_len())
-        ];
+        let scratch_len = p
+            .fwd
+            .get_inplace_scratch_len()
+            .max(p.inv.get_inplace_scratch_len());
+        let mut scratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", scratch_len)?;
         p.fwd.process_with_scratch(&mut cols, &mut scratch);
         let eps = self.epsilon;
         for z in cols.iter_mut() {
@@ -130,7 +130,7 @@ impl PhaseOnly {
             }
         }
         let scale = 1.0 / (h * w) as f32;
-        let mut cscratch = p.c2r.make_scratch_vec();
+        let mut cscratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", p.c2r.get_scratch_len())?;
         for r in 0..h {
             let s = &mut spec[r * wc..(r + 1) * wc];
             // Hermitian input: these bins are real up to rounding; taking the real part of the
@@ -200,9 +200,11 @@ impl Kernel for PhaseOnly {
                 "output buffer does not match the input",
             ));
         }
-        x.par_chunks(h * w)
-            .zip(y.par_chunks_mut(h * w))
-            .try_for_each(|(xp, yp)| self.plane(&p, h, w, xp, yp))
+        in_pool(Self::OP_TYPE, || {
+            x.par_chunks(h * w)
+                .zip(y.par_chunks_mut(h * w))
+                .try_for_each(|(xp, yp)| self.plane(&p, h, w, xp, yp))
+        })?
     }
 }
 

@@ -17,7 +17,7 @@
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
 use rayon::prelude::*;
 
-use crate::{Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
 /// The Daubechies scaling filters (PyWavelets' `rec_lo`), from which the other three derive.
 const DB1: [f64; 2] = [0.7071067811865476, 0.7071067811865476];
@@ -102,10 +102,17 @@ impl Wavelet {
 
     fn from_attrs(attrs: &dyn Attrs, op: &'static str) -> Result<Wavelet, OpError> {
         let get = |k: &str, d: &str| -> Result<String, OpError> {
-            Ok(attrs
+            let v = attrs
                 .string(k)
                 .map_err(|e| OpError::new(op, format!("attribute `{k}`: {e}")))?
-                .unwrap_or_else(|| d.to_string()))
+                .unwrap_or_else(|| d.to_string());
+            if v.contains('\0') {
+                return Err(OpError::new(
+                    op,
+                    format!("attribute `{k}` contains a NUL byte ({v:?})"),
+                ));
+            }
+            Ok(v)
         };
         Wavelet::new(&get("wavelet", "db3")?, &get("mode", "zero")?, op)
     }
@@ -320,30 +327,33 @@ impl Kernel for Dwt2 {
         let n = ho * wo;
         let w_ = &self.wavelet;
         // planes in parallel; along W row by row, then along H on whole rows
-        ll.par_chunks_mut(n)
-            .zip(lh.par_chunks_mut(n))
-            .zip(hl.par_chunks_mut(n).zip(hh.par_chunks_mut(n)))
-            .zip(x.par_chunks(h * w))
-            .take(planes)
-            .for_each(|(((ll, lh), (hl, hh)), xp)| {
-                let mut lo = vec![0f32; h * wo];
-                let mut hi = vec![0f32; h * wo];
-                for r in 0..h {
-                    let row = &xp[r * w..(r + 1) * w];
-                    w_.analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
-                    w_.analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
-                }
-                for (out, src, filt) in [
-                    (ll, &lo, &dec_lo),
-                    (lh, &lo, &dec_hi),
-                    (hl, &hi, &dec_lo),
-                    (hh, &hi, &dec_hi),
-                ] {
-                    out.fill(0.0);
-                    analyse_rows(filt, src, h, wo, out, ho);
-                }
-            });
-        Ok(())
+        let op = Self::OP_TYPE;
+        in_pool(op, || {
+            ll.par_chunks_mut(n)
+                .zip(lh.par_chunks_mut(n))
+                .zip(hl.par_chunks_mut(n).zip(hh.par_chunks_mut(n)))
+                .zip(x.par_chunks(h * w))
+                .take(planes)
+                .try_for_each(|(((ll, lh), (hl, hh)), xp)| {
+                    let mut lo: Vec<f32> = try_zeroed(op, "the row-filtered plane", h * wo)?;
+                    let mut hi: Vec<f32> = try_zeroed(op, "the row-filtered plane", h * wo)?;
+                    for r in 0..h {
+                        let row = &xp[r * w..(r + 1) * w];
+                        w_.analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
+                        w_.analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
+                    }
+                    for (out, src, filt) in [
+                        (ll, &lo, &dec_lo),
+                        (lh, &lo, &dec_hi),
+                        (hl, &hi, &dec_lo),
+                        (hh, &hi, &dec_hi),
+                    ] {
+                        out.fill(0.0);
+                        analyse_rows(filt, src, h, wo, out, ho);
+                    }
+                    Ok(())
+                })
+        })?
     }
 }
 
@@ -438,25 +448,28 @@ impl Kernel for Idwt2 {
         let [_, _, rec_lo, rec_hi] = self.wavelet.filters();
         let y = &mut *outputs[0];
         let w_ = &self.wavelet;
-        y.par_chunks_mut(ho * wo)
-            .take(planes)
-            .enumerate()
-            .for_each(|(p, yp)| {
-                yp.fill(0.0);
-                let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
-                // along H on whole rows: the W-low part from (LL, LH), the W-high part from (HL, HH)
-                let mut lo = vec![0f32; ho * w];
-                let mut hi = vec![0f32; ho * w];
-                synthesise_rows(&rec_lo, band(0), h, w, &mut lo, ho);
-                synthesise_rows(&rec_hi, band(1), h, w, &mut lo, ho);
-                synthesise_rows(&rec_lo, band(2), h, w, &mut hi, ho);
-                synthesise_rows(&rec_hi, band(3), h, w, &mut hi, ho);
-                for r in 0..ho {
-                    w_.synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
-                    w_.synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
-                }
-            });
-        Ok(())
+        let op = Self::OP_TYPE;
+        in_pool(op, || {
+            y.par_chunks_mut(ho * wo)
+                .take(planes)
+                .enumerate()
+                .try_for_each(|(p, yp)| {
+                    yp.fill(0.0);
+                    let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
+                    // along H on whole rows: the W-low part from (LL, LH), the W-high part from (HL, HH)
+                    let mut lo: Vec<f32> = try_zeroed(op, "the column-synthesised plane", ho * w)?;
+                    let mut hi: Vec<f32> = try_zeroed(op, "the column-synthesised plane", ho * w)?;
+                    synthesise_rows(&rec_lo, band(0), h, w, &mut lo, ho);
+                    synthesise_rows(&rec_hi, band(1), h, w, &mut lo, ho);
+                    synthesise_rows(&rec_lo, band(2), h, w, &mut hi, ho);
+                    synthesise_rows(&rec_hi, band(3), h, w, &mut hi, ho);
+                    for r in 0..ho {
+                        w_.synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+                        w_.synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+                    }
+                    Ok(())
+                })
+        })?
     }
 }
 

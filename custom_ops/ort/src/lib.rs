@@ -11,7 +11,11 @@ use ort::operator::{
 };
 use ort::value::TensorElementType;
 
-use phasor_ops::{guarded, Attrs, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN};
+use std::ops::RangeInclusive;
+
+use ort::AsPointer;
+use phasor_ops::{guarded, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION};
+use phasor_ops_capi::InfoAttrs;
 
 /// A domain holding PhaseOnly, Dwt2 and Idwt2, for `SessionBuilder::with_operators`. Keep it alive
 /// as long as any session made with it.
@@ -30,17 +34,6 @@ impl<K> Default for OrtOp<K> {
     }
 }
 
-struct InfoAttrs<'a, 'b>(&'a KernelContext<'b>);
-
-impl Attrs for InfoAttrs<'_, '_> {
-    fn float(&self, name: &str) -> Result<Option<f32>, String> {
-        Ok(self.0.get::<f32>(name))
-    }
-    fn string(&self, name: &str) -> Result<Option<String>, String> {
-        Ok(self.0.get::<String>(name))
-    }
-}
-
 impl<K: Kernel> Operator for OrtOp<K> {
     type Kernel<'attr> = OrtKernel<K>;
 
@@ -56,9 +49,15 @@ impl<K: Kernel> Operator for OrtOp<K> {
         (0..K::NUM_OUTPUTS).map(|_| OperatorOutput::required(TensorElementType::Float32))
     }
 
+    fn versions(&self) -> RangeInclusive<u32> {
+        DOMAIN_VERSION as u32..=DOMAIN_VERSION as u32
+    }
+
     fn create_kernel<'attr>(&self, kctx: &KernelContext<'attr>) -> ort::Result<OrtKernel<K>> {
         let node = kctx.node_name().unwrap_or_default();
-        guarded(K::OP_TYPE, || K::from_attrs(&InfoAttrs(kctx)))
+        // SAFETY: the kernel info of the node being created, alive for this call.
+        let attrs = unsafe { InfoAttrs::new(ort::api(), kctx.ptr()) };
+        guarded(K::OP_TYPE, || K::from_attrs(&attrs))
             .map(OrtKernel)
             .map_err(|e| ort::Error::new(format!("node `{node}`: {e}")))
     }

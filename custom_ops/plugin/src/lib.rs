@@ -17,7 +17,8 @@ use ort_sys::{
     OrtMemType, OrtSessionOptions, OrtStatus, OrtStatusPtr, OrtValue,
 };
 
-use phasor_ops::{Attrs, Dwt2, Idwt2, Kernel, OpError, PhaseOnly, TensorView, DOMAIN};
+use phasor_ops::{Dwt2, Idwt2, Kernel, OpError, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION};
+use phasor_ops_capi::{check, InfoAttrs};
 
 /// The onnxruntime C API version requested from the host (onnxruntime 1.17).
 pub const API_VERSION: u32 = 17;
@@ -39,18 +40,6 @@ struct Instance<K> {
 unsafe fn status(api: &OrtApi, code: OrtErrorCode, msg: &str) -> OrtStatusPtr {
     let c = CString::new(msg.replace('\0', " ")).unwrap_or_default();
     (api.CreateStatus)(code, c.as_ptr())
-}
-
-/// An error message out of a status, releasing it.
-unsafe fn check(api: &OrtApi, s: OrtStatusPtr) -> Result<(), String> {
-    if s.0.is_null() {
-        return Ok(());
-    }
-    let msg = CStr::from_ptr((api.GetErrorMessage)(s.0))
-        .to_string_lossy()
-        .into_owned();
-    (api.ReleaseStatus)(s.0);
-    Err(msg)
 }
 
 fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
@@ -116,61 +105,9 @@ unsafe extern "system" fn one(_: *const OrtCustomOp) -> i32 {
     1
 }
 
-unsafe extern "system" fn end_version(_: *const OrtCustomOp) -> i32 {
-    i32::MAX
-}
-
-struct InfoAttrs<'a> {
-    api: &'a OrtApi,
-    info: *const OrtKernelInfo,
-}
-
-impl Attrs for InfoAttrs<'_> {
-    fn float(&self, name: &str) -> Result<Option<f32>, String> {
-        let c = CString::new(name).map_err(|e| e.to_string())?;
-        let mut v = 0f32;
-        // a missing attribute is an error status: the default applies
-        Ok(unsafe {
-            check(
-                self.api,
-                (self.api.KernelInfoGetAttribute_float)(self.info, c.as_ptr(), &mut v),
-            )
-        }
-        .ok()
-        .map(|_| v))
-    }
-
-    fn string(&self, name: &str) -> Result<Option<String>, String> {
-        let c = CString::new(name).map_err(|e| e.to_string())?;
-        let mut size = 0usize;
-        unsafe {
-            if check(
-                self.api,
-                (self.api.KernelInfoGetAttribute_string)(
-                    self.info,
-                    c.as_ptr(),
-                    ptr::null_mut(),
-                    &mut size,
-                ),
-            )
-            .is_err()
-            {
-                return Ok(None);
-            }
-            let mut buf = vec![0u8; size.max(1)];
-            check(
-                self.api,
-                (self.api.KernelInfoGetAttribute_string)(
-                    self.info,
-                    c.as_ptr(),
-                    buf.as_mut_ptr() as *mut c_char,
-                    &mut size,
-                ),
-            )?;
-            let s = CStr::from_bytes_until_nul(&buf).map_err(|e| e.to_string())?;
-            Ok(Some(s.to_str().map_err(|e| e.to_string())?.to_string()))
-        }
-    }
+/// The first and last domain version of every op: the one the kernels implement.
+unsafe extern "system" fn domain_version(_: *const OrtCustomOp) -> i32 {
+    DOMAIN_VERSION as i32
 }
 
 unsafe extern "system" fn create_kernel<K: Kernel>(
@@ -181,7 +118,7 @@ unsafe extern "system" fn create_kernel<K: Kernel>(
 ) -> OrtStatusPtr {
     let api: &'static OrtApi = &*api;
     ffi_guard(api, K::OP_TYPE, || {
-        let kernel = K::from_attrs(&InfoAttrs { api, info })?;
+        let kernel = K::from_attrs(&InfoAttrs::new(api, info))?;
         *out = Box::into_raw(Box::new(Instance { kernel, api })) as *mut c_void;
         Ok(())
     })
@@ -288,6 +225,13 @@ unsafe extern "system" fn destroy_kernel<K: Kernel>(kernel: *mut c_void) {
     }
 }
 
+/// The descriptor of op `K`, for the domain version the kernels implement.
+///
+/// onnxruntime keeps one schema per op name, whose since-version is its first kernel's, and
+/// matches kernels against that, not against the version the model imports: a model importing
+/// `ai.phasornet` version 2, or not importing it at all, still gets these kernels, and the C API
+/// shows a kernel nothing of the model's imports. Hosts that must refuse such models check the
+/// imports themselves, as `phasor-runtime` does.
 fn describe<K: Kernel>() -> PluginOp {
     // SAFETY: every field of OrtCustomOp is a u32 or an Option of a function pointer; all-zero is
     // version 0 with every callback absent. Fields past version 17 stay absent.
@@ -309,8 +253,8 @@ fn describe<K: Kernel>() -> PluginOp {
     base.CreateKernelV2 = Some(create_kernel::<K>);
     base.KernelComputeV2 = Some(compute_kernel::<K>);
     base.KernelDestroy = Some(destroy_kernel::<K>);
-    base.GetStartVersion = Some(one);
-    base.GetEndVersion = Some(end_version);
+    base.GetStartVersion = Some(domain_version);
+    base.GetEndVersion = Some(domain_version);
     PluginOp {
         base,
         name: CString::new(K::OP_TYPE).expect("op names have no NUL"),
@@ -319,7 +263,7 @@ fn describe<K: Kernel>() -> PluginOp {
     }
 }
 
-struct Ops([&'static PluginOp; 3]);
+struct Ops(Vec<&'static PluginOp>);
 // SAFETY: the descriptors are immutable after construction and only read by onnxruntime.
 unsafe impl Sync for Ops {}
 unsafe impl Send for Ops {}
@@ -327,7 +271,7 @@ unsafe impl Send for Ops {}
 fn ops() -> &'static Ops {
     static OPS: OnceLock<Ops> = OnceLock::new();
     OPS.get_or_init(|| {
-        Ops([
+        Ops(vec![
             Box::leak(Box::new(describe::<PhaseOnly>())),
             Box::leak(Box::new(describe::<Dwt2>())),
             Box::leak(Box::new(describe::<Idwt2>())),
@@ -340,7 +284,7 @@ unsafe fn register(api: &'static OrtApi, options: *mut OrtSessionOptions) -> Res
     let name = CString::new(DOMAIN).expect("domain has no NUL");
     let mut domain = ptr::null_mut();
     check(api, (api.CreateCustomOpDomain)(name.as_ptr(), &mut domain)).map_err(fail)?;
-    for op in ops().0 {
+    for op in &ops().0 {
         check(api, (api.CustomOpDomain_Add)(domain, &op.base)).map_err(fail)?;
     }
     // The domain is leaked on purpose: onnxruntime keeps pointing at it for every session made

@@ -8,7 +8,10 @@ use tract_onnx::pb::NodeProto;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::internal::*;
 
-use phasor_ops::{guarded, Attrs, DimLike, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN};
+use phasor_ops::{
+    guarded, Attrs, DimLike, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION,
+};
+use tract_onnx::pb::attribute_proto::AttributeType;
 
 /// Adds PhaseOnly, Dwt2 and Idwt2 to a tract ONNX parser.
 pub fn register(onnx: &mut tract_onnx::Onnx) {
@@ -23,34 +26,62 @@ pub fn register_ops(reg: &mut OnnxOpRegister) {
 
 struct NodeAttrs<'a>(&'a NodeProto);
 
-impl Attrs for NodeAttrs<'_> {
-    fn float(&self, name: &str) -> Result<Option<f32>, String> {
+impl NodeAttrs<'_> {
+    /// The attribute of that name if it has type `want`; `Ok(None)` if the node has none.
+    fn typed(
+        &self,
+        name: &str,
+        want: AttributeType,
+    ) -> Result<Option<&tract_onnx::pb::AttributeProto>, String> {
         match self.0.attribute.iter().find(|a| a.name == name) {
             None => Ok(None),
-            Some(a) if a.r#type == tract_onnx::pb::attribute_proto::AttributeType::Float as i32 => {
-                Ok(Some(a.f))
+            Some(a) if a.r#type == want as i32 => Ok(Some(a)),
+            Some(a) => {
+                let found = AttributeType::try_from(a.r#type)
+                    .map(|t| t.as_str_name())
+                    .unwrap_or("UNDEFINED");
+                Err(phasor_ops::wrong_type(found, want.as_str_name()))
             }
-            Some(_) => Err("expected a float".into()),
-        }
-    }
-
-    fn string(&self, name: &str) -> Result<Option<String>, String> {
-        match self.0.attribute.iter().find(|a| a.name == name) {
-            None => Ok(None),
-            Some(a)
-                if a.r#type == tract_onnx::pb::attribute_proto::AttributeType::String as i32 =>
-            {
-                String::from_utf8(a.s.clone())
-                    .map(Some)
-                    .map_err(|_| "not UTF-8".to_string())
-            }
-            Some(_) => Err("expected a string".into()),
         }
     }
 }
 
+impl Attrs for NodeAttrs<'_> {
+    fn float(&self, name: &str) -> Result<Option<f32>, String> {
+        Ok(self.typed(name, AttributeType::Float)?.map(|a| a.f))
+    }
+
+    fn string(&self, name: &str) -> Result<Option<String>, String> {
+        self.typed(name, AttributeType::String)?
+            .map(|a| String::from_utf8(a.s.clone()).map_err(|_| "is not UTF-8".to_string()))
+            .transpose()
+    }
+}
+
+/// Refuses a node whose model does not import the domain at the version the kernels implement.
+fn check_domain_version(ctx: &ParsingContext, node: &NodeProto) -> TractResult<()> {
+    let imported = ctx
+        .model
+        .opset_import
+        .iter()
+        .find(|o| o.domain == DOMAIN)
+        .map(|o| o.version);
+    match imported {
+        Some(DOMAIN_VERSION) => Ok(()),
+        Some(v) => bail!(
+            "node `{}`: the model imports {DOMAIN} version {v}; these kernels implement version {DOMAIN_VERSION} only",
+            node.name
+        ),
+        None => bail!(
+            "node `{}`: op {DOMAIN}.{} is used but the model does not import the {DOMAIN} domain (opset_import {{ domain: \"{DOMAIN}\", version: {DOMAIN_VERSION} }})",
+            node.name,
+            node.op_type
+        ),
+    }
+}
+
 fn build<K: Kernel>(
-    _ctx: &ParsingContext,
+    ctx: &ParsingContext,
     node: &NodeProto,
 ) -> TractResult<(Box<dyn InferenceOp>, Vec<String>)> {
     if node.domain != DOMAIN {
@@ -62,6 +93,7 @@ fn build<K: Kernel>(
             K::OP_TYPE
         );
     }
+    check_domain_version(ctx, node)?;
     let kernel =
         K::from_attrs(&NodeAttrs(node)).map_err(|e| anyhow!("node `{}`: {e}", node.name))?;
     Ok((expand(Parsed(kernel)), vec![]))

@@ -51,13 +51,44 @@ impl Default for Config {
     }
 }
 
+/// The range each field may take. The bounds keep the largest configuration exportable in
+/// seconds and in a few GB (widths up to 4x the default, up to 8 blocks per level); the model
+/// is not meant to be scaled beyond them.
+pub const MAX_DISP_RANGE: (usize, usize) = (4, 1024);
+pub const CHANNELS_MAX: usize = 128;
+pub const CVR_CHANNELS_MAX: usize = 256;
+pub const BLOCKS_MAX: usize = 8;
+pub const ODCONV_KERNELS_MAX: usize = 16;
+pub const FFN_FACTOR_MAX: f32 = 8.0;
+
 impl Config {
+    /// Checks every field against its range; the message names the field.
     pub fn validate(&self) -> Result<(), String> {
-        if self.max_disp == 0 || self.max_disp % 4 != 0 {
+        let (dmin, dmax) = MAX_DISP_RANGE;
+        if self.max_disp % 4 != 0 || !(dmin..=dmax).contains(&self.max_disp) {
             return Err(format!(
-                "max_disp must be a positive multiple of 4, got {}",
+                "max_disp must be a multiple of 4 from {dmin} to {dmax}, got {}",
                 self.max_disp
             ));
+        }
+        for (name, v, max) in [
+            ("feature_channels", self.feature_channels, CHANNELS_MAX),
+            ("cvr_channels", self.cvr_channels, CVR_CHANNELS_MAX),
+            ("cvr_full_channels", self.cvr_full_channels, CHANNELS_MAX),
+            ("refine_channels", self.refine_channels, CHANNELS_MAX),
+            ("stream1_channels", self.stream1_channels, CHANNELS_MAX),
+            ("odconv_kernels", self.odconv_kernels, ODCONV_KERNELS_MAX),
+        ] {
+            if !(1..=max).contains(&v) {
+                return Err(format!("{name} must be from 1 to {max}, got {v}"));
+            }
+        }
+        for (i, &b) in self.feature_blocks.iter().enumerate() {
+            if !(1..=BLOCKS_MAX).contains(&b) {
+                return Err(format!(
+                    "feature_blocks[{i}] must be from 1 to {BLOCKS_MAX}, got {b}"
+                ));
+            }
         }
         for (i, (&h, c)) in self.feature_heads.iter().zip([1, 2, 4]).enumerate() {
             let ch = self.feature_channels * c;
@@ -75,28 +106,47 @@ impl Config {
                 ));
             }
         }
-        if self.feature_blocks.iter().any(|&b| b == 0) {
-            return Err("feature_blocks must all be at least 1".into());
-        }
-        if [
-            self.feature_channels,
-            self.cvr_channels,
-            self.cvr_full_channels,
-            self.refine_channels,
-            self.stream1_channels,
-            self.odconv_kernels,
-        ]
-        .contains(&0)
-        {
-            return Err("channel counts and odconv_kernels must be positive".into());
-        }
-        if !(self.ffn_factor > 0.0) {
+        if !(self.ffn_factor > 0.0 && self.ffn_factor <= FFN_FACTOR_MAX) {
             return Err(format!(
-                "ffn_factor must be positive, got {}",
+                "ffn_factor must be above 0 and at most {FFN_FACTOR_MAX}, got {}",
+                self.ffn_factor
+            ));
+        }
+        let narrowest = self.feature_channels.min(self.refine_channels);
+        if (narrowest as f32 * self.ffn_factor) < 1.0 {
+            return Err(format!(
+                "ffn_factor {} gives the GDFN of {narrowest} channels no hidden channel",
                 self.ffn_factor
             ));
         }
         phasor_ops::Wavelet::new(&self.wavelet, "zero", "Dwt2").map_err(|e| e.message)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_field_is_range_checked() {
+        assert_eq!(Config::default().validate(), Ok(()));
+        let bad: [(&str, fn(&mut Config)); 9] = [
+            ("max_disp", |c| c.max_disp = 100_000),
+            ("max_disp", |c| c.max_disp = 0),
+            ("feature_channels", |c| c.feature_channels = usize::MAX),
+            ("cvr_channels", |c| c.cvr_channels = 4_000_000_000),
+            ("odconv_kernels", |c| c.odconv_kernels = 100_000_000),
+            ("feature_blocks[0]", |c| c.feature_blocks[0] = 1_000_000),
+            ("ffn_factor", |c| c.ffn_factor = 1e30),
+            ("ffn_factor", |c| c.ffn_factor = f32::NAN),
+            ("stream1_channels", |c| c.stream1_channels = 0),
+        ];
+        for (field, set) in bad {
+            let mut c = Config::default();
+            set(&mut c);
+            let e = c.validate().unwrap_err();
+            assert!(e.starts_with(field), "{field}: {e}");
+        }
     }
 }

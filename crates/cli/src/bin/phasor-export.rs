@@ -32,16 +32,16 @@ struct Args {
     /// Operator form for the FFT and wavelet ops
     #[arg(long, value_enum, default_value = "custom")]
     ops: Ops,
-    /// Maximum disparity D in pixels, a multiple of 4 (overrides the configuration)
+    /// Maximum disparity D in pixels, a multiple of 4 from 4 to 1024 (overrides the configuration)
     #[arg(long, value_name = "D")]
     max_disp: Option<usize>,
     /// A JSON configuration of the architecture's open choices (see docs/architecture.md)
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Fix the input height (with --width) instead of a symbolic H
+    /// Fix the input height (with --width) instead of a symbolic H; 64 to 16384
     #[arg(long, value_name = "H", requires = "width")]
     height: Option<usize>,
-    /// Fix the input width (with --height) instead of a symbolic W
+    /// Fix the input width (with --height) instead of a symbolic W; 64 to 16384
     #[arg(long, value_name = "W", requires = "height")]
     width: Option<usize>,
     /// Default-domain ONNX opset, 20 to 22 (20 needs onnxruntime 1.17 or newer)
@@ -98,6 +98,9 @@ fn print_summary(
 fn run(args: Args) -> anyhow::Result<()> {
     let mut config = match &args.config {
         Some(p) => {
+            if p.is_dir() {
+                bail!("configuration {}: is a directory", p.display());
+            }
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             serde_json::from_str::<Config>(&text)
@@ -108,6 +111,13 @@ fn run(args: Args) -> anyhow::Result<()> {
     if let Some(d) = args.max_disp {
         config.max_disp = d;
     }
+    config
+        .validate()
+        .map_err(|e| match (&args.config, args.max_disp) {
+            (_, Some(d)) if e.starts_with("max_disp") => anyhow::anyhow!("--max-disp {d}: {e}"),
+            (Some(p), _) => anyhow::anyhow!("configuration {}: {e}", p.display()),
+            (None, _) => anyhow::anyhow!("configuration: {e}"),
+        })?;
     if !(20..=22).contains(&args.opset) {
         bail!(
             "--opset {}: supported opsets are 20 to 22 (DFT with an axis input and Gelu need 20)",
@@ -116,9 +126,10 @@ fn run(args: Args) -> anyhow::Result<()> {
     }
     let size = match (args.height, args.width) {
         (Some(h), Some(w)) => {
-            if h < phasornet::MIN_SIZE || w < phasornet::MIN_SIZE {
+            let max = phasor_cli::limits::MAX_SIDE;
+            if h < phasornet::MIN_SIZE || w < phasornet::MIN_SIZE || h > max || w > max {
                 bail!(
-                    "--height {h} --width {w}: both must be at least {}",
+                    "--height {h} --width {w}: both must be from {} to {max}",
                     phasornet::MIN_SIZE
                 );
             }

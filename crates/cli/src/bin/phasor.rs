@@ -5,13 +5,15 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand, ValueEnum};
+use phasor_cli::limits;
 use phasor_eval::{datasets, formats, metrics, Metrics};
 use phasor_runtime::Backend;
 
 #[derive(Parser)]
 #[command(
     version,
-    about = "PhasorNet tools: inference on image pairs, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data"
+    about = "PhasorNet tools: inference on image pairs, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
+    after_help = limits::HELP
 )]
 struct Cli {
     #[command(subcommand)]
@@ -41,22 +43,27 @@ enum Command {
     ///
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
     /// KITTI: disparity*256) or .npy. Images: PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA.
+    #[command(after_help = limits::HELP)]
     Infer(InferArgs),
     /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.
+    #[command(after_help = limits::HELP)]
     Check(CheckArgs),
     /// Score disparities: one prediction against its ground truth, or a model over a dataset.
     ///
     /// Metrics over valid ground-truth pixels: EPE (AvgErr), RMS, Bad 0.5/1/2/3/4 (% with error
     /// > t px), D1 (% with error > 3 px and > 5% of the truth), and D1 within 3 px of
     /// ground-truth disparity edges (jumps > 1 px between 4-neighbours).
+    #[command(after_help = limits::HELP)]
     Eval(EvalArgs),
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
+    #[command(after_help = limits::HELP)]
     Synth(SynthArgs),
     /// Measure latency, peak memory and the time per op kind, per backend.
     ///
     /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
     /// runs, one more run is profiled per node (onnxruntime's profiler, tract's per-node timer)
     /// and summed by op kind and by the paper's modules.
+    #[command(after_help = limits::HELP)]
     Bench(BenchArgs),
 }
 
@@ -66,9 +73,12 @@ struct InferArgs {
     model: PathBuf,
     #[arg(long, value_enum, default_value = "ort")]
     backend: BackendArg,
-    /// Intra-op threads for onnxruntime (0: its default)
+    /// Intra-op threads for onnxruntime (0: its default); at most 4 per core unless --force-threads
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Allow --threads beyond 4 per core
+    #[arg(long)]
+    force_threads: bool,
     /// The left image (with RIGHT and -o)
     #[arg(requires_all = ["right", "output"], conflicts_with_all = ["left_dir", "list"])]
     left: Option<PathBuf>,
@@ -102,11 +112,11 @@ struct CheckArgs {
     /// Also compare a standard-op export of the same model
     #[arg(long, value_name = "STANDARD.onnx")]
     against: Option<PathBuf>,
-    /// The largest max |difference| / max |reference| accepted per output
-    #[arg(long, default_value_t = 1e-5)]
+    /// The largest max |difference| / max |reference| accepted per output (finite, >= 0)
+    #[arg(long, default_value_t = 1e-5, value_parser = limits::parse_tolerance)]
     tolerance: f64,
     /// Size of the synthetic pair, HxW
-    #[arg(long, default_value = "96x160", value_parser = parse_size)]
+    #[arg(long, default_value = "96x160", value_parser = limits::parse_size)]
     size: (usize, usize),
 }
 
@@ -135,9 +145,12 @@ struct EvalArgs {
     split: Option<String>,
     #[arg(long, value_enum, default_value = "ort")]
     backend: BackendArg,
-    /// Intra-op threads for onnxruntime (0: its default)
+    /// Intra-op threads for onnxruntime (0: its default); at most 4 per core unless --force-threads
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Allow --threads beyond 4 per core
+    #[arg(long)]
+    force_threads: bool,
     /// Single files: print JSON instead of a table. Datasets: also write JSON to this file
     #[arg(long, num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
@@ -151,14 +164,18 @@ struct BenchArgs {
     #[arg(long)]
     model: PathBuf,
     /// Input size, HxW
-    #[arg(long, default_value = "384x1248", value_parser = parse_size)]
+    #[arg(long, default_value = "384x1248", value_parser = limits::parse_size)]
     size: (usize, usize),
     /// Backends to measure, comma-separated
     #[arg(long, value_enum, value_delimiter = ',', default_value = "ort,tract")]
     backend: Vec<BackendArg>,
-    /// Intra-op threads (0: the backend's default, one per core)
+    /// Intra-op threads (0: the backend's default, one per core); at most 4 per core unless
+    /// --force-threads
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Allow --threads beyond 4 per core
+    #[arg(long)]
+    force_threads: bool,
     /// Timed runs (the median, min and max are reported)
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
     runs: u32,
@@ -186,28 +203,17 @@ struct BenchArgs {
 struct SynthArgs {
     /// Output folder (scene_000, scene_001, ... are created in it)
     out: PathBuf,
-    #[arg(long, default_value_t = 4)]
-    count: usize,
+    /// Scenes to write, 1 to 10000
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=10000))]
+    count: u64,
     /// Image size as HxW
-    #[arg(long, default_value = "128x192", value_parser = parse_size)]
+    #[arg(long, default_value = "128x192", value_parser = limits::parse_size)]
     size: (usize, usize),
-    /// The largest disparity of a foreground object
+    /// The largest disparity of a foreground object: positive, finite, below the width
     #[arg(long, default_value_t = 48.0)]
     max_disp: f64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-}
-
-fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (h, w) = s
-        .split_once('x')
-        .ok_or_else(|| format!("`{s}` is not HxW"))?;
-    let parse = |v: &str| v.parse::<usize>().map_err(|_| format!("`{s}` is not HxW"));
-    let (h, w) = (parse(h)?, parse(w)?);
-    if h == 0 || w == 0 {
-        return Err(format!("`{s}`: sizes must be positive"));
-    }
-    Ok((h, w))
 }
 
 const HEADER: [&str; 11] = [
@@ -305,6 +311,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let (Some(model), Some(ds), Some(root)) = (&a.model, &a.dataset, &a.root) else {
         bail!("give --pred and --gt, or --model with --dataset and --root");
     };
+    limits::check_threads(a.threads, a.force_threads)?;
     let dataset = datasets::Dataset::parse(ds).expect("clap checked the name");
     let samples = datasets::samples(dataset, root, a.split.as_deref())?;
     let mut stereo = phasor_cli::Stereo::load(model, a.backend.into(), a.threads)?;
@@ -358,6 +365,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes the disparity, and its colour view if asked, all or nothing.
 fn write_output(
     stereo: &mut phasor_cli::Stereo,
     left: &Path,
@@ -366,9 +374,24 @@ fn write_output(
     colour: Option<&Path>,
 ) -> anyhow::Result<()> {
     let d = stereo.run_files(left, right)?;
-    phasor_eval::write_disparity(out, &d)?;
-    if let Some(c) = colour {
-        let (lo, hi) = phasor_cli::write_colour(c, &d)?;
+    let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
+    let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
+    let view = colour.map(|_| phasor_cli::encode_colour(&d)).transpose()?;
+    if let (Some(c), Some((png, _, _))) = (colour, &view) {
+        files.push((c, png));
+    }
+    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
+        anyhow::anyhow!(
+            "cannot write {}: {e}{}",
+            p.display(),
+            if files.len() > 1 {
+                " (nothing was written)"
+            } else {
+                ""
+            }
+        )
+    })?;
+    if let (Some(c), Some((_, lo, hi))) = (colour, view) {
         eprintln!(
             "{}: turbo colours span {lo:.2} px (blue) to {hi:.2} px (red)",
             c.display()
@@ -378,6 +401,7 @@ fn write_output(
 }
 
 fn infer(a: InferArgs) -> anyhow::Result<()> {
+    limits::check_threads(a.threads, a.force_threads)?;
     let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
         jobs.push((l.clone(), r.clone(), o.clone()));
@@ -451,7 +475,10 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
             }
             (l.into_dyn(), r.into_dyn())
         }
-        None => phasor_cli::bench::synthetic_pair(a.size.0, a.size.1),
+        None => {
+            limits::check_model_input("--size", a.size.0, a.size.1)?;
+            phasor_cli::bench::synthetic_pair(a.size.0, a.size.1)
+        }
     };
     let mut runs: Vec<(String, Vec<(String, ndarray::ArrayD<f32>)>)> = Vec::new();
     let mut models = vec![("model", a.model.clone())];
@@ -463,9 +490,11 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
             let mut s =
                 phasor_runtime::Session::load(path, backend, &phasor_runtime::Options::default())
                     .with_context(|| format!("loading {} with {backend}", path.display()))?;
+            let disparity = phasor_cli::Stereo::disparity_output(&s, path)?;
             let out = s
                 .run(&[l.view(), r.view()])
                 .with_context(|| format!("running {} with {backend}", path.display()))?;
+            phasor_cli::Stereo::check_disparity_shape(path, l.shape(), out[disparity].1.shape())?;
             runs.push((format!("{label} ({backend})"), out));
         }
     }
@@ -510,18 +539,12 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
                 .fold(0f64, |m, v| m.max(v.abs() as f64))
                 .max(f64::MIN_POSITIVE);
             let rel = worst / scale;
-            let s = b.shape();
-            let idx = (
-                at / (s[1] * s[2] * s[3]),
-                at / (s[2] * s[3]) % s[1],
-                at / s[3] % s[2],
-                at % s[3],
-            );
+            let idx = unravel(at, b.shape());
             let mark = if rel > a.tolerance { "  FAIL" } else { "" };
             failed |= rel > a.tolerance;
             println!(
                 "{name:<24} {o:<18} {worst:>12.3e} {:>12.3e} {rel:>12.3e}  {idx:?}{mark}",
-                sum / b.len() as f64
+                sum / b.len().max(1) as f64
             );
         }
     }
@@ -538,12 +561,29 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The multi-index of flat position `at` in a row-major `shape`.
+fn unravel(mut at: usize, shape: &[usize]) -> Vec<usize> {
+    let mut idx = vec![0; shape.len()];
+    for (i, &d) in shape.iter().enumerate().rev() {
+        if d > 0 {
+            idx[i] = at % d;
+            at /= d;
+        }
+    }
+    idx
+}
+
 fn bench(a: BenchArgs) -> anyhow::Result<()> {
     use phasor_cli::bench;
     let (h, w) = a.size;
+    if a.model.is_dir() {
+        bail!("{}: is a directory, not a model file", a.model.display());
+    }
     if !a.model.is_file() {
         bail!("{}: no such model file", a.model.display());
     }
+    limits::check_model_input("--size", h, w)?;
+    limits::check_threads(a.threads, a.force_threads)?;
     let mut reports = Vec::new();
     if a.child || a.backend.len() == 1 {
         let plan = bench::Plan {
@@ -587,6 +627,9 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             if a.no_profile {
                 cmd.arg("--no-profile");
             }
+            if a.force_threads {
+                cmd.arg("--force-threads");
+            }
             if a.no_reference {
                 cmd.arg("--no-reference");
             }
@@ -625,6 +668,25 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn synth(s: SynthArgs) -> anyhow::Result<()> {
+    let (h, w) = s.size;
+    if (h * w) as u64 > limits::SYNTH_MAX_PIXELS {
+        bail!(
+            "--size {h}x{w}: a synthetic scene may have at most {} pixels",
+            limits::SYNTH_MAX_PIXELS
+        );
+    }
+    if !(s.max_disp.is_finite() && s.max_disp > 0.0 && s.max_disp < w as f64) {
+        bail!(
+            "--max-disp {}: it must be positive, finite and below the width {w}",
+            s.max_disp
+        );
+    }
+    phasor_eval::synth::generate(&s.out, s.count as usize, h, w, s.max_disp, s.seed)?;
+    eprintln!("wrote {} scenes to {}", s.count, s.out.display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -632,11 +694,7 @@ fn main() -> ExitCode {
         Command::Infer(a) => infer(a),
         Command::Check(a) => check(a),
         Command::Bench(a) => bench(a),
-        Command::Synth(s) => {
-            phasor_eval::synth::generate(&s.out, s.count, s.size.0, s.size.1, s.max_disp, s.seed)
-                .map(|()| eprintln!("wrote {} scenes to {}", s.count, s.out.display()))
-                .map_err(anyhow::Error::from)
-        }
+        Command::Synth(s) => synth(s),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

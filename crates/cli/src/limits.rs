@@ -1,0 +1,171 @@
+//! The limits every command checks its inputs against before it allocates anything for them.
+//!
+//! - Images and `--size`: at least [`phasornet::MIN_SIZE`] on each side, at most [`MAX_SIDE`],
+//!   and at most [`model_pixel_limit`] pixels, the model's measured peak memory per pixel
+//!   scaled to the memory this machine has available. `PHASOR_MAX_PIXELS` overrides it.
+//! - `--threads`: at most [`THREADS_PER_CORE`] per available core, unless `--force-threads`.
+//! - Tolerances: finite and >= 0.
+
+use anyhow::bail;
+
+/// The longest side of an image or `--size` (tract and onnxruntime plan and pad each axis; a
+/// 1x100000 input hung tract for minutes).
+pub const MAX_SIDE: usize = 16384;
+
+/// The model's peak resident memory per padded input pixel: 2.10 GB at 384x1248 (479,232 pixels)
+/// for tract, 1.97 GB for onnxruntime, measured with `phasor bench` (docs/performance.md),
+/// rounded up.
+pub const MODEL_BYTES_PER_PIXEL: u64 = 4500;
+
+/// `--threads` above this many per core is refused unless forced: more threads than that only
+/// adds memory (onnxruntime crashed at 100000, tract hung).
+pub const THREADS_PER_CORE: usize = 4;
+
+pub const MAX_PIXELS_VAR: &str = "PHASOR_MAX_PIXELS";
+
+/// The limits, for `--help`.
+pub const HELP: &str =
+    "Limits (checked before anything is allocated): images and --size at least 64 and at most \
+16384 on each side, and at most MemAvailable / 4500 bytes pixels (the model's peak per pixel; \
+PHASOR_MAX_PIXELS=N sets the limit); --threads at most 4 per core unless --force-threads; \
+--tolerance finite and >= 0; disparity files (PFM, npy, KITTI PNG) at most 2^28 pixels; \
+synthetic scenes at most 2^26 pixels.";
+
+/// The most pixels of one `phasor synth` scene: 8192 x 8192, about 1.7 GB while it is drawn.
+pub const SYNTH_MAX_PIXELS: u64 = 1 << 26;
+
+/// `MemAvailable` from /proc/meminfo, in bytes, if it can be read.
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// The most input pixels (per image, batch 1) the model is run on, and where the figure comes from.
+pub fn model_pixel_limit() -> anyhow::Result<(usize, String)> {
+    if let Ok(v) = std::env::var(MAX_PIXELS_VAR) {
+        let n: usize = v.trim().parse().map_err(|_| {
+            anyhow::anyhow!("{MAX_PIXELS_VAR}={v:?} is not a whole number of pixels")
+        })?;
+        if n == 0 {
+            bail!("{MAX_PIXELS_VAR}=0: the limit must be positive");
+        }
+        return Ok((n, format!("set by {MAX_PIXELS_VAR}")));
+    }
+    match available_memory() {
+        Some(bytes) => Ok((
+            (bytes / MODEL_BYTES_PER_PIXEL) as usize,
+            format!(
+                "{:.1} GB available / {MODEL_BYTES_PER_PIXEL} bytes per pixel",
+                bytes as f64 / 1e9
+            ),
+        )),
+        // no /proc: a 16 GB machine's figure
+        None => Ok((
+            (16u64 << 30) as usize / MODEL_BYTES_PER_PIXEL as usize,
+            "no MemAvailable; a 16 GB machine assumed".into(),
+        )),
+    }
+}
+
+/// Checks that an `h` x `w` input (named by `what`) can be run by the model here.
+pub fn check_model_input(what: &str, h: usize, w: usize) -> anyhow::Result<()> {
+    let min = phasornet::MIN_SIZE;
+    if h < min || w < min {
+        bail!(
+            "{what} is {h}x{w} (HxW); the model needs at least {min} on each side: pad or upscale it first"
+        );
+    }
+    if h > MAX_SIDE || w > MAX_SIDE {
+        bail!("{what} is {h}x{w} (HxW); the longest side the tools accept is {MAX_SIDE}");
+    }
+    let (limit, why) = model_pixel_limit()?;
+    let pixels = h as u128 * w as u128;
+    if pixels > limit as u128 {
+        bail!(
+            "{what} is {h}x{w} (HxW), {pixels} pixels; the limit here is {limit} pixels ({why}), \
+             since the model needs about {MODEL_BYTES_PER_PIXEL} bytes per pixel. Downscale the \
+             input, or raise the limit with {MAX_PIXELS_VAR}=N"
+        );
+    }
+    Ok(())
+}
+
+/// The cores this process may use.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Checks `--threads` (0: the backend's default).
+pub fn check_threads(threads: usize, force: bool) -> anyhow::Result<()> {
+    let max = THREADS_PER_CORE * cores();
+    if threads > max && !force {
+        bail!(
+            "--threads {threads}: this machine has {} cores, and more than {max} threads is refused \
+             (it only costs memory); pass --force-threads to run anyway",
+            cores()
+        );
+    }
+    Ok(())
+}
+
+/// A clap parser for tolerances: finite and >= 0.
+pub fn parse_tolerance(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if !v.is_finite() || v < 0.0 {
+        return Err(format!("`{s}`: a tolerance must be finite and >= 0"));
+    }
+    Ok(v)
+}
+
+/// A clap parser for `HxW` sizes, within 1..=[`MAX_SIDE`] per side (the model's own bounds are
+/// checked where the size is used).
+pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (h, w) = s
+        .split_once('x')
+        .ok_or_else(|| format!("`{s}` is not HxW"))?;
+    let parse = |v: &str| v.parse::<usize>().map_err(|_| format!("`{s}` is not HxW"));
+    let (h, w) = (parse(h)?, parse(w)?);
+    if h == 0 || w == 0 {
+        return Err(format!("`{s}`: sizes must be positive"));
+    }
+    if h > MAX_SIDE || w > MAX_SIDE {
+        return Err(format!("`{s}`: each side must be at most {MAX_SIDE}"));
+    }
+    Ok((h, w))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_tolerances_and_threads_are_bounded() {
+        assert_eq!(parse_size("64x96"), Ok((64, 96)));
+        assert!(parse_size("100000x100000")
+            .unwrap_err()
+            .contains("at most 16384"));
+        assert!(parse_size("0x5").is_err());
+        assert!(parse_size("18446744073709551616x5").is_err());
+        assert_eq!(parse_tolerance("1e-5"), Ok(1e-5));
+        for bad in ["nan", "inf", "-1", "x"] {
+            assert!(parse_tolerance(bad).is_err(), "{bad}");
+        }
+        assert!(check_threads(cores() * THREADS_PER_CORE, false).is_ok());
+        assert!(check_threads(cores() * THREADS_PER_CORE + 1, false).is_err());
+        assert!(check_threads(100_000, true).is_ok());
+        let e = check_model_input("image a.png", 1, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1x1") && e.contains("at least 64"), "{e}");
+        let e = check_model_input("image a.png", 12000, 12000)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("144000000 pixels") && e.contains(MAX_PIXELS_VAR),
+            "{e}"
+        );
+        assert!(check_model_input("image a.png", 384, 1248).is_ok());
+    }
+}

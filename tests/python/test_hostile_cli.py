@@ -1,0 +1,301 @@
+"""Hostile inputs to the command-line tools, each run as a child process under a time limit and an
+address-space limit. Every case must end as a clear error: exit 1 with `<tool>: error: ...` (or
+clap's exit 2 for a bad argument), no panic, no signal, within its time, and nothing written that
+the command did not finish."""
+import os
+import resource
+import stat
+import subprocess
+import time
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+from PIL import Image
+
+from conftest import RELEASE, record
+
+PHASOR = RELEASE / "phasor"
+EXPORT = RELEASE / "phasor-export"
+# Address space for one child: onnxruntime and tract reserve far more than they touch (thread
+# stacks, arenas), and the export of the largest allowed configuration maps about 4 GB; 8 GiB is
+# still a third of the machine, and an unbounded allocation (the old 8 GB aborts) goes past it.
+AS_LIMIT = 8 << 30
+# The slowest clean error here is a model load in both runtimes, well under a second; 60 s only
+# separates "refused" from "ran or hung" (the old hangs took minutes).
+TIME_LIMIT = 60
+
+
+def run(args, timeout=TIME_LIMIT, env=None):
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
+
+    start = time.monotonic()
+    p = subprocess.Popen([str(a) for a in args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         preexec_fn=limit, env=env)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        record("cli", [str(a) for a in args], None, timeout, False)
+        pytest.fail(f"{args}: still running after {timeout} s")
+    seconds = time.monotonic() - start
+    record("cli", [str(a) for a in args], p.returncode, seconds, p.returncode == 0)
+    return p.returncode, out.decode(), err.decode(), seconds
+
+
+def refused(args, message, code=1, **kw):
+    rc, out, err, _ = run(args, **kw)
+    assert rc == code, f"{args}: exit {rc}\n{err[-3000:]}"
+    assert "panicked" not in err, err
+    if code == 1:
+        tool = os.path.basename(str(args[0]))
+        assert err.startswith(f"{tool}: error: "), err
+    assert message in err, f"{args}: {err}"
+    return err
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hostile")
+    rc, _, err, _ = run([EXPORT, d / "model.onnx"])
+    assert rc == 0, err
+    rgb = np.random.default_rng(0).integers(0, 255, (64, 64, 3), np.uint8)
+    for name in ["left.png", "right.png"]:
+        Image.fromarray(rgb).save(d / name)
+    for name, (h, w) in {"tall.png": (100000, 1), "wide.png": (1, 100000), "dot.png": (1, 1),
+                         "huge.png": (12000, 12000)}.items():
+        Image.new("RGB", (w, h)).save(d / name)
+    return d
+
+
+def test_huge_or_tiny_images_are_refused_before_decoding(files):
+    for name, message in [("tall.png", "is 100000x1 (HxW); the model needs at least 64"),
+                          ("wide.png", "is 1x100000 (HxW); the model needs at least 64"),
+                          ("dot.png", "is 1x1 (HxW); the model needs at least 64"),
+                          ("huge.png", "is 12000x12000 (HxW), 144000000 pixels; the limit here is")]:
+        for backend in ["ort", "tract"]:
+            err = refused([PHASOR, "infer", "--model", files / "model.onnx", "--backend", backend,
+                           files / name, files / name, "-o", files / "never.pfm"], message)
+            assert name in err
+    assert not (files / "never.pfm").exists()
+    err = refused([PHASOR, "infer", "--model", files / "model.onnx", files / "huge.png",
+                   files / "huge.png", "-o", files / "never.pfm"], "PHASOR_MAX_PIXELS")
+    # the limit can be raised, and then the size is the model's business: here it is lowered
+    env = dict(os.environ, PHASOR_MAX_PIXELS="4000")
+    refused([PHASOR, "infer", "--model", files / "model.onnx", files / "left.png",
+             files / "right.png", "-o", files / "never.pfm"], "the limit here is 4000 pixels (set by PHASOR_MAX_PIXELS)", env=env)
+
+
+@pytest.mark.parametrize("command", [["check", "--model", "M"], ["bench", "--model", "M"], ["synth", "S"]])
+def test_sizes_beyond_the_limits_are_usage_errors(files, command):
+    args = [files / "model.onnx" if a == "M" else files / "scenes" if a == "S" else a for a in command]
+    refused([PHASOR, *args, "--size", "100000x100000"], "each side must be at most 16384", code=2)
+    assert not (files / "scenes").exists()
+
+
+def test_sizes_within_the_sides_but_over_the_pixels_or_under_the_minimum(files):
+    refused([PHASOR, "bench", "--model", files / "model.onnx", "--size", "16384x16384"],
+            "268435456 pixels; the limit here is")
+    refused([PHASOR, "check", "--model", files / "model.onnx", "--size", "30x30"],
+            "--size is 30x30 (HxW); the model needs at least 64")
+    refused([PHASOR, "synth", files / "scenes", "--size", "16384x16384"],
+            "a synthetic scene may have at most 67108864 pixels")
+    refused([PHASOR, "synth", files / "scenes", "--max-disp", "nan"], "--max-disp NaN: it must be positive")
+    refused([PHASOR, "synth", files / "scenes", "--max-disp", "1000"], "below the width 192")
+    assert not (files / "scenes").exists()
+
+
+@pytest.mark.parametrize("command", [
+    ["infer", "--model", "M", "L", "R", "-o", "O"],
+    ["bench", "--model", "M", "--size", "64x64"],
+    ["eval", "--model", "M", "--dataset", "kitti2015", "--root", "D"],
+])
+@pytest.mark.parametrize("backend", ["ort", "tract"])
+def test_too_many_threads_are_refused(files, command, backend):
+    sub = {"M": files / "model.onnx", "L": files / "left.png", "R": files / "right.png",
+           "O": files / "never.pfm", "D": files}
+    args = [sub.get(a, a) for a in command]
+    refused([PHASOR, *args, "--backend", backend, "--threads", "100000"],
+            "--threads 100000: this machine has")
+
+
+def test_tolerances_must_be_finite(files):
+    for bad in ["nan", "inf", "-1e-5"]:
+        refused([PHASOR, "check", "--model", files / "model.onnx", f"--tolerance={bad}"],
+                "a tolerance must be finite and >= 0", code=2)
+
+
+def write_pfm_header(path, w, h, data_bytes=64):
+    path.write_bytes(f"Pf\n{w} {h}\n-1\n".encode() + b"\0" * data_bytes)
+
+
+def write_npy_header(path, shape):
+    header = "{'descr': '<f4', 'fortran_order': False, 'shape': %s, }" % (shape,)
+    header += " " * ((64 - (10 + len(header) + 1) % 64) % 64) + "\n"
+    path.write_bytes(b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode() + b"\0" * 64)
+
+
+@pytest.mark.parametrize("w,h", [(2**32, 2**32), (2**31, 2**31), (2**64 - 1, 1), (1, 2**64 - 1), (70000, 70000)])
+def test_forged_pfm_sizes_are_errors(files, w, h):
+    p = files / f"forged_{w}_{h}.pfm"
+    write_pfm_header(p, w, h)
+    refused([PHASOR, "eval", "--pred", p, "--gt", p], f"{p}: {w}x{h} is more than the 268435456 pixels")
+
+
+@pytest.mark.parametrize("shape", [(2**32, 2**32), (2**61, 2), (2**40, 1)])
+def test_forged_npy_shapes_are_errors(files, shape):
+    p = files / f"forged_{shape[0]}.npy"
+    write_npy_header(p, shape)
+    refused([PHASOR, "eval", "--pred", p, "--gt", p], "is more than the 268435456 pixels")
+
+
+def test_truncated_files_and_directories_are_errors(files):
+    p = files / "short.pfm"
+    write_pfm_header(p, 64, 64, data_bytes=100)
+    refused([PHASOR, "eval", "--pred", p, "--gt", p], "64x64 PFM needs 16384 data bytes, the file has 100")
+    d = files / "adir.pfm"
+    d.mkdir(exist_ok=True)
+    refused([PHASOR, "eval", "--pred", d, "--gt", d], "is a directory")
+    refused([PHASOR, "infer", "--model", files / "model.onnx", d, d, "-o", files / "never.pfm"], "is a directory")
+    refused([PHASOR, "infer", "--model", files, files / "left.png", files / "right.png", "-o", files / "never.pfm"],
+            "is a directory")
+
+
+def fake_export(path, kind):
+    """A model with PhasorNet's inputs whose `disparity` is not [N, 1, H, W] float32."""
+    nodes, inits = [], []
+    if kind == "three_channels":
+        nodes.append(helper.make_node("Add", ["left", "right"], ["disparity"]))
+    elif kind in ("zero_channels", "int64"):
+        inits += [helper.make_tensor(n, TensorProto.INT64, [1], [v]) for n, v in
+                  [("s", 0), ("e", 0 if kind == "zero_channels" else 1), ("a", 1)]]
+        out = "disparity" if kind == "zero_channels" else "d32"
+        nodes.append(helper.make_node("Slice", ["left", "s", "e", "a"], [out]))
+        if kind == "int64":
+            nodes.append(helper.make_node("Cast", ["d32"], ["disparity"], to=TensorProto.INT64))
+    elif kind == "rank2":
+        inits.append(helper.make_tensor("axes", TensorProto.INT64, [2], [0, 1]))
+        nodes.append(helper.make_node("ReduceMean", ["left", "axes"], ["disparity"], keepdims=0))
+    elif kind == "rank0":
+        nodes.append(helper.make_node("ReduceMean", ["left"], ["disparity"], keepdims=0))
+    dims = ["N", 3, "H", "W"]
+    g = helper.make_graph(
+        nodes, kind,
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, dims) for n in ["left", "right"]],
+        [helper.make_tensor_value_info("disparity", TensorProto.INT64 if kind == "int64" else TensorProto.FLOAT, None)],
+        initializer=inits,
+    )
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 20)], ir_version=9), path)
+
+
+@pytest.mark.parametrize("kind,message", [
+    ("three_channels", "its `disparity` output has shape [1, 3, 64, 64] for inputs [1, 3, 64, 64]"),
+    ("zero_channels", "its `disparity` output has shape [1, 0, 64, 64]"),
+    ("rank2", "its `disparity` output has shape [64, 64]"),
+    ("rank0", "its `disparity` output has shape []"),
+    ("int64", "output `disparity` is"),
+])
+@pytest.mark.parametrize("command", ["infer", "check"])
+def test_models_whose_disparity_is_not_n1hw_are_errors(files, kind, message, command):
+    model = files / f"fake_{kind}.onnx"
+    fake_export(model, kind)
+    if command == "infer":
+        for backend in ["ort", "tract"]:
+            err = refused([PHASOR, "infer", "--model", model, "--backend", backend, files / "left.png",
+                           files / "right.png", "-o", files / "never.pfm"], message)
+            assert str(model) in err
+        assert not (files / "never.pfm").exists()
+    else:
+        err = refused([PHASOR, "check", "--model", model, "--size", "64x64"], message)
+        assert str(model) in err
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--max-disp", "18446744073709551612"], "--max-disp 18446744073709551612: max_disp must be a multiple of 4 from 4 to 1024"),
+    (["--max-disp", "100000"], "--max-disp 100000: max_disp must be a multiple of 4 from 4 to 1024"),
+    (["--max-disp", "18446744073709551616"], "invalid value"),
+    (["--height", "100000", "--width", "64"], "both must be from 64 to 16384"),
+])
+def test_export_arguments_out_of_range(files, args, message):
+    out = files / "never.onnx"
+    refused([EXPORT, out, *args], message, code=2 if message == "invalid value" else 1)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("config,message", [
+    ('{"ffn_factor": 1e30}', "ffn_factor must be above 0 and at most 8"),
+    ('{"feature_channels": 18446744073709551615}', "feature_channels must be from 1 to 128"),
+    ('{"feature_channels": 1000000}', "feature_channels must be from 1 to 128"),
+    ('{"cvr_channels": 4e9}', "invalid type: floating point"),
+    ('{"cvr_channels": 4000000000}', "cvr_channels must be from 1 to 256"),
+    ('{"odconv_kernels": 100000000}', "odconv_kernels must be from 1 to 16"),
+    ('{"feature_blocks": [1000000, 1, 1]}', "feature_blocks[0] must be from 1 to 8"),
+    ('{"refine_heads": [1, 2, 4, 0]}', "refine_heads[3] = 0 does not divide"),
+    ('{"max_disp": 190}', "max_disp must be a multiple of 4"),
+    ('{"wavelet": "haar\\u0000"}', "unknown wavelet"),
+    ('{"max_disp": 192,', "EOF while parsing"),
+])
+def test_export_configurations_out_of_range_name_the_file(files, config, message):
+    cfg = files / "config.json"
+    cfg.write_text(config)
+    out = files / "never.onnx"
+    refused([EXPORT, out, "--config", cfg], f"configuration {cfg}: ")
+    refused([EXPORT, out, "--config", cfg], message)
+    assert not out.exists()
+    refused([EXPORT, out, "--config", files], "is a directory")
+
+
+def test_outputs_through_symlinks_and_onto_special_files(files, tmp_path):
+    infer = [PHASOR, "infer", "--model", files / "model.onnx", files / "left.png", files / "right.png", "-o"]
+    target = tmp_path / "real.pfm"
+    target.write_bytes(b"old")
+    link = tmp_path / "link.pfm"
+    link.symlink_to(target)
+    rc, _, err, _ = run([*infer, link])
+    assert rc == 0, err
+    assert link.is_symlink() and target.read_bytes().startswith(b"Pf\n64 64\n")
+
+    fifo = tmp_path / "fifo.pfm"
+    os.mkfifo(fifo)
+    refused([*infer, fifo], "is not a regular file")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    folder = tmp_path / "folder.pfm"
+    folder.mkdir()
+    refused([*infer, folder], "is a directory")
+    refused([EXPORT, fifo], "is not a regular file")
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    if os.geteuid() == 0:
+        # a copy of /dev/full (char 1:7), never the real one
+        dev = tmp_path / "full"
+        os.mknod(dev, 0o600 | stat.S_IFCHR, os.makedev(1, 7))
+        refused([EXPORT, dev], "is not a regular file")
+        assert stat.S_ISCHR(os.lstat(dev).st_mode)
+
+
+def test_synthetic_scenes_are_written_all_or_nothing(files, tmp_path):
+    out = tmp_path / "scenes"
+    rc, _, err, _ = run([PHASOR, "synth", out, "--count", "2", "--size", "64x96"])
+    assert rc == 0, err
+    before = (out / "scene_001" / "im0.png").read_bytes()
+    # a second set over the first replaces its scenes and leaves no staging folder
+    rc, _, err, _ = run([PHASOR, "synth", out, "--count", "2", "--size", "64x96", "--seed", "5"])
+    assert rc == 0, err
+    assert sorted(os.listdir(out)) == ["scene_000", "scene_001"]
+    assert (out / "scene_001" / "im0.png").read_bytes() != before
+    # a folder that cannot be made: an error, and nothing left behind
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    refused([PHASOR, "synth", blocker / "scenes"], "cannot write")
+    assert blocker.read_text() == "x"
+
+
+def test_disparity_and_colour_are_written_all_or_nothing(files, tmp_path):
+    out = tmp_path / "out.pfm"
+    err = refused([PHASOR, "infer", "--model", files / "model.onnx", files / "left.png", files / "right.png",
+                   "-o", out, "--color", tmp_path / "missing" / "dir" / "c.png"], "missing/dir/c.png")
+    assert "nothing was written" in err
+    assert not out.exists()
+    assert sorted(os.listdir(tmp_path)) == []
