@@ -158,6 +158,13 @@ impl Scene {
     }
 }
 
+fn io(path: &Path, error: std::io::Error) -> FormatError {
+    FormatError::Write {
+        path: path.to_path_buf(),
+        error,
+    }
+}
+
 /// Writes `count` scenes of `height` x `width` under `out`, deterministic in `seed`, all or
 /// nothing: the scenes are drawn into a staging folder inside `out` and moved into place (over
 /// scenes of the same names) only once every one is written.
@@ -169,10 +176,6 @@ pub fn generate(
     max_disp: f64,
     seed: u64,
 ) -> Result<(), FormatError> {
-    let io = |p: &Path, error| FormatError::Write {
-        path: p.to_path_buf(),
-        error,
-    };
     let created = !out.exists();
     let staging = out.join(format!(".synth-staging-{}", std::process::id()));
     std::fs::create_dir_all(&staging).map_err(|e| io(&staging, e))?;
@@ -202,10 +205,6 @@ fn draw_scenes(
     max_disp: f64,
     seed: u64,
 ) -> Result<(), FormatError> {
-    let io = |p: &Path, error| FormatError::Write {
-        path: p.to_path_buf(),
-        error,
-    };
     let mut rng = Rng((seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
     for s in 0..count {
         let dir = out.join(format!("scene_{s:03}"));

@@ -68,17 +68,32 @@ enum Command {
 }
 
 #[derive(clap::Args)]
+struct ThreadArgs {
+    /// Intra-op threads (0: the backend's default, one per core); at most 4 per core unless
+    /// --force-threads
+    #[arg(long = "threads", value_name = "T", default_value_t = 0)]
+    count: usize,
+    /// Allow --threads beyond 4 per core
+    #[arg(long)]
+    force_threads: bool,
+}
+
+impl ThreadArgs {
+    /// The thread count, once it is within the limit.
+    fn checked(&self) -> anyhow::Result<usize> {
+        limits::check_threads(self.count, self.force_threads)?;
+        Ok(self.count)
+    }
+}
+
+#[derive(clap::Args)]
 struct InferArgs {
     #[arg(long)]
     model: PathBuf,
     #[arg(long, value_enum, default_value = "ort")]
     backend: BackendArg,
-    /// Intra-op threads for onnxruntime (0: its default); at most 4 per core unless --force-threads
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
-    /// Allow --threads beyond 4 per core
-    #[arg(long)]
-    force_threads: bool,
+    #[command(flatten)]
+    threads: ThreadArgs,
     /// The left image (with RIGHT and -o)
     #[arg(requires_all = ["right", "output"], conflicts_with_all = ["left_dir", "list"])]
     left: Option<PathBuf>,
@@ -145,12 +160,8 @@ struct EvalArgs {
     split: Option<String>,
     #[arg(long, value_enum, default_value = "ort")]
     backend: BackendArg,
-    /// Intra-op threads for onnxruntime (0: its default); at most 4 per core unless --force-threads
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
-    /// Allow --threads beyond 4 per core
-    #[arg(long)]
-    force_threads: bool,
+    #[command(flatten)]
+    threads: ThreadArgs,
     /// Single files: print JSON instead of a table. Datasets: also write JSON to this file
     #[arg(long, num_args = 0..=1, default_missing_value = "-")]
     json: Option<PathBuf>,
@@ -169,13 +180,8 @@ struct BenchArgs {
     /// Backends to measure, comma-separated
     #[arg(long, value_enum, value_delimiter = ',', default_value = "ort,tract")]
     backend: Vec<BackendArg>,
-    /// Intra-op threads (0: the backend's default, one per core); at most 4 per core unless
-    /// --force-threads
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
-    /// Allow --threads beyond 4 per core
-    #[arg(long)]
-    force_threads: bool,
+    #[command(flatten)]
+    threads: ThreadArgs,
     /// Timed runs (the median, min and max are reported)
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
     runs: u32,
@@ -311,10 +317,10 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let (Some(model), Some(ds), Some(root)) = (&a.model, &a.dataset, &a.root) else {
         bail!("give --pred and --gt, or --model with --dataset and --root");
     };
-    limits::check_threads(a.threads, a.force_threads)?;
+    let threads = a.threads.checked()?;
     let dataset = datasets::Dataset::parse(ds).expect("clap checked the name");
     let samples = datasets::samples(dataset, root, a.split.as_deref())?;
-    let mut stereo = phasor_cli::Stereo::load(model, a.backend.into(), a.threads)?;
+    let mut stereo = phasor_cli::Stereo::load(model, a.backend.into(), threads)?;
     let bar = indicatif::ProgressBar::new(samples.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -401,7 +407,7 @@ fn write_output(
 }
 
 fn infer(a: InferArgs) -> anyhow::Result<()> {
-    limits::check_threads(a.threads, a.force_threads)?;
+    let threads = a.threads.checked()?;
     let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
         jobs.push((l.clone(), r.clone(), o.clone()));
@@ -450,7 +456,7 @@ fn infer(a: InferArgs) -> anyhow::Result<()> {
     } else {
         bail!("give LEFT RIGHT -o OUT, or --left-dir/--right-dir with -o DIR, or --list FILE");
     }
-    let mut stereo = phasor_cli::Stereo::load(&a.model, a.backend.into(), a.threads)?;
+    let mut stereo = phasor_cli::Stereo::load(&a.model, a.backend.into(), threads)?;
     if jobs.len() == 1 {
         let (l, r, o) = &jobs[0];
         return write_output(&mut stereo, l, r, o, a.color.as_deref());
@@ -583,13 +589,13 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
         bail!("{}: no such model file", a.model.display());
     }
     limits::check_model_input("--size", h, w)?;
-    limits::check_threads(a.threads, a.force_threads)?;
+    let threads = a.threads.checked()?;
     let mut reports = Vec::new();
     if a.child || a.backend.len() == 1 {
         let plan = bench::Plan {
             model: &a.model,
             backend: a.backend[0].into(),
-            threads: a.threads,
+            threads,
             size: a.size,
             warmup: a.warmup as usize,
             runs: a.runs as usize,
@@ -618,7 +624,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
                     "--backend",
                     b.to_possible_value().expect("named").get_name(),
                 ])
-                .args(["--threads", &a.threads.to_string()])
+                .args(["--threads", &threads.to_string()])
                 .args(["--runs", &a.runs.to_string()])
                 .args(["--warmup", &a.warmup.to_string()])
                 .args(["--top", &a.top.to_string()])
@@ -627,7 +633,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<()> {
             if a.no_profile {
                 cmd.arg("--no-profile");
             }
-            if a.force_threads {
+            if a.threads.force_threads {
                 cmd.arg("--force-threads");
             }
             if a.no_reference {
