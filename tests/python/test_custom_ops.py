@@ -23,9 +23,9 @@ TOL_ORT_DFT = 1e-4
 SHAPES = [(1, 32, 96, 312), (2, 3, 37, 53), (1, 3, 16, 16), (3, 2, 64, 65)]
 
 
-def phase_only_ref(x):
+def phase_only_ref(x, eps=1e-5):
     f = np.fft.fft2(x.astype(np.float64))
-    return np.fft.ifft2(f / (np.abs(f) + 1e-5)).real
+    return np.fft.ifft2(f / (np.abs(f) + eps)).real
 
 
 def rel(a, b):
@@ -40,6 +40,18 @@ def test_phase_only_matches_numpy(zoo, plugin, shape, form):
     y = s.run(None, {"x": x})[0]
     assert y.shape == x.shape
     assert rel(y, phase_only_ref(x)) < (TOL if form == "custom" else TOL_ORT_DFT)
+
+
+@pytest.mark.parametrize("eps", [1, 10])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_phase_only_epsilon_reaches_the_kernel(zoo, plugin, eps, form):
+    # |F| of a 37x53 plane of U(-1, 1) is about 4.4 on average, so epsilon 1 and 10 change the
+    # output by tens of percent of its scale: a runner that dropped the attribute (1e-5) fails
+    x = np.random.default_rng(5).uniform(-1, 1, (2, 3, 37, 53)).astype(np.float32)
+    s = session(zoo / f"phase_only_eps{eps}_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x})[0]
+    assert rel(y, phase_only_ref(x, eps)) < (TOL if form == "custom" else TOL_ORT_DFT)
+    assert rel(phase_only_ref(x), phase_only_ref(x, eps)) > 0.1
 
 
 @pytest.mark.parametrize("wavelet", ["haar", "db2", "db3", "db4"])

@@ -10,7 +10,7 @@ import numpy as np
 import onnx
 import pytest
 
-from conftest import RELEASE, session
+from conftest import RELEASE, ROOT, session
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,44 @@ def test_full_check(exports, form):
     onnx.checker.check_model(model, full_check=True)
     meta = {p.key: p.value for p in model.metadata_props}
     assert meta["phasornet.ops"] == form
-    assert 5_035_000 <= int(meta["phasornet.parameters"]) <= 5_565_000
+    # pinned: dropping or resizing any module changes it (c2f.cvr4 alone is 247,328); a change
+    # updates docs/architecture.md's table in the same commit (test_summary_is_the_documented_table)
+    assert int(meta["phasornet.parameters"]) == 5_301_985
+
+
+def table_rows(text):
+    return [line for line in text.splitlines() if line.startswith("| ")]
+
+
+def test_summary_is_the_documented_table(tmp_path):
+    o = subprocess.run([str(RELEASE / "phasor-export"), str(tmp_path / "m.onnx"), "--summary"],
+                       capture_output=True, text=True, check=True)
+    docs = (ROOT / "docs" / "architecture.md").read_text()
+    section = docs.split("### Parameters and GFLOPs per module at 384x1248")[1].split("\n## ")[0]
+    summary = table_rows(o.stdout)
+    assert summary[0] == "| module | parameters | GFLOPs at 1x3x384x1248 |"
+    assert summary[-1] == "| total | 5301985 | 576.07 |"
+    assert table_rows(section) == summary
+
+
+def test_odd_sizes_equal_the_crop_of_the_edge_padded_input(exports, plugin):
+    # The graph pads H and W at the bottom and right to a multiple of 32 by repeating the edge, and
+    # crops the outputs back. So a 67x131 pair must give the top-left 67x131 of what the same
+    # pair, edge-padded by numpy to 96x160 (which the graph does not pad again), gives. Same
+    # float32 graph on the same padded tensor: equal to rounding (1e-5 of scale); padding the
+    # top or left instead moves the disparity by about 0.5 px.
+    rng = np.random.default_rng(3)
+    left = rng.uniform(0, 255, (1, 3, 67, 131)).astype(np.float32)
+    right = np.roll(left, -3, axis=3)
+    pad = ((0, 0), (0, 0), (0, 96 - 67), (0, 160 - 131))
+    s = session(exports["custom"], plugin)
+    names = ["disparity", "disparity_init"]
+    odd = s.run(names, {"left": left, "right": right})
+    padded = s.run(names, {"left": np.pad(left, pad, mode="edge"), "right": np.pad(right, pad, mode="edge")})
+    for a, b in zip(odd, padded):
+        b = b[..., :67, :131]
+        assert a.shape == b.shape == (1, 1, 67, 131)
+        assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
 
 
 @pytest.mark.parametrize("shape", [(1, 3, 64, 128), (1, 3, 67, 131)])
@@ -45,3 +82,24 @@ def test_plugin_and_standard_forms_agree(exports, plugin, shape):
         assert out.shape == (shape[0], 1, -(-h // s), -(-w // s))
     for a, b in zip(custom, standard):
         assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
+
+
+def test_the_disparity_is_aligned_with_the_left_image(exports, plugin):
+    # The disparity map is in the left image's coordinates: a bright 5x5 patch in the left view
+    # at (y0, x0) changes the disparity most near (y0, x0), even under seeded weights. Measured:
+    # the peak lies within 2 px of the patch; padding on the wrong side, or a crop off by the
+    # padding, moves it by about 31 px. 4 px allows for the receptive field's asymmetry.
+    rng = np.random.default_rng(3)
+    left = rng.uniform(0, 255, (1, 3, 67, 131)).astype(np.float32)
+    s = session(exports["custom"], plugin)
+
+    def disparity(l):
+        return s.run(["disparity"], {"left": l, "right": np.roll(l, -3, axis=3)})[0][0, 0]
+
+    base = disparity(left)
+    for y0, x0 in [(20, 40), (45, 100), (10, 10), (60, 125)]:
+        patched = left.copy()
+        patched[..., y0 - 2:y0 + 3, x0 - 2:x0 + 3] = 255.0
+        diff = np.abs(disparity(patched) - base)
+        y, x = np.unravel_index(diff.argmax(), diff.shape)
+        assert abs(y - y0) <= 4 and abs(x - x0) <= 4, ((y0, x0), (y, x))

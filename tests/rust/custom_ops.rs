@@ -76,6 +76,33 @@ fn phase_only_custom_and_standard_agree_in_both_runtimes() {
 }
 
 #[test]
+fn phase_only_epsilon_reaches_the_kernel_in_both_runtimes_and_forms() {
+    // The kernel with the same epsilon is the reference here; tests/python/test_custom_ops.py
+    // holds the kernel (through the plugin) to numpy at these epsilons. Tolerances as above.
+    let x = Rng::new(5).array(&[2, 3, 37, 53], 1.0);
+    for eps in [1f32, 10.0] {
+        let want = direct(&PhaseOnly { epsilon: eps }, &[&x]).remove(0);
+        let default = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        assert!(
+            relative_to_scale(&default, &want) > 0.1,
+            "epsilon {eps} changes little"
+        );
+        for form in [OpForm::Custom, OpForm::Standard] {
+            let path = save_temp(&phase_only_with_epsilon(form, eps).unwrap(), "po_eps");
+            for (b, out) in run_all(&path, &x) {
+                let e = relative_to_scale(&out[0], &want);
+                let tol = if form == OpForm::Standard && b == Backend::Ort {
+                    TOL_ORT_DFT
+                } else {
+                    TOL
+                };
+                assert!(e < tol, "epsilon {eps}, {} form, {b}: {e:e}", form.name());
+            }
+        }
+    }
+}
+
+#[test]
 fn wavelet_pair_custom_and_standard_agree_in_both_runtimes() {
     let mut rng = Rng::new(12);
     for name in ["haar", "db2", "db3", "db4"] {

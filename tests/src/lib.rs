@@ -132,13 +132,18 @@ pub fn channel_attention() -> Result<Graph> {
 }
 
 pub fn phase_only_graph(form: OpForm) -> Result<Graph> {
+    phase_only_with_epsilon(form, phasor_ops::phase_only::DEFAULT_EPSILON)
+}
+
+/// PhaseOnly of an [N, C, H, W] input with a given `epsilon` attribute.
+pub fn phase_only_with_epsilon(form: OpForm, epsilon: f32) -> Result<Graph> {
     let mut g = Graph::new(&format!("phase_only_{}", form.name()));
     let x = g.input(
         "x",
         DType::F32,
         &[Dim::sym("N"), Dim::sym("C"), Dim::sym("H"), Dim::sym("W")],
     )?;
-    let y = phasor_ops::phase_only::phase_only(&mut g, x, 1e-5, form)?;
+    let y = phasor_ops::phase_only::phase_only(&mut g, x, epsilon, form)?;
     g.output(y, "y")?;
     Ok(g)
 }
@@ -243,6 +248,12 @@ pub fn zoo() -> Result<Vec<(String, Graph)>> {
             format!("phase_only_{}", form.name()),
             phase_only_graph(form)?,
         ));
+        for eps in [1, 10] {
+            v.push((
+                format!("phase_only_eps{eps}_{}", form.name()),
+                phase_only_with_epsilon(form, eps as f32)?,
+            ));
+        }
         for w in ["haar", "db2", "db3", "db4"] {
             v.push((
                 format!("wavelet_{w}_{}", form.name()),

@@ -214,3 +214,70 @@ pub fn encode_colour(d: &Disparity) -> anyhow::Result<(Vec<u8>, f32, f32)> {
         .context("encoding the colour view")?;
     Ok((bytes, lo, hi))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_decode_by_value_whatever_their_pixel_type() {
+        let dir = tempfile::tempdir().unwrap();
+        let (w, h) = (70u32, 64u32);
+        let rgb = |x: u32, y: u32| [(x * 3) as u8, (y * 4) as u8, ((x + 2 * y) % 256) as u8];
+        let luma = |x: u32, y: u32| ((x * 3 + y) % 256) as u8;
+        let save = |name: &str, img: image::DynamicImage| {
+            let p = dir.path().join(name);
+            img.save(&p).unwrap();
+            read_rgb(&p).unwrap()
+        };
+        let rgb8 = save(
+            "rgb8.png",
+            image::RgbImage::from_fn(w, h, |x, y| image::Rgb(rgb(x, y))).into(),
+        );
+        let rgba8 = save(
+            "rgba8.png",
+            image::RgbaImage::from_fn(w, h, |x, y| {
+                let [r, g, b] = rgb(x, y);
+                image::Rgba([r, g, b, (x * 7 % 256) as u8])
+            })
+            .into(),
+        );
+        let luma8 = save(
+            "luma8.png",
+            image::GrayImage::from_fn(w, h, |x, y| image::Luma([luma(x, y)])).into(),
+        );
+        let luma16 = save(
+            "luma16.png",
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(w, h, |x, y| {
+                image::Luma([luma(x, y) as u16 * 256 + (x % 2) as u16 * 100])
+            })
+            .into(),
+        );
+        // 8-bit values come back as themselves, 16-bit v as v * 255 / 65535; through float32
+        // division and product the error is a few 1e-5 at 255, so 1e-4
+
+        for y in 0..h {
+            for x in 0..w {
+                let (i, j) = (y as usize, x as usize);
+                for c in 0..3 {
+                    let want = rgb(x, y)[c] as f32;
+                    assert!((rgb8[[0, c, i, j]] - want).abs() < 1e-4, "rgb8 {x},{y},{c}");
+                    // alpha is dropped, never multiplied in
+                    assert!(
+                        (rgba8[[0, c, i, j]] - want).abs() < 1e-4,
+                        "rgba8 {x},{y},{c}"
+                    );
+                    let g = luma(x, y) as f32;
+                    assert!((luma8[[0, c, i, j]] - g).abs() < 1e-4, "luma8 {x},{y},{c}");
+                    let v16 = luma(x, y) as f32 * 256.0 + (x % 2) as f32 * 100.0;
+                    let want16 = v16 * 255.0 / 65535.0;
+                    assert!(
+                        (luma16[[0, c, i, j]] - want16).abs() < 1e-4,
+                        "luma16 {x},{y},{c}"
+                    );
+                }
+            }
+        }
+        assert_eq!(rgb8.shape(), &[1, 3, 64, 70]);
+    }
+}

@@ -309,7 +309,9 @@ fn infer_errors_are_clear_and_exit_non_zero() {
         "/../../target/release/phasor-test-graphs"
     ))
     .arg(&zoo)
-    .output();
+    .output()
+    .expect("target/release/phasor-test-graphs is missing: build the workspace (scripts/test.sh)");
+    assert!(z.status.success(), "phasor-test-graphs failed: {z:?}");
     let m = model.to_str().unwrap();
     let out = dir.join("o.pfm");
     let o = out.to_str().unwrap();
@@ -339,12 +341,10 @@ fn infer_errors_are_clear_and_exit_non_zero() {
         ),
     ];
     let conv = zoo.join("conv_stack.onnx");
-    if z.map(|z| z.status.success()).unwrap_or(false) {
-        cases.push((
-            infer(conv.to_str().unwrap(), a, a, o),
-            "is not a PhasorNet export: its inputs are [x]".into(),
-        ));
-    }
+    cases.push((
+        infer(conv.to_str().unwrap(), a, a, o),
+        "is not a PhasorNet export: its inputs are [x]".into(),
+    ));
     for (args, want) in &cases {
         let r = phasor(args);
         let (_, err) = text(&r);
