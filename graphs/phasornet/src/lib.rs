@@ -42,20 +42,33 @@ pub struct Net<'a> {
 
 /// Builds PhasorNet; the weights used are in `weights` afterwards (see [`Weights::finish`]).
 pub fn build(opts: &ExportOptions, weights: &mut Weights) -> std::result::Result<Graph, String> {
-    opts.config
-        .validate()
-        .map_err(|e| format!("configuration: {e}"))?;
-    let wavelet = Wavelet::new(&opts.config.wavelet, "zero", "Dwt2").map_err(|e| e.to_string())?;
-    let mut net = Net {
-        g: Graph::new("phasornet"),
-        w: weights,
-        cfg: opts.config.clone(),
-        form: opts.ops,
-        wavelet,
-        params: Default::default(),
-    };
+    let mut net = Net::new(Graph::new("phasornet"), weights, &opts.config, opts.ops)?;
     net.phasornet(opts.size).map_err(|e| e.to_string())?;
     Ok(net.g)
+}
+
+impl<'a> Net<'a> {
+    /// A builder of the network's blocks into `g`: [`build`] makes the whole network with it,
+    /// and tests build single blocks (the cost volume, the soft-argmin) to check them alone.
+    pub fn new(
+        g: Graph,
+        weights: &'a mut Weights,
+        config: &Config,
+        form: OpForm,
+    ) -> std::result::Result<Net<'a>, String> {
+        config
+            .validate()
+            .map_err(|e| format!("configuration: {e}"))?;
+        let wavelet = Wavelet::new(&config.wavelet, "zero", "Dwt2").map_err(|e| e.to_string())?;
+        Ok(Net {
+            g,
+            w: weights,
+            cfg: config.clone(),
+            form,
+            wavelet,
+            params: Default::default(),
+        })
+    }
 }
 
 fn c_of(g: &Graph, x: Value) -> usize {
@@ -364,7 +377,7 @@ impl Net<'_> {
     /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels.
     /// Written as max, exp and one 1x1 conv giving both sums: onnxruntime's Softmax over a
     /// non-last axis transposes the whole volume twice (6.6 of 20 s at 384x1248).
-    fn soft_argmin(&mut self, cv: Value, step: f32) -> Result<Value> {
+    pub fn soft_argmin(&mut self, cv: Value, step: f32) -> Result<Value> {
         let d = c_of(&self.g, cv);
         let m = self.g.reduce_max(cv, &[1], true)?;
         let shifted = self.g.sub(cv, m)?;
@@ -710,7 +723,7 @@ impl Net<'_> {
     }
 
     /// Normalises 0..255 RGB with the ImageNet mean and deviation.
-    fn normalise(&mut self, x: Value) -> Result<Value> {
+    pub fn normalise(&mut self, x: Value) -> Result<Value> {
         let mean = [0.485f32, 0.456, 0.406];
         let std = [0.229f32, 0.224, 0.225];
         let scale = self.g.constant(Tensor::f32(
