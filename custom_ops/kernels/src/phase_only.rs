@@ -356,6 +356,8 @@ mod tests {
             k.output_shapes(&[&[5]]).unwrap_err().to_string(),
             "ai.phasornet.PhaseOnly: input has rank 1; rank >= 2 is required"
         );
+        // rank 2, a single plane, is the smallest accepted (a mutant refusing it survived once)
+        assert_eq!(k.output_shapes(&[&[5, 7]]).unwrap(), vec![vec![5, 7]]);
         assert!(k
             .output_shapes(&[&[1, 0, 4]])
             .unwrap_err()
