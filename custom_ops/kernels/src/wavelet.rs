@@ -822,6 +822,8 @@ mod tests {
             let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
             let [dl, dh, rl, rh] = w.filters();
             let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+            // float32 sums of at most 8 products of taps rounded to float32: errors of a few
+            // 1e-7, so 1e-6
             assert!((dot(&dl, &dl) - 1.0).abs() < 1e-6, "{name}");
             assert!(dot(&dl, &dh).abs() < 1e-6, "{name}");
             assert!(
