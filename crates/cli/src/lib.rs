@@ -255,7 +255,6 @@ mod tests {
         );
         // 8-bit values come back as themselves, 16-bit v as v * 255 / 65535; through float32
         // division and product the error is a few 1e-5 at 255, so 1e-4
-
         for y in 0..h {
             for x in 0..w {
                 let (i, j) = (y as usize, x as usize);

@@ -8,9 +8,9 @@
 
 use anyhow::bail;
 
-/// The longest side of an image or `--size` (tract and onnxruntime plan and pad each axis; a
-/// 1x100000 input hung tract for minutes).
-pub const MAX_SIDE: usize = 16384;
+/// The longest side of an image or `--size`, the file readers' own (tract and onnxruntime plan
+/// and pad each axis; a 1x100000 input hung tract for minutes).
+pub const MAX_SIDE: usize = phasor_eval::formats::MAX_SIDE;
 
 /// The model's peak resident memory per padded input pixel: 2.10 GB at 384x1248 (479,232 pixels)
 /// for tract, 1.97 GB for onnxruntime, measured with `phasor bench` (docs/performance.md),
@@ -23,13 +23,19 @@ pub const THREADS_PER_CORE: usize = 4;
 
 pub const MAX_PIXELS_VAR: &str = "PHASOR_MAX_PIXELS";
 
-/// The limits, for `--help`.
-pub const HELP: &str =
-    "Limits (checked before anything is allocated): images and --size at least 64 and at most \
-16384 on each side, and at most MemAvailable / 4500 bytes pixels (the model's peak per pixel; \
-PHASOR_MAX_PIXELS=N sets the limit); --threads at most 4 per core unless --force-threads; \
---tolerance finite and >= 0; disparity files (PFM, npy, KITTI PNG) at most 2^28 pixels; \
-synthetic scenes at most 2^26 pixels.";
+/// The limits, for `--help`, from the constants that enforce them.
+pub fn help() -> String {
+    format!(
+        "Limits (checked before anything is allocated): images and --size at least {} and at \
+         most {MAX_SIDE} on each side, and at most MemAvailable / {MODEL_BYTES_PER_PIXEL} bytes \
+         pixels (the model's peak per pixel; {MAX_PIXELS_VAR}=N sets the limit); --threads at \
+         most {THREADS_PER_CORE} per core unless --force-threads; --tolerance finite and >= 0; \
+         disparity files (PFM, npy, KITTI PNG) at most {} pixels; synthetic scenes at most \
+         {SYNTH_MAX_PIXELS} pixels.",
+        phasornet::MIN_SIZE,
+        phasor_eval::formats::MAX_PIXELS,
+    )
+}
 
 /// The most pixels of one `phasor synth` scene: 8192 x 8192, about 1.7 GB while it is drawn.
 pub const SYNTH_MAX_PIXELS: u64 = 1 << 26;

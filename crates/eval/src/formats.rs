@@ -104,9 +104,12 @@ pub fn encode_disparity(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatErr
     }
 }
 
+/// The longest side of a disparity file, mask or image any tool reads.
+pub const MAX_SIDE: usize = 16384;
+
 /// The most pixels a disparity or mask file may declare: 2^28 (16384 x 16384), far beyond any
 /// benchmark's images, so that a forged header cannot make a reader allocate without bound.
-pub const MAX_PIXELS: usize = 1 << 28;
+pub const MAX_PIXELS: usize = MAX_SIDE * MAX_SIDE;
 
 /// `width * height` if it is within [`MAX_PIXELS`], else why not.
 fn checked_pixels(path: &Path, width: usize, height: usize) -> Result<usize, FormatError> {
@@ -121,7 +124,7 @@ fn checked_pixels(path: &Path, width: usize, height: usize) -> Result<usize, For
     }
 }
 
-/// The image crate's limits for reading `path`: at most [`MAX_PIXELS`] and 16384 per side.
+/// The image crate's limits for reading `path`: at most [`MAX_PIXELS`] and [`MAX_SIDE`] per side.
 pub fn open_image(path: &Path) -> Result<image::DynamicImage, FormatError> {
     let mut reader = image::ImageReader::open(path)
         .map_err(|error| FormatError::Io {
@@ -134,8 +137,8 @@ pub fn open_image(path: &Path) -> Result<image::DynamicImage, FormatError> {
             error,
         })?;
     let mut limits = image::Limits::default();
-    limits.max_image_width = Some(16384);
-    limits.max_image_height = Some(16384);
+    limits.max_image_width = Some(MAX_SIDE as u32);
+    limits.max_image_height = Some(MAX_SIDE as u32);
     // 16-bit RGBA at the pixel limit, with the decoder's own buffers
     limits.max_alloc = Some((MAX_PIXELS as u64) * 8 + (64 << 20));
     reader.limits(limits);

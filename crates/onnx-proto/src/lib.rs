@@ -56,6 +56,23 @@ pub struct StringStringEntryProto {
     pub value: Option<String>,
 }
 
+/// A view of a ModelProto with only its nodes and opset imports: what a loader checks before
+/// handing the file to a runtime. Decoding it skips the initializers' data instead of copying it.
+#[derive(Clone, PartialEq, Message)]
+pub struct ModelOps {
+    #[prost(message, optional, tag = "7")]
+    pub graph: Option<GraphNodes>,
+    #[prost(message, repeated, tag = "8")]
+    pub opset_import: Vec<OperatorSetIdProto>,
+}
+
+/// The nodes of a GraphProto, for [`ModelOps`].
+#[derive(Clone, PartialEq, Message)]
+pub struct GraphNodes {
+    #[prost(message, repeated, tag = "1")]
+    pub node: Vec<NodeProto>,
+}
+
 #[derive(Clone, PartialEq, Message)]
 pub struct GraphProto {
     #[prost(message, repeated, tag = "1")]

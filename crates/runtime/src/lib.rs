@@ -181,7 +181,7 @@ fn check_domain_import(path: &Path) -> Result<()> {
         message,
     };
     let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-    let model = phasor_onnx_proto::ModelProto::decode(bytes.as_slice())
+    let model = phasor_onnx_proto::ModelOps::decode(bytes.as_slice())
         .map_err(|e| fail(format!("not an ONNX model: {e}")))?;
     let nodes = model.graph.iter().flat_map(|g| &g.node);
     let Some(node) = nodes

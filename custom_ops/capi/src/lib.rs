@@ -38,26 +38,18 @@ impl<'a> InfoAttrs<'a> {
         InfoAttrs { api, info }
     }
 
-    fn get_float(&self, name: &CStr) -> Result<f32, String> {
-        let mut v = 0f32;
-        unsafe {
-            check(
-                self.api,
-                (self.api.KernelInfoGetAttribute_float)(self.info, name.as_ptr(), &mut v),
-            )
-        }
-        .map(|()| v)
-    }
-
-    fn get_int(&self, name: &CStr) -> Result<i64, String> {
-        let mut v = 0i64;
-        unsafe {
-            check(
-                self.api,
-                (self.api.KernelInfoGetAttribute_int64)(self.info, name.as_ptr(), &mut v),
-            )
-        }
-        .map(|()| v)
+    /// A scalar attribute through one of the C API's typed getters.
+    fn scalar<T: Default>(
+        &self,
+        name: &CStr,
+        getter: unsafe extern "system" fn(
+            *const OrtKernelInfo,
+            *const c_char,
+            *mut T,
+        ) -> OrtStatusPtr,
+    ) -> Result<T, String> {
+        let mut v = T::default();
+        unsafe { check(self.api, getter(self.info, name.as_ptr(), &mut v)) }.map(|()| v)
     }
 
     /// The whole string, embedded NUL bytes included (onnxruntime reports its length).
@@ -114,33 +106,22 @@ impl<'a> InfoAttrs<'a> {
         }
     }
 
-    fn has_floats(&self, name: &CStr) -> bool {
+    /// Whether an array getter reads the attribute (asking only for its length).
+    fn has_array<T>(
+        &self,
+        name: &CStr,
+        getter: unsafe extern "system" fn(
+            *const OrtKernelInfo,
+            *const c_char,
+            *mut T,
+            *mut usize,
+        ) -> OrtStatusPtr,
+    ) -> bool {
         let mut n = 0usize;
         unsafe {
             check(
                 self.api,
-                (self.api.KernelInfoGetAttributeArray_float)(
-                    self.info,
-                    name.as_ptr(),
-                    ptr::null_mut(),
-                    &mut n,
-                ),
-            )
-        }
-        .is_ok()
-    }
-
-    fn has_ints(&self, name: &CStr) -> bool {
-        let mut n = 0usize;
-        unsafe {
-            check(
-                self.api,
-                (self.api.KernelInfoGetAttributeArray_int64)(
-                    self.info,
-                    name.as_ptr(),
-                    ptr::null_mut(),
-                    &mut n,
-                ),
+                getter(self.info, name.as_ptr(), ptr::null_mut(), &mut n),
             )
         }
         .is_ok()
@@ -148,16 +129,19 @@ impl<'a> InfoAttrs<'a> {
 
     /// The ONNX type name of an attribute that is present, as far as the C API can tell.
     fn type_of(&self, name: &CStr) -> Option<&'static str> {
-        if self.get_float(name).is_ok() {
+        let api = self.api;
+        if self.scalar(name, api.KernelInfoGetAttribute_float).is_ok() {
             Some("FLOAT")
-        } else if self.get_int(name).is_ok() {
+        } else if self.scalar(name, api.KernelInfoGetAttribute_int64).is_ok() {
             Some("INT")
         } else if self.get_string(name).is_ok() {
             Some("STRING")
         } else if self.has_tensor(name) {
             // before FLOATS: onnxruntime also reads a float tensor as a float array
             Some("TENSOR")
-        } else if self.has_ints(name) || self.has_floats(name) {
+        } else if self.has_array(name, api.KernelInfoGetAttributeArray_int64)
+            || self.has_array(name, api.KernelInfoGetAttributeArray_float)
+        {
             // onnxruntime reads either array type as the other
             Some("INTS or FLOATS")
         } else {
@@ -183,7 +167,7 @@ fn c_name(name: &str) -> Result<CString, String> {
 impl phasor_ops::Attrs for InfoAttrs<'_> {
     fn float(&self, name: &str) -> Result<Option<f32>, String> {
         let c = c_name(name)?;
-        match self.get_float(&c) {
+        match self.scalar(&c, self.api.KernelInfoGetAttribute_float) {
             Ok(v) => Ok(Some(v)),
             Err(m) => self.failed(&c, "FLOAT", m),
         }

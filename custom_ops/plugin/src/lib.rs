@@ -263,7 +263,7 @@ fn describe<K: Kernel>() -> PluginOp {
     }
 }
 
-struct Ops(Vec<&'static PluginOp>);
+struct Ops([&'static PluginOp; 3]);
 // SAFETY: the descriptors are immutable after construction and only read by onnxruntime.
 unsafe impl Sync for Ops {}
 unsafe impl Send for Ops {}
@@ -271,7 +271,7 @@ unsafe impl Send for Ops {}
 fn ops() -> &'static Ops {
     static OPS: OnceLock<Ops> = OnceLock::new();
     OPS.get_or_init(|| {
-        Ops(vec![
+        Ops([
             Box::leak(Box::new(describe::<PhaseOnly>())),
             Box::leak(Box::new(describe::<Dwt2>())),
             Box::leak(Box::new(describe::<Idwt2>())),
@@ -284,7 +284,7 @@ unsafe fn register(api: &'static OrtApi, options: *mut OrtSessionOptions) -> Res
     let name = CString::new(DOMAIN).expect("domain has no NUL");
     let mut domain = ptr::null_mut();
     check(api, (api.CreateCustomOpDomain)(name.as_ptr(), &mut domain)).map_err(fail)?;
-    for op in &ops().0 {
+    for op in ops().0 {
         check(api, (api.CustomOpDomain_Add)(domain, &op.base)).map_err(fail)?;
     }
     // The domain is leaked on purpose: onnxruntime keeps pointing at it for every session made

@@ -13,7 +13,7 @@ use phasor_runtime::Backend;
 #[command(
     version,
     about = "PhasorNet tools: inference on image pairs, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
-    after_help = limits::HELP
+    after_help = limits::help()
 )]
 struct Cli {
     #[command(subcommand)]
@@ -43,27 +43,27 @@ enum Command {
     ///
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
     /// KITTI: disparity*256) or .npy. Images: PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA.
-    #[command(after_help = limits::HELP)]
+    #[command(after_help = limits::help())]
     Infer(InferArgs),
     /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.
-    #[command(after_help = limits::HELP)]
+    #[command(after_help = limits::help())]
     Check(CheckArgs),
     /// Score disparities: one prediction against its ground truth, or a model over a dataset.
     ///
     /// Metrics over valid ground-truth pixels: EPE (AvgErr), RMS, Bad 0.5/1/2/3/4 (% with error
     /// > t px), D1 (% with error > 3 px and > 5% of the truth), and D1 within 3 px of
     /// ground-truth disparity edges (jumps > 1 px between 4-neighbours).
-    #[command(after_help = limits::HELP)]
+    #[command(after_help = limits::help())]
     Eval(EvalArgs),
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
-    #[command(after_help = limits::HELP)]
+    #[command(after_help = limits::help())]
     Synth(SynthArgs),
     /// Measure latency, peak memory and the time per op kind, per backend.
     ///
     /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
     /// runs, one more run is profiled per node (onnxruntime's profiler, tract's per-node timer)
     /// and summed by op kind and by the paper's modules.
-    #[command(after_help = limits::HELP)]
+    #[command(after_help = limits::help())]
     Bench(BenchArgs),
 }
 
