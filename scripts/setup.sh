@@ -20,7 +20,14 @@ venv() {
 }
 
 # The main environment: the references for the tests, and libonnxruntime for the Rust runtime.
-venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0
+# torch is the training side (the PhasorNet twin); its default wheel brings CUDA libraries and runs
+# on CPU too. OpenCV gives the StereoSGBM baseline; onnxscript is torch.onnx's dynamo exporter,
+# for graphs/phasornet/python/tools/torch_onnx_report.py.
+venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0 \
+  torch==2.15.0 safetensors==0.8.0 tqdm==4.70.1 opencv-python-headless==5.1.0.95 onnxscript==0.7.2
+# The twin (graphs/phasornet/python) as an editable package: `import phasornet`, `phasor-train`.
+.venv/bin/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+  -e graphs/phasornet/python
 # The oldest onnxruntime the plugin is claimed to support, for its test.
 venv .venv-ort120 onnxruntime==1.20.1 numpy==2.1.3 PyWavelets==1.8.0
 

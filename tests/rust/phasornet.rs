@@ -21,6 +21,7 @@ fn build(form: OpForm, weights: &mut Weights) -> phasor_graph::Graph {
             config: Config::default(),
             ops: form,
             size: None,
+            probes: false,
         },
         weights,
     )

@@ -1,6 +1,8 @@
 //! Small graphs for the cross-runtime tests, deterministic weights, and plain-loop references
 //! that share no code with the builder or the runtimes.
 
+pub mod npy;
+
 use ndarray::{ArrayD, IxDyn};
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value};
 use phasor_ops::{wavelet::Wavelet, OpForm};

@@ -173,6 +173,44 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
 }
 
 #[test]
+fn another_methods_predictions_are_scored_over_a_dataset() {
+    let dir = scratch();
+    let root = dir.path().join("scenes");
+    let o = phasor(&["synth", root.to_str().unwrap(), "--count", "2", "--size", "64x96"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    // predictions: the ground truth plus 1 px in scene_000, exact in scene_001 (as .npy)
+    let preds = dir.path().join("preds");
+    std::fs::create_dir(&preds).unwrap();
+    let gt0 = phasor_eval::formats::read_pfm(&root.join("scene_000/disp0GT.pfm")).unwrap();
+    let shifted: Vec<f32> = gt0.data.iter().map(|v| v + 1.0).collect();
+    let d = phasor_eval::Disparity::new(gt0.width, gt0.height, shifted);
+    phasor_eval::formats::write_pfm(&preds.join("scene_000.pfm"), &d).unwrap();
+    let gt1 = phasor_eval::formats::read_pfm(&root.join("scene_001/disp0GT.pfm")).unwrap();
+    phasor_eval::formats::write_npy(&preds.join("scene_001.npy"), &gt1).unwrap();
+    let json = dir.path().join("m.json");
+    let o = phasor(&[
+        "eval", "--pred-dir", preds.to_str().unwrap(), "--dataset", "middlebury", "--root",
+        root.to_str().unwrap(), "--json", json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let images = doc["images"].as_array().unwrap();
+    assert_eq!(images[0]["epe"].as_f64().unwrap(), 1.0);
+    assert_eq!(images[1]["epe"].as_f64().unwrap(), 0.0);
+    // pixel-weighted: both scenes have the same valid pixels, so the total is the mean
+    assert!((doc["total"]["epe"].as_f64().unwrap() - 0.5).abs() < 1e-6);
+    std::fs::remove_file(preds.join("scene_001.npy")).unwrap();
+    let o = phasor(&[
+        "eval", "--pred-dir", preds.to_str().unwrap(), "--dataset", "middlebury", "--root",
+        root.to_str().unwrap(),
+    ]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success());
+    assert!(err.contains("no prediction for sample scene_001"), "{err}");
+    assert!(err.contains("scene_001.pfm"), "{err}");
+}
+
+#[test]
 fn missing_inputs_are_clear_errors() {
     let o = phasor(&["eval", "--pred", "/no/pred.pfm", "--gt", "/no/gt.pfm"]);
     assert_eq!(o.status.code(), Some(1));

@@ -25,43 +25,244 @@ pub struct WeightProblems {
     pub bad_dtype: Vec<(String, String)>,
 }
 
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug)]
 pub enum WeightsError {
-    #[error("cannot read weights {}: {message}", path.display())]
-    Read { path: PathBuf, message: String },
-    #[error("weights {} do not fit this model:\n{}", path.display(), describe(problems))]
+    Read {
+        path: PathBuf,
+        message: String,
+    },
+    /// Displayed with the likely cause and at most [`SHOWN`] names per list; `{:#}` lists all.
     Mismatch {
         path: PathBuf,
         problems: WeightProblems,
     },
 }
 
-fn describe(p: &WeightProblems) -> String {
+impl std::fmt::Display for WeightsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WeightsError::Read { path, message } => {
+                write!(f, "cannot read weights {}: {message}", path.display())
+            }
+            WeightsError::Mismatch { path, problems } => {
+                f.write_str(&mismatch(path, problems, f.alternate()))
+            }
+        }
+    }
+}
+
+impl std::error::Error for WeightsError {}
+
+/// Names shown per list unless the full list is asked for (`{:#}`, `phasor-export
+/// --list-mismatches`).
+pub const SHOWN: usize = 10;
+
+fn mismatch(path: &Path, p: &WeightProblems, full: bool) -> String {
+    let mut out = vec![format!("weights {} do not fit this model:", path.display())];
+    let causes = diagnose(p);
+    if !causes.is_empty() {
+        out.push("  likely cause:".into());
+        out.extend(causes.iter().map(|c| format!("    {c}")));
+    }
+    let closest = closest_names(p);
+    if !closest.is_empty() {
+        out.push("  closest expected names:".into());
+        let n = if full {
+            closest.len()
+        } else {
+            closest.len().min(SHOWN)
+        };
+        out.extend(closest[..n].iter().map(|(u, m)| format!("    {u} -> {m}")));
+    }
+    out.push(describe(p, full));
+    let longest = [
+        p.missing.len(),
+        p.unexpected.len(),
+        p.misshaped.len(),
+        p.bad_dtype.len(),
+    ];
+    if !full && longest.iter().any(|&l| l > SHOWN) {
+        out.push("  (phasor-export --list-mismatches lists every name)".into());
+    }
+    out.join("\n")
+}
+
+fn describe(p: &WeightProblems, full: bool) -> String {
     let mut out = Vec::new();
+    let mut list = |title: String, lines: Vec<String>| {
+        out.push(title);
+        let n = if full {
+            lines.len()
+        } else {
+            lines.len().min(SHOWN)
+        };
+        out.extend(lines[..n].iter().cloned());
+        if n < lines.len() {
+            out.push(format!("    ... and {} more", lines.len() - n));
+        }
+    };
     if !p.missing.is_empty() {
-        out.push(format!("  missing ({}):", p.missing.len()));
-        out.extend(p.missing.iter().map(|(n, s)| format!("    {n} {s:?}")));
+        list(
+            format!("  missing ({}):", p.missing.len()),
+            p.missing
+                .iter()
+                .map(|(n, s)| format!("    {n} {s:?}"))
+                .collect(),
+        );
     }
     if !p.misshaped.is_empty() {
-        out.push(format!("  wrong shape ({}):", p.misshaped.len()));
-        out.extend(
+        list(
+            format!("  wrong shape ({}):", p.misshaped.len()),
             p.misshaped
                 .iter()
-                .map(|(n, want, got)| format!("    {n}: expected {want:?}, file has {got:?}")),
+                .map(|(n, want, got)| format!("    {n}: expected {want:?}, file has {got:?}"))
+                .collect(),
         );
     }
     if !p.bad_dtype.is_empty() {
-        out.push(format!(
-            "  unsupported dtype ({}; float32, float16 and bfloat16 load):",
-            p.bad_dtype.len()
-        ));
-        out.extend(p.bad_dtype.iter().map(|(n, d)| format!("    {n}: {d}")));
+        list(
+            format!(
+                "  unsupported dtype ({}; float32, float64, float16 and bfloat16 load):",
+                p.bad_dtype.len()
+            ),
+            p.bad_dtype
+                .iter()
+                .map(|(n, d)| format!("    {n}: {d}"))
+                .collect(),
+        );
     }
     if !p.unexpected.is_empty() {
-        out.push(format!("  unexpected ({}):", p.unexpected.len()));
-        out.extend(p.unexpected.iter().map(|n| format!("    {n}")));
+        list(
+            format!("  unexpected ({}):", p.unexpected.len()),
+            p.unexpected.iter().map(|n| format!("    {n}")).collect(),
+        );
     }
     out.join("\n")
+}
+
+fn parts(name: &str) -> Vec<&str> {
+    name.split('.').collect()
+}
+
+/// What most likely makes the file's names differ from the model's: a prefix one side has and
+/// the other lacks, a nesting level added or dropped, or a block renamed. Each cause is stated
+/// with how many names it explains.
+fn diagnose(p: &WeightProblems) -> Vec<String> {
+    let missing: BTreeSet<&str> = p.missing.iter().map(|(n, _)| n.as_str()).collect();
+    let unexpected: Vec<&str> = p.unexpected.iter().map(String::as_str).collect();
+    if missing.is_empty() || unexpected.is_empty() {
+        return Vec::new();
+    }
+    let total = unexpected.len();
+    // a prefix in the file: `model.feature.stem.weight` for `feature.stem.weight`
+    let mut extra: BTreeMap<String, usize> = BTreeMap::new();
+    // a prefix the model has: `stem.weight` for `feature.stem.weight`
+    let mut lacking: BTreeMap<String, usize> = BTreeMap::new();
+    // one component more or fewer in the middle, or one renamed
+    let mut nesting: BTreeMap<String, usize> = BTreeMap::new();
+    let mut renamed: BTreeMap<(String, String), usize> = BTreeMap::new();
+    let by_len: BTreeMap<usize, Vec<Vec<&str>>> =
+        missing.iter().fold(BTreeMap::new(), |mut m, n| {
+            let p = parts(n);
+            m.entry(p.len()).or_insert_with(Vec::new).push(p);
+            m
+        });
+    for u in &unexpected {
+        let up = parts(u);
+        if let Some(k) = (1..up.len()).find(|&k| missing.contains(up[k..].join(".").as_str())) {
+            *extra.entry(up[..k].join(".") + ".").or_default() += 1;
+            continue;
+        }
+        let suffix = format!(".{u}");
+        if let Some(m) = missing
+            .iter()
+            .filter(|m| m.ends_with(&suffix))
+            .min_by_key(|m| m.len())
+        {
+            let prefix = &m[..m.len() - u.len()];
+            *lacking.entry(prefix.to_string()).or_default() += 1;
+            continue;
+        }
+        let dropped = (0..up.len()).find_map(|i| {
+            let mut q = up.clone();
+            let c = q.remove(i);
+            missing
+                .contains(q.join(".").as_str())
+                .then(|| format!("`{c}` is a level the model does not have"))
+        });
+        let added = || {
+            by_len.get(&(up.len() + 1))?.iter().find_map(|m| {
+                (0..m.len()).find_map(|i| {
+                    let mut q = m.clone();
+                    let c = q.remove(i);
+                    (q == up).then(|| format!("the model has a level `{c}` the file lacks"))
+                })
+            })
+        };
+        if let Some(what) = dropped.or_else(added) {
+            *nesting.entry(what).or_default() += 1;
+            continue;
+        }
+        if let Some(ms) = by_len.get(&up.len()) {
+            let one_off = ms.iter().find_map(|m| {
+                let diff: Vec<usize> = (0..m.len()).filter(|&i| m[i] != up[i]).collect();
+                (diff.len() == 1).then(|| (up[diff[0]].to_string(), m[diff[0]].to_string()))
+            });
+            if let Some(pair) = one_off {
+                *renamed.entry(pair).or_default() += 1;
+            }
+        }
+    }
+    let share = |n: usize| format!("{n} of {total} unexpected names");
+    let mut causes: Vec<(usize, String)> = Vec::new();
+    for (prefix, n) in &extra {
+        causes.push((*n, format!(
+            "the file's names carry the prefix `{prefix}`, which the model's do not ({} fit once it is removed)",
+            share(*n)
+        )));
+    }
+    for (prefix, n) in &lacking {
+        causes.push((*n, format!(
+            "the file's names lack the prefix `{prefix}` (a state_dict of one submodule? {} fit with it)",
+            share(*n)
+        )));
+    }
+    for (what, n) in &nesting {
+        causes.push((*n, format!("a nesting difference: {what} ({})", share(*n))));
+    }
+    for ((from, to), n) in &renamed {
+        causes.push((
+            *n,
+            format!(
+                "a renamed block: `{from}` in the file is `{to}` in the model ({})",
+                share(*n)
+            ),
+        ));
+    }
+    // the causes that explain the most names first; a few suffice
+    causes.sort_by_key(|(n, _)| std::cmp::Reverse(*n));
+    causes.into_iter().take(3).map(|(_, c)| c).collect()
+}
+
+/// For each unexpected name, the missing name nearest to it (edit distance over dotted
+/// components, then characters).
+fn closest_names(p: &WeightProblems) -> Vec<(String, String)> {
+    p.unexpected
+        .iter()
+        .filter_map(|u| {
+            let up = parts(u);
+            p.missing
+                .iter()
+                .map(|(m, _)| m)
+                .min_by_key(|m| {
+                    (
+                        strsim::generic_levenshtein(&up, &parts(m)),
+                        strsim::levenshtein(u, m),
+                    )
+                })
+                .map(|m| (u.clone(), m.clone()))
+        })
+        .collect()
 }
 
 /// PyTorch buffers a checkpoint carries that the exported graph does not need.
@@ -82,6 +283,25 @@ pub struct Weights {
     used: Vec<(String, Tensor)>,
     requested: BTreeSet<String>,
     problems: WeightProblems,
+    notes: Vec<String>,
+}
+
+/// The prefix `nn.DataParallel` and DDP put before every name.
+const DATA_PARALLEL_PREFIX: &str = "module.";
+
+/// How to turn a PyTorch pickle into safetensors, where the user trusts it.
+pub const CONVERT_HINT: &str = "convert it where you trust it: python -c \"import torch; \
+from safetensors.torch import save_file; sd = torch.load('IN.pt', map_location='cpu', weights_only=True); \
+save_file(sd.get('state_dict', sd), 'OUT.safetensors')\" (from a model: \
+safetensors.torch.save_file(model.state_dict(), path))";
+
+/// Whether `bytes` look like a `torch.save` file: a zip archive (PyTorch 1.6 and later) or a
+/// bare pickle (protocol 2 and later start with 0x80).
+fn is_pytorch_pickle(path: &Path, bytes: &[u8]) -> bool {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    bytes.starts_with(b"PK\x03\x04")
+        || (bytes.first() == Some(&0x80) && bytes.get(1).is_some_and(|p| (2..=5).contains(p)))
+        || matches!(ext, "pt" | "pth" | "ckpt")
 }
 
 impl Weights {
@@ -91,20 +311,49 @@ impl Weights {
             used: Vec::new(),
             requested: BTreeSet::new(),
             problems: WeightProblems::default(),
+            notes: Vec::new(),
         }
     }
 
-    /// Reads a safetensors file; f32 loads as is, f16 and bf16 convert to f32.
+    /// What loading changed and the user should know: a stripped `module.` prefix, float64
+    /// tensors cast to float32.
+    pub fn notes(&self) -> &[String] {
+        &self.notes
+    }
+
+    /// Reads a safetensors file. f32 loads as is; f16, bf16 and f64 convert to f32 (f64 with a
+    /// note). A DataParallel/DDP `module.` prefix on every name is stripped, with a note.
+    /// PyTorch pickles are refused: reading one runs whatever code it holds.
     pub fn from_file(path: &Path) -> Result<Weights, WeightsError> {
         let read_err = |message: String| WeightsError::Read {
             path: path.to_path_buf(),
             message,
         };
         let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
-        let st = safetensors::SafeTensors::deserialize(&bytes)
-            .map_err(|e| read_err(format!("not a safetensors file: {e}")))?;
+        let st = match safetensors::SafeTensors::deserialize(&bytes) {
+            Ok(st) => st,
+            Err(_) if is_pytorch_pickle(path, &bytes) => return Err(read_err(format!(
+                "a PyTorch pickle (torch.save), not safetensors; loading a pickle runs the code \
+                     it carries, so phasor-export reads only safetensors. To {CONVERT_HINT}"
+            ))),
+            Err(e) => return Err(read_err(format!("not a safetensors file: {e}"))),
+        };
+        let mut notes = Vec::new();
+        let names = st.names();
+        let prefixed =
+            !names.is_empty() && names.iter().all(|n| n.starts_with(DATA_PARALLEL_PREFIX));
+        if prefixed {
+            notes.push(format!(
+                "every name starts with `{DATA_PARALLEL_PREFIX}` (a DataParallel/DDP state_dict); stripped it"
+            ));
+        }
+        let mut cast = 0usize;
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
+            let name = match name.strip_prefix(DATA_PARALLEL_PREFIX) {
+                Some(rest) if prefixed => rest.to_string(),
+                _ => name,
+            };
             let shape = view.shape().to_vec();
             let data = view.data();
             let values = match view.dtype() {
@@ -120,9 +369,21 @@ impl Weights {
                     .chunks_exact(2)
                     .map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32())
                     .collect()),
+                safetensors::Dtype::F64 => {
+                    if !ignorable(&name) {
+                        cast += 1;
+                    }
+                    Ok(data
+                        .chunks_exact(8)
+                        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32)
+                        .collect())
+                }
                 other => Err(format!("{other:?}")),
             };
             tensors.insert(name, values.map(|v| (shape, v)));
+        }
+        if cast > 0 {
+            notes.push(format!("cast {cast} float64 tensors to float32"));
         }
         Ok(Weights {
             source: Source::File {
@@ -132,6 +393,7 @@ impl Weights {
             used: Vec::new(),
             requested: BTreeSet::new(),
             problems: WeightProblems::default(),
+            notes,
         })
     }
 

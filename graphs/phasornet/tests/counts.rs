@@ -10,6 +10,7 @@ fn flops_by_scope(h: i64, w: i64) -> Vec<(String, String, f64)> {
         config: Config::default(),
         ops: phasor_ops::OpForm::Custom,
         size: None,
+        probes: false,
     };
     let mut weights = Weights::seeded(0);
     let g = build(&opts, &mut weights).unwrap();

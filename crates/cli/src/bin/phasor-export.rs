@@ -53,9 +53,16 @@ struct Args {
     /// Also write the parameters used, as safetensors (names and shapes to convert a checkpoint to)
     #[arg(long, value_name = "FILE")]
     save_weights: Option<PathBuf>,
+    /// When --weights does not fit, list every missing, unexpected and mis-shaped name
+    #[arg(long)]
+    list_mismatches: bool,
     /// Print parameters and GFLOPs per module (at --height x --width, or 384x1248, batch 1)
     #[arg(long)]
     summary: bool,
+    /// Also output 24 internal tensors (features, volumes, both GCFRM streams) as `probe.*`, at
+    /// the padded size, to compare with the PyTorch twin (see docs/training.md)
+    #[arg(long)]
+    probes: bool,
 }
 
 /// The module a parameter or node belongs to: its first two dotted name parts.
@@ -145,13 +152,22 @@ fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Weights::from_file(p)?,
         None => Weights::seeded(args.seed),
     };
+    if let Some(p) = &args.weights {
+        for note in weights.notes() {
+            eprintln!("phasor-export: weights {}: {note}", p.display());
+        }
+    }
     let opts = ExportOptions {
         config: config.clone(),
         ops: form,
         size,
+        probes: args.probes,
     };
     let mut g = phasornet::build(&opts, &mut weights).map_err(anyhow::Error::msg)?;
-    let used = weights.finish()?;
+    let used = weights.finish().map_err(|e| match args.list_mismatches {
+        true => anyhow::anyhow!("{e:#}"),
+        false => anyhow::anyhow!("{e}"),
+    })?;
     g.set_opset("", args.opset);
     g.producer_name = "phasor-export".into();
     g.producer_version = env!("CARGO_PKG_VERSION").into();

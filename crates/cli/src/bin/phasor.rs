@@ -147,8 +147,12 @@ struct EvalArgs {
     #[arg(long, requires = "gt")]
     mask: Option<PathBuf>,
     /// An exported PhasorNet to run over a dataset
-    #[arg(long, requires_all = ["dataset", "root"])]
+    #[arg(long, requires_all = ["dataset", "root"], conflicts_with = "pred_dir")]
     model: Option<PathBuf>,
+    /// Score another method's predictions over a dataset instead of running a model:
+    /// DIR/<sample>.pfm (or .png, .npy), <sample> as the table names it
+    #[arg(long, value_name = "DIR", requires_all = ["dataset", "root"])]
+    pred_dir: Option<PathBuf>,
     /// The dataset layout
     #[arg(long, value_parser = ["kitti2015", "kitti2012", "middlebury", "eth3d", "sceneflow"])]
     dataset: Option<String>,
@@ -314,13 +318,18 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let (Some(model), Some(ds), Some(root)) = (&a.model, &a.dataset, &a.root) else {
-        bail!("give --pred and --gt, or --model with --dataset and --root");
+    let (Some(ds), Some(root)) = (&a.dataset, &a.root) else {
+        bail!("give --pred and --gt, or --model (or --pred-dir) with --dataset and --root");
     };
     let threads = a.threads.checked()?;
     let dataset = datasets::Dataset::parse(ds).expect("clap checked the name");
     let samples = datasets::samples(dataset, root, a.split.as_deref())?;
-    let mut stereo = phasor_cli::Stereo::load(model, a.backend.into(), threads)?;
+    let mut stereo = match (&a.model, &a.pred_dir) {
+        (Some(model), _) => Some(phasor_cli::Stereo::load(model, a.backend.into(), threads)?),
+        (None, Some(dir)) if !dir.is_dir() => bail!("--pred-dir {}: not a folder", dir.display()),
+        (None, Some(_)) => None,
+        (None, None) => bail!("give --model or --pred-dir with --dataset and --root"),
+    };
     let bar = indicatif::ProgressBar::new(samples.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -331,9 +340,13 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for s in &samples {
         bar.set_message(s.name.clone());
-        let pred = stereo
-            .run_files(&s.left, &s.right)
-            .with_context(|| format!("sample {}", s.name))?;
+        let pred = match (&mut stereo, &a.pred_dir) {
+            (Some(stereo), _) => stereo
+                .run_files(&s.left, &s.right)
+                .with_context(|| format!("sample {}", s.name))?,
+            (None, Some(dir)) => read_prediction(dir, &s.name)?,
+            (None, None) => unreachable!("checked above"),
+        };
         let m = score(&pred, &s.gt, s.mask.as_deref())
             .with_context(|| format!("scoring {}", s.name))?;
         results.push((s.name.clone(), m));
@@ -355,7 +368,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     if let Some(p) = a.json.as_ref().filter(|p| p.as_os_str() != "-") {
         let doc = serde_json::json!({
             "dataset": ds, "root": root, "split": a.split.clone().unwrap_or_else(|| dataset.splits()[0].to_string()),
-            "model": model, "images": results.iter().map(|(n, m)| json_of(n, m)).collect::<Vec<_>>(), "total": json_of("total", &total),
+            "model": a.model, "predictions": a.pred_dir, "images": results.iter().map(|(n, m)| json_of(n, m)).collect::<Vec<_>>(), "total": json_of("total", &total),
         });
         phasor_graph::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
@@ -369,6 +382,25 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())
+}
+
+/// The prediction for sample `name` in `dir`: the first of `name`.pfm, .png and .npy.
+fn read_prediction(dir: &Path, name: &str) -> anyhow::Result<phasor_eval::Disparity> {
+    let tried: Vec<PathBuf> = ["pfm", "png", "npy"]
+        .iter()
+        .map(|e| dir.join(format!("{name}.{e}")))
+        .collect();
+    match tried.iter().find(|p| p.is_file()) {
+        Some(p) => Ok(formats::read_disparity(p)?),
+        None => bail!(
+            "--pred-dir: no prediction for sample {name} (looked for {})",
+            tried
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
 }
 
 /// Writes the disparity, and its colour view if asked, all or nothing.

@@ -1,0 +1,122 @@
+"""Training samples from the benchmark layouts `phasor eval` reads (docs/eval.md), with their
+training parts: Scene Flow's TRAIN (finalpass), KITTI 2012/2015 `training`, and Middlebury or
+ETH3D scene folders. `--data NAME:ROOT` in phasor-train; several sources may be given, comma-separated
+(`procedural` among them), and each batch pair draws its source uniformly, then a sample of it
+uniformly."""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+NAMES = ("sceneflow", "kitti2015", "kitti2012", "middlebury", "eth3d")
+
+
+class LayoutError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Sample:
+    left: Path
+    right: Path
+    gt: Path
+
+
+def read_pfm(path: Path) -> np.ndarray:
+    """A one-channel PFM as float32 [H, W], top row first; unknown values stay inf."""
+    with open(path, "rb") as f:
+        kind = f.readline().strip()
+        if kind != b"Pf":
+            raise LayoutError(f"{path}: not a one-channel PFM (header {kind!r})")
+        dims = f.readline().split()
+        scale = float(f.readline())
+        w, h = int(dims[0]), int(dims[1])
+        data = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
+    if data.size != w * h:
+        raise LayoutError(f"{path}: {data.size} values for {w}x{h}")
+    return np.flipud(data.reshape(h, w)).astype(np.float32)
+
+
+def read_kitti_png(path: Path) -> np.ndarray:
+    """KITTI's 16-bit PNG: value / 256, 0 unknown (inf here)."""
+    raw = np.asarray(Image.open(path), dtype=np.float32)
+    return np.where(raw > 0, raw / 256.0, np.inf).astype(np.float32)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """RGB float32 [3, H, W] in 0..255 from any PNG or JPEG (16-bit scaled down, gray repeated)."""
+    img = Image.open(path)
+    if img.mode in ("I;16", "I;16B", "I"):
+        a = np.asarray(img, dtype=np.float32) / 257.0
+        a = np.repeat(a[..., None], 3, axis=2)
+    else:
+        a = np.asarray(img.convert("RGB"), dtype=np.float32)
+    return a.transpose(2, 0, 1).copy()
+
+
+def _need(path: Path, name: str) -> Path:
+    if not path.is_dir():
+        raise LayoutError(f"{name}: {path} is missing (see docs/eval.md for the layout)")
+    return path
+
+
+def samples(name: str, root: Path) -> list[Sample]:
+    if name not in NAMES:
+        raise LayoutError(f"unknown dataset {name!r}; known: {', '.join(NAMES)}, procedural")
+    root = Path(root)
+    if not root.is_dir():
+        raise LayoutError(f"{name}: {root} is not a folder")
+    out: list[Sample] = []
+    if name in ("kitti2015", "kitti2012"):
+        l, r, d = ("image_2", "image_3", "disp_occ_0") if name == "kitti2015" else ("colored_0", "colored_1", "disp_occ")
+        t = _need(root / "training", name)
+        ld, rd, gd = _need(t / l, name), _need(t / r, name), _need(t / d, name)
+        for p in sorted(ld.glob("*_10.png")):
+            out.append(Sample(p, rd / p.name, gd / p.name))
+    elif name in ("middlebury", "eth3d"):
+        for d in sorted(p for p in root.iterdir() if (p / "im0.png").exists()):
+            out.append(Sample(d / "im0.png", d / "im1.png", d / "disp0GT.pfm"))
+    else:
+        frames = _need(root / "frames_finalpass" / "TRAIN", name)
+        disp = _need(root / "disparity" / "TRAIN", name)
+        for left in sorted(frames.glob("*/*/left/*.png")):
+            rel = left.relative_to(frames)
+            out.append(Sample(left, left.parent.parent / "right" / left.name,
+                              disp / rel.parent / (left.stem + ".pfm")))
+    if not out:
+        raise LayoutError(f"{name}: no samples under {root} (see docs/eval.md for the layout)")
+    for s in out:
+        for p in (s.right, s.gt):
+            if not p.exists():
+                raise LayoutError(f"{name}: {p} is missing (the pair of {s.left})")
+    return out
+
+
+def load(sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """left, right [3, H, W] in 0..255 and the disparity [1, H, W] (inf where unknown)."""
+    left, right = read_image(sample.left), read_image(sample.right)
+    gt = read_kitti_png(sample.gt) if sample.gt.suffix == ".png" else read_pfm(sample.gt)
+    if left.shape != right.shape or left.shape[1:] != gt.shape:
+        raise LayoutError(f"{sample.left}: sizes differ: left {left.shape[1:]}, right {right.shape[1:]}, "
+                          f"disparity {gt.shape}")
+    return left, right, gt[None]
+
+
+def parse_sources(text: str) -> list[tuple[str, Path | None]]:
+    """`procedural` or `NAME:ROOT`, comma-separated."""
+    out = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        if part == "procedural":
+            out.append(("procedural", None))
+            continue
+        m = re.fullmatch(r"([a-z0-9]+):(.+)", part)
+        if not m:
+            raise LayoutError(f"--data {part!r}: procedural or NAME:ROOT with NAME one of {', '.join(NAMES)}")
+        out.append((m.group(1), Path(m.group(2))))
+    if not out:
+        raise LayoutError("--data: no source given")
+    return out

@@ -1,0 +1,297 @@
+"""phasor-train: trains the PhasorNet twin with the paper's losses and writes weights that
+`phasor-export --weights` loads as they are.
+
+Stage 1 trains everything with L_total (losses.stage1_loss); stage 2 starts from stage-1 weights
+(--init), freezes the feature and cost-volume modules (`feature`, `c2f`) and trains GCFRM with
+losses.stage2_loss. AdamW (0.9, 0.999), weight decay 1e-4, OneCycle to --lr with a linear
+warm-up over --warmup of the steps and cosine annealing, as in the paper.
+
+OUT/ receives `checkpoint.pt` (model, optimiser, schedule, every RNG; written atomically every
+--checkpoint-every steps and at the end), `log.jsonl` (one line per step: the loss, its parts,
+the learning rate, seconds), and at the end `weights.safetensors` plus `weights.json` (how the
+weights were trained). Running the same command again resumes from the checkpoint and continues
+exactly as an uninterrupted run would.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from . import augment, datasets, losses, procedural
+from .config import Config
+from .model import PhasorNet
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HxW") from None
+    if h % 32 or w % 32 or h < 64 or w < 64:
+        raise argparse.ArgumentTypeError(f"{text}: both sides must be multiples of 32, at least 64")
+    return h, w
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="phasor-train", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    p.add_argument("out", type=Path, help="output folder (checkpoint, log, weights)")
+    p.add_argument("--stage", type=int, choices=(1, 2), default=1)
+    p.add_argument("--steps", type=int, default=7000, help="optimiser steps in all (default 7000)")
+    p.add_argument("--batch", type=int, default=4, help="pairs per step, at least 2 (BatchNorm in ODConv)")
+    p.add_argument("--crop", type=parse_size, default=(64, 128), help="training crop HxW, multiples of 32")
+    p.add_argument("--data", default="procedural",
+                   help="procedural, or NAME:ROOT with NAME one of " + ", ".join(datasets.NAMES)
+                   + " (layouts as in docs/eval.md, their training parts); several comma-separated")
+    p.add_argument("--data-max-disp", type=float, default=48.0,
+                   help="largest disparity of the procedural scenes in pixels (default 48)")
+    p.add_argument("--lr", type=float, default=2e-4, help="OneCycle's peak learning rate")
+    p.add_argument("--warmup", type=float, default=0.05, help="fraction of the steps spent warming up")
+    p.add_argument("--weight-decay", type=float, default=1e-4)
+    p.add_argument("--config", type=Path, help="architecture JSON, as for phasor-export --config")
+    p.add_argument("--init", type=Path, help="start from these safetensors weights (stage 2: stage 1's)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=int, default=50)
+    p.add_argument("--until", type=int, metavar="STEP",
+                   help="stop after this step (checkpointed) without finishing: a run split across sittings")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
+    return p
+
+
+def fail(message: str) -> "NoReturn":  # noqa: F821
+    print(f"phasor-train: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_weights(model: PhasorNet, path: Path) -> None:
+    from safetensors.torch import load_file
+
+    try:
+        state = load_file(str(path))
+    except Exception as e:  # safetensors raises its own error types
+        fail(f"--init {path}: cannot read safetensors: {e}")
+    state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
+    result = model.load_state_dict(state, strict=False)
+    missing = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
+    if missing or result.unexpected_keys:
+        fail(f"--init {path}: does not fit the model: missing {missing[:5]}, unexpected {result.unexpected_keys[:5]}")
+
+
+def trainable(model: PhasorNet, stage: int):
+    if stage == 2:
+        for module in (model.feature, model.c2f):
+            module.requires_grad_(False)
+    return [p for p in model.parameters() if p.requires_grad]
+
+
+class Trainer:
+    def __init__(self, args, cfg: Config):
+        self.args, self.cfg = args, cfg
+        self.device = torch.device(args.device)
+        torch.manual_seed(args.seed)
+        self.model = PhasorNet(cfg).to(self.device)
+        if args.init:
+            load_weights(self.model, args.init)
+        params = trainable(self.model, args.stage)
+        self.optimizer = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.999), weight_decay=args.weight_decay)
+        self.schedule = torch.optim.lr_scheduler.OneCycleLR(
+            self.optimizer, max_lr=args.lr, total_steps=args.steps, pct_start=args.warmup,
+            anneal_strategy="cos", cycle_momentum=False)
+        self.data_rng = torch.Generator(device=self.device).manual_seed(args.seed + 1)
+        self.sample_rng = torch.Generator().manual_seed(args.seed + 2)  # dataset picks and crops, on CPU
+        self.sources = [(name, datasets.samples(name, root) if root else None)
+                        for name, root in datasets.parse_sources(args.data)]
+        self.step = 0
+
+    def state(self) -> dict:
+        return {
+            "step": self.step,
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "schedule": self.schedule.state_dict(),
+            "data_rng": self.data_rng.get_state(),
+            "sample_rng": self.sample_rng.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
+            "args": {k: str(v) for k, v in vars(self.args).items()},
+            "config": self.cfg.to_dict(),
+        }
+
+    def restore(self, state: dict) -> None:
+        self.step = state["step"]
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.schedule.load_state_dict(state["schedule"])
+        self.data_rng.set_state(state["data_rng"])
+        self.sample_rng.set_state(state["sample_rng"])
+        torch.set_rng_state(state["torch_rng"])
+        if state.get("cuda_rng") is not None and self.device.type == "cuda":
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
+
+    def batch(self):
+        a = self.args
+        h, w = a.crop
+        picks = torch.randint(0, len(self.sources), (a.batch,), generator=self.sample_rng).tolist()
+        procedural_count = sum(self.sources[i][0] == "procedural" for i in picks)
+        items = []
+        if procedural_count:
+            drawn = procedural.scenes(procedural_count, h, w, a.data_max_disp, self.data_rng, self.device)
+            items += [tuple(t[i : i + 1] for t in drawn) for i in range(procedural_count)]
+        for i in picks:
+            name, samples = self.sources[i]
+            if name == "procedural":
+                continue
+            sample = samples[int(torch.randint(0, len(samples), (), generator=self.sample_rng))]
+            try:
+                left, right, gt = (torch.from_numpy(x)[None] for x in datasets.load(sample))
+            except (OSError, datasets.LayoutError) as e:
+                fail(f"--data {name}: {e}")
+            items.append(tuple(t.to(self.device) for t in augment.scale_and_crop(left, right, gt, (h, w), self.sample_rng)))
+        left, right, disp = (torch.cat(parts) for parts in zip(*items))
+        left, right = augment.photometric(left, right, self.data_rng)
+        right = augment.eraser(right, self.data_rng)
+        return left, right, disp
+
+    def train_step(self) -> dict:
+        self.model.train()
+        if self.args.stage == 2:  # frozen modules keep inference behaviour
+            self.model.feature.eval()
+            self.model.c2f.eval()
+        t0 = time.perf_counter()
+        left, right, gt = self.batch()
+        t_data = time.perf_counter() - t0
+        outputs = self.model(left, right)
+        loss_fn = losses.stage1_loss if self.args.stage == 1 else losses.stage2_loss
+        loss, parts = loss_fn(outputs, gt, float(self.cfg.max_disp))
+        if not torch.isfinite(loss):
+            fail(f"step {self.step + 1}: the loss is {float(loss)}; lower --lr or check --init")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        lr = self.schedule.get_last_lr()[0]
+        self.schedule.step()
+        self.step += 1
+        epe = float((outputs["disparity"].detach() - gt).abs().mean())
+        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, **parts,
+                "seconds": time.perf_counter() - t0, "data_seconds": t_data}
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    if args.batch < 2:
+        fail(f"--batch {args.batch}: ODConv's BatchNorm needs at least 2 pairs per step")
+    if args.steps < 1:
+        fail(f"--steps {args.steps}: at least 1")
+    if not 0 < args.data_max_disp < args.crop[1]:
+        fail(f"--data-max-disp {args.data_max_disp}: must be above 0 and below the crop width")
+    try:
+        device = torch.device(args.device)
+    except RuntimeError as e:
+        fail(f"--device {args.device}: {e}")
+    if device.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0 or (device.index or 0) >= count:
+            fail(f"--device {args.device}: PyTorch sees {count} CUDA device(s) here")
+    elif device.type != "cpu":
+        fail(f"--device {args.device}: cpu or cuda[:N]")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = Config.load(args.config) if args.config else Config()
+    if args.data_max_disp >= cfg.max_disp:
+        fail(f"--data-max-disp {args.data_max_disp}: must be below the model's max_disp {cfg.max_disp}")
+    if args.out.exists() and not args.out.is_dir():
+        fail(f"{args.out}: exists and is not a folder")
+    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        trainer = Trainer(args, cfg)
+    except datasets.LayoutError as e:
+        fail(str(e))
+    ckpt = args.out / CHECKPOINT
+    if ckpt.exists():
+        try:
+            state = torch.load(ckpt, map_location=trainer.device, weights_only=True)
+        except Exception as e:
+            fail(f"{ckpt}: cannot read the checkpoint: {e}")
+        saved = state["args"]
+        for key in ("stage", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp"):
+            if saved.get(key) != str(getattr(args, key)):
+                fail(f"{ckpt} was written with --{key.replace('_', '-')} {saved.get(key)}, not "
+                     f"{getattr(args, key)}; use another folder or the same arguments")
+        trainer.restore(state)
+        print(f"phasor-train: resuming {ckpt} at step {trainer.step} of {args.steps}", file=sys.stderr)
+    log_path = args.out / "log.jsonl"
+    # a run killed between checkpoints logged steps the resumed run will take again
+    if log_path.exists():
+        kept = [l for l in log_path.read_text().splitlines() if l and json.loads(l)["step"] <= trainer.step]
+        atomic_write_bytes(log_path, "".join(l + "\n" for l in kept).encode())
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.steps, initial=trainer.step, disable=args.no_progress, unit="step", dynamic_ncols=True)
+    with open(log_path, "a") as log:
+        stop = min(args.steps, args.until) if args.until else args.steps
+        while trainer.step < stop:
+            record = trainer.train_step()
+            log.write(json.dumps(record) + "\n")
+            log.flush()
+            bar.set_postfix(loss=f"{record['loss']:.2f}", epe=f"{record['epe']:.2f}", lr=f"{record['lr']:.1e}")
+            bar.update(1)
+            if trainer.step % args.checkpoint_every == 0 or trainer.step == stop:
+                atomic_save(trainer.state(), ckpt)
+    bar.close()
+    if trainer.step < args.steps:
+        print(f"phasor-train: stopped at step {trainer.step} of {args.steps}; run again to go on", file=sys.stderr)
+        return 0
+    write_weights(trainer, args)
+    return 0
+
+
+def write_weights(trainer: Trainer, args) -> None:
+    from safetensors.torch import save
+
+    state = {k: v.detach().cpu().contiguous() for k, v in trainer.model.state_dict().items()}
+    atomic_write_bytes(args.out / "weights.safetensors", save(state))
+    label = {
+        "trained_by": "phasor-train",
+        "stage": args.stage,
+        "steps": trainer.step,
+        "batch": args.batch,
+        "crop": list(args.crop),
+        "data": args.data.replace("procedural", f"procedural scenes (disparities 0..{args.data_max_disp:g} px)"),
+        "init": str(args.init) if args.init else None,
+        "config": trainer.cfg.to_dict(),
+        "device": str(trainer.device),
+    }
+    atomic_write_bytes(args.out / "weights.json", (json.dumps(label, indent=2) + "\n").encode())
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

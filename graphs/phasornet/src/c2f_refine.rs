@@ -1,0 +1,66 @@
+//! Coarse-to-fine cost-volume refinement (C2FCVR): 1/4 -> 1/2 -> 1, a disparity at each scale.
+
+use phasor_graph::{ConvOpts, ResizeMode, Result, Tensor, Value};
+
+use crate::{c_of, Net};
+
+impl Net<'_> {
+    /// Upsamples a volume by two along disparity (linear, a fixed 1x1 conv: hypothesis 2i is i,
+    /// 2i+1 the mean of i and i+1), then in space (bilinear). The two maps commute; this order
+    /// runs the conv at a quarter of the pixels.
+    pub(crate) fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
+        let d = c_of(&self.g, cv);
+        let mut m = vec![0f32; 2 * d * d];
+        for i in 0..d {
+            m[(2 * i) * d + i] = 1.0;
+            m[(2 * i + 1) * d + i] += 0.5;
+            m[(2 * i + 1) * d + (i + 1).min(d - 1)] += 0.5;
+        }
+        let wv = self.g.constant(Tensor::f32(&[2 * d, d, 1, 1], m))?;
+        let deeper = self.g.conv(cv, wv, None, &ConvOpts::valid())?;
+        self.g
+            .resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")
+    }
+
+    /// CVR: fuse a volume with the left features, refine with light convs and LeakyReLU, as a
+    /// residual on the volume. `bottleneck` uses 1x1-3x3-1x1 (the full-resolution stage).
+    pub(crate) fn cvr(
+        &mut self,
+        name: &str,
+        cv: Value,
+        feat: Value,
+        hidden: usize,
+        bottleneck: bool,
+    ) -> Result<Value> {
+        let d = c_of(&self.g, cv);
+        self.scoped(name, |n| {
+            let k_outer = if bottleneck { 1 } else { 3 };
+            let y = n.conv_over("0", &[cv, feat], hidden, k_outer, true)?;
+            let y = n.lrelu(y)?;
+            let y = n.conv("1", y, hidden, 3, 1, 1, true)?;
+            let y = n.lrelu(y)?;
+            let y = n.conv("2", y, d, k_outer, 1, 1, true)?;
+            n.g.add(cv, y)
+        })
+    }
+
+    /// Coarse-to-fine cost volume refinement: 1/4 -> 1/2 -> 1, a disparity at each scale.
+    /// Returns the full-resolution volume and the disparities (1/4, 1/2, 1).
+    pub fn c2f_refine(&mut self, cv4: Value, feats: [Value; 3]) -> Result<(Value, [Value; 3])> {
+        let (h, hf) = (self.cfg.cvr_channels, self.cfg.cvr_full_channels);
+        self.scoped("c2f", |n| {
+            let cv4 = n.cvr("cvr4", cv4, feats[2], h, false)?;
+            n.probe("c2f.cvr4", cv4);
+            let d4 = n.soft_argmin(cv4, 4.0)?;
+            let cv2 = n.upsample_volume(cv4)?;
+            let cv2 = n.cvr("cvr2", cv2, feats[1], h, false)?;
+            n.probe("c2f.cvr2", cv2);
+            let d2 = n.soft_argmin(cv2, 2.0)?;
+            let cv1 = n.upsample_volume(cv2)?;
+            let cv1 = n.cvr("cvr1", cv1, feats[0], hf, true)?;
+            n.probe("c2f.cvr1", cv1);
+            let d1 = n.soft_argmin(cv1, 1.0)?;
+            Ok((cv1, [d4, d2, d1]))
+        })
+    }
+}

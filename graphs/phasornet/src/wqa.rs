@@ -1,0 +1,45 @@
+//! Wavelet query attention (WQA, eqs. 8-10) and the transformer block built on it.
+
+use phasor_graph::{Result, Value};
+
+use crate::{c_of, Net};
+
+impl Net<'_> {
+    /// WQA: the query from the wavelet subbands (DWT, a depthwise-separable 3x3 per subband,
+    /// IDWT), keys and values from a 1x1 + 3x3 depthwise conv, transposed attention.
+    pub fn wqa(&mut self, x: Value, heads: usize) -> Result<Value> {
+        let c = c_of(&self.g, x);
+        let wavelet = self.wavelet.clone();
+        self.scoped("attn", |n| {
+            let bands = phasor_ops::wavelet::dwt2(&mut n.g, x, &wavelet, n.form)?;
+            let mut processed = Vec::new();
+            for (b, name) in bands.iter().zip(["ll", "lh", "hl", "hh"]) {
+                let y = n.conv(&format!("q_{name}.depthwise"), *b, c, 3, 1, c, false)?;
+                processed.push(n.conv(&format!("q_{name}.pointwise"), y, c, 1, 1, 1, false)?);
+            }
+            let bands = [processed[0], processed[1], processed[2], processed[3]];
+            let q = phasor_ops::wavelet::idwt2(&mut n.g, bands, &wavelet, n.form)?;
+            // the inverse of an odd length is one longer; the crop also gives tract x's dims
+            let q = n.g.crop_like(q, x, &[2, 3])?;
+            let w_kv = n.conv_params("kv", [2 * c, c, 1, 1], None)?.0;
+            let w_dw = n.conv_params("kv_dwconv", [2 * c, 1, 3, 3], None)?.0;
+            let k = n.projection_part(x, w_kv, w_dw, 0, c)?;
+            let v = n.projection_part(x, w_kv, w_dw, c, c)?;
+            let a = n.attention_weights(q, k, heads)?;
+            let y = n.apply_attention(a, v, heads)?;
+            n.conv("project_out", y, c, 1, 1, 1, false)
+        })
+    }
+
+    /// A transformer block with WQA: `x + wqa(norm1(x))`, then `x + gdfn(norm2(x))`.
+    pub(crate) fn wqa_block(&mut self, name: &str, x: Value, heads: usize) -> Result<Value> {
+        self.scoped(name, |n| {
+            let y = n.norm("norm1", x)?;
+            let y = n.wqa(y, heads)?;
+            let x = n.g.add(x, y)?;
+            let y = n.norm("norm2", x)?;
+            let y = n.gdfn(y)?;
+            n.g.add(x, y)
+        })
+    }
+}

@@ -1,0 +1,216 @@
+//! Checkpoints as PyTorch users have them: a DataParallel prefix, float64 tensors, pickles, and
+//! layouts that do not fit, whose error names the likely cause before the lists.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use phasornet::{build, Config, ExportOptions, Weights, WeightsError};
+
+fn options() -> ExportOptions {
+    ExportOptions {
+        config: Config::default(),
+        ops: phasor_ops::OpForm::Custom,
+        size: None,
+        probes: false,
+    }
+}
+
+/// The seeded parameters by name: shape and float32 values.
+fn seeded() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
+    let mut w = Weights::seeded(3);
+    build(&options(), &mut w).unwrap();
+    w.finish()
+        .unwrap()
+        .into_iter()
+        .map(|(n, t)| (n, (t.shape.clone(), t.as_f32().unwrap().to_vec())))
+        .collect()
+}
+
+fn write(path: &Path, tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>, f64s: bool) {
+    let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
+        .iter()
+        .map(|(n, (s, v))| {
+            let b = if f64s {
+                v.iter().flat_map(|x| (*x as f64).to_le_bytes()).collect()
+            } else {
+                v.iter().flat_map(|x| x.to_le_bytes()).collect()
+            };
+            (n.clone(), b, s.clone())
+        })
+        .collect();
+    let dtype = if f64s {
+        safetensors::Dtype::F64
+    } else {
+        safetensors::Dtype::F32
+    };
+    let views: Vec<_> = bytes
+        .iter()
+        .map(|(n, b, s)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(dtype, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    std::fs::write(path, safetensors::tensor::serialize(views, None).unwrap()).unwrap();
+}
+
+/// Loads `path` into the network: the parameters used, or the error.
+fn load(
+    path: &Path,
+) -> (
+    Result<Vec<(String, phasor_graph::Tensor)>, WeightsError>,
+    Vec<String>,
+) {
+    let mut w = Weights::from_file(path).unwrap();
+    build(&options(), &mut w).unwrap();
+    let notes = w.notes().to_vec();
+    (w.finish(), notes)
+}
+
+fn renamed(f: impl Fn(&str) -> Option<String>) -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
+    seeded()
+        .into_iter()
+        .filter_map(|(n, v)| f(&n).map(|m| (m, v)))
+        .collect()
+}
+
+#[test]
+fn a_data_parallel_prefix_is_stripped_and_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ddp.safetensors");
+    write(&path, &renamed(|n| Some(format!("module.{n}"))), false);
+    let (used, notes) = load(&path);
+    let used = used.unwrap();
+    let want = seeded();
+    assert_eq!(used.len(), want.len());
+    for (n, t) in used {
+        assert_eq!(t.as_f32().unwrap(), want[&n].1.as_slice(), "{n}");
+    }
+    assert_eq!(notes.len(), 1);
+    assert!(
+        notes[0].contains("`module.`") && notes[0].contains("stripped"),
+        "{notes:?}"
+    );
+}
+
+#[test]
+fn float64_tensors_are_cast_and_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("f64.safetensors");
+    let want = seeded();
+    write(&path, &want, true);
+    let (used, notes) = load(&path);
+    // float32 -> float64 -> float32 is exact
+    for (n, t) in used.unwrap() {
+        assert_eq!(t.as_f32().unwrap(), want[&n].1.as_slice(), "{n}");
+    }
+    assert_eq!(
+        notes,
+        [format!("cast {} float64 tensors to float32", want.len())]
+    );
+}
+
+fn mismatch(tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    write(&path, tensors, false);
+    let e = load(&path).0.unwrap_err();
+    let short = e.to_string();
+    let full = format!("{e:#}");
+    assert!(
+        short.lines().count() < 80,
+        "the short form lists at most 10 names per list"
+    );
+    // the full form lists every name: each file name that is not the model's appears in it
+    let model = seeded();
+    let listed: std::collections::BTreeSet<&str> = full.lines().map(str::trim).collect();
+    for name in tensors.keys().filter(|n| !model.contains_key(*n)) {
+        assert!(
+            listed.contains(name.as_str()),
+            "{name} is not listed in full"
+        );
+    }
+    short
+}
+
+fn cause(err: &str) -> &str {
+    let after = err
+        .split("likely cause:\n")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no cause in:\n{err}"));
+    after.lines().next().unwrap().trim()
+}
+
+#[test]
+fn a_foreign_prefix_is_named() {
+    let e = mismatch(&renamed(|n| Some(format!("model.{n}"))));
+    assert!(
+        cause(&e).starts_with("the file's names carry the prefix `model.`"),
+        "{e}"
+    );
+    assert!(cause(&e).contains("385 of 385"), "{e}");
+    assert!(
+        e.contains("model.c2f.cvr1.0.bias -> c2f.cvr1.0.bias"),
+        "{e}"
+    );
+    assert!(e.contains("--list-mismatches"), "{e}");
+}
+
+#[test]
+fn a_renamed_block_is_named() {
+    let e = mismatch(&renamed(|n| {
+        Some(n.replace("refine.encoder.", "refine.enc."))
+    }));
+    assert!(
+        cause(&e).starts_with("a renamed block: `enc` in the file is `encoder` in the model"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_nesting_difference_is_named() {
+    let e = mismatch(&renamed(|n| Some(n.replace("feature.", "feature.body."))));
+    assert!(
+        cause(&e).starts_with("a nesting difference: `body` is a level the model does not have"),
+        "{e}"
+    );
+    let e = mismatch(&renamed(|n| Some(n.replace("c2f.cvr4.", "cvr4."))));
+    assert!(
+        cause(&e).contains("the model has a level `c2f`")
+            || cause(&e).contains("lack the prefix `c2f.`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_submodule_state_dict_is_named() {
+    let e = mismatch(&renamed(|n| n.strip_prefix("refine.").map(String::from)));
+    assert!(
+        cause(&e).starts_with("the file's names lack the prefix `refine.`"),
+        "{e}"
+    );
+    assert!(
+        !e.contains("refine.stream1.`"),
+        "the shortest prefix explains `input.weight`: {e}"
+    );
+}
+
+#[test]
+fn pytorch_pickles_are_refused_with_the_conversion() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, bytes) in [
+        ("zip.pt", b"PK\x03\x04archive/data.pkl".to_vec()),
+        ("legacy.bin", vec![0x80, 0x02, b'c', b'o', b's']),
+        ("odd.pth", b"anything".to_vec()),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let e = Weights::from_file(&path).err().unwrap().to_string();
+        assert!(e.contains("a PyTorch pickle"), "{name}: {e}");
+        assert!(
+            e.contains("safetensors.torch.save_file(model.state_dict(), path)"),
+            "{e}"
+        );
+    }
+}

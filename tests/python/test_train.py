@@ -1,0 +1,179 @@
+"""phasor-train on a tiny configuration: a few steps lower the loss on held-back procedural
+scenes, a run split by --until and resumed takes exactly the steps of an uninterrupted one, the
+weights load into phasor-export as they are, and bad arguments are clear errors."""
+import json
+import subprocess
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from conftest import RELEASE, ROOT
+
+from phasornet import Config, PhasorNet, losses, procedural
+
+TINY = {"max_disp": 32, "feature_channels": 8, "feature_blocks": [1, 1, 1], "feature_heads": [1, 1, 1],
+        "cvr_channels": 8, "cvr_full_channels": 8, "refine_channels": 8, "refine_heads": [1, 1, 1, 1],
+        "stream1_channels": 4, "odconv_kernels": 2}
+TRAIN = ROOT / ".venv" / "bin" / "phasor-train"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("train")
+    (d / "tiny.json").write_text(json.dumps(TINY))
+    return d
+
+
+def train(out, config, *extra):
+    args = [str(TRAIN), str(out), "--config", str(config), "--crop", "64x64", "--batch", "2",
+            "--data-max-disp", "16", "--threads", "1", "--no-progress", "--checkpoint-every", "2", *extra]
+    return subprocess.run(args, capture_output=True, text=True)
+
+
+def held_back_loss(weights, config):
+    model = PhasorNet(Config.load(config)).eval()
+    model.load_state_dict(load_file(weights))
+    g = torch.Generator().manual_seed(12345)  # not the trainer's stream
+    left, right, gt = procedural.scenes(4, 64, 64, 16, g)
+    with torch.no_grad():
+        return losses.stage1_loss(model(left, right), gt, 32.0)[0].item()
+
+
+def test_a_few_steps_lower_the_loss(tiny):
+    # 12 steps at a high rate: the initial disparity sits near max_disp/2 = 16 with ground
+    # truth in 0..16; any working gradient moves it by several pixels (measured: 98.2 -> 51.5,
+    # 47% lower); a sign error or frozen parameters leave the loss where it was or raise it
+    out = tiny / "smoke"
+    r = train(out, tiny / "tiny.json", "--steps", "12", "--lr", "3e-3", "--warmup", "0.2")
+    assert r.returncode == 0, r.stderr
+    untrained = tiny / "untrained"
+    r0 = train(untrained, tiny / "tiny.json", "--steps", "1", "--lr", "1e-12")
+    assert r0.returncode == 0, r0.stderr
+    before = held_back_loss(untrained / "weights.safetensors", tiny / "tiny.json")
+    after = held_back_loss(out / "weights.safetensors", tiny / "tiny.json")
+    print(f"held-back loss {before:.2f} -> {after:.2f}")
+    assert after < 0.8 * before, (before, after)
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in log] == list(range(1, 13))
+    label = json.loads((out / "weights.json").read_text())
+    assert label["steps"] == 12 and label["data"].startswith("procedural")
+
+
+def test_a_resumed_run_takes_the_same_steps(tiny):
+    whole, split = tiny / "whole", tiny / "split"
+    assert train(whole, tiny / "tiny.json", "--steps", "4").returncode == 0
+    first = train(split, tiny / "tiny.json", "--steps", "4", "--until", "2")
+    assert first.returncode == 0 and "stopped at step 2 of 4" in first.stderr
+    assert not (split / "weights.safetensors").exists()
+    second = train(split, tiny / "tiny.json", "--steps", "4")
+    assert second.returncode == 0 and "resuming" in second.stderr, second.stderr
+    a, b = load_file(whole / "weights.safetensors"), load_file(split / "weights.safetensors")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k  # bit for bit: same data, same RNG, same optimiser state
+    log_a = [json.loads(l)["loss"] for l in (whole / "log.jsonl").read_text().splitlines()]
+    log_b = [json.loads(l)["loss"] for l in (split / "log.jsonl").read_text().splitlines()]
+    assert log_a == log_b
+
+
+def test_the_weights_export_as_they_are(tiny, tmp_path):
+    weights = tiny / "whole" / "weights.safetensors"
+    model = tmp_path / "m.onnx"
+    r = subprocess.run([str(RELEASE / "phasor-export"), str(model), "--config", str(tiny / "tiny.json"),
+                        "--weights", str(weights)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--batch", "1"], "--batch 1: ODConv's BatchNorm needs at least 2"),
+    (["--crop", "60x64"], "multiples of 32"),
+    (["--data-max-disp", "40"], "below the model's max_disp 32"),
+    (["--device", "cuda:99"], "CUDA device(s) here"),
+    (["--device", "tpu"], "--device tpu"),
+])
+def test_bad_arguments_are_clear_errors(tiny, tmp_path, args, message):
+    r = train(tmp_path / "bad", tiny / "tiny.json", "--steps", "1", *args)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    if message:
+        assert message in r.stderr
+
+
+def test_a_checkpoint_from_other_arguments_is_refused(tiny):
+    r = train(tiny / "whole", tiny / "tiny.json", "--steps", "8")
+    assert r.returncode == 2
+    assert "was written with --steps 4, not 8" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def layouts(tmp_path_factory):
+    """One set of synthetic scenes written in every layout the trainer reads."""
+    import shutil
+
+    import numpy as np
+    from PIL import Image
+
+    from phasornet import datasets
+
+    d = tmp_path_factory.mktemp("layouts")
+    mb = d / "middlebury"
+    subprocess.run([str(RELEASE / "phasor"), "synth", str(mb), "--count", "2", "--size", "96x160",
+                    "--max-disp", "16", "--seed", "4"], check=True, capture_output=True)
+    scenes = sorted(mb.iterdir())
+    for name, (l, r, g) in {"kitti2015": ("image_2", "image_3", "disp_occ_0"),
+                            "kitti2012": ("colored_0", "colored_1", "disp_occ")}.items():
+        t = d / name / "training"
+        for sub in (l, r, g):
+            (t / sub).mkdir(parents=True)
+        for i, s in enumerate(scenes):
+            shutil.copy(s / "im0.png", t / l / f"{i:06d}_10.png")
+            shutil.copy(s / "im1.png", t / r / f"{i:06d}_10.png")
+            gt = datasets.read_pfm(s / "disp0GT.pfm")
+            Image.fromarray(np.round(gt * 256).astype(np.uint16)).save(t / g / f"{i:06d}_10.png")
+    sf = d / "sceneflow"
+    for i, s in enumerate(scenes):
+        seq = sf / "frames_finalpass" / "TRAIN" / "A" / f"{i:04d}"
+        (seq / "left").mkdir(parents=True)
+        (seq / "right").mkdir()
+        shutil.copy(s / "im0.png", seq / "left" / "0006.png")
+        shutil.copy(s / "im1.png", seq / "right" / "0006.png")
+        pd = sf / "disparity" / "TRAIN" / "A" / f"{i:04d}" / "left"
+        pd.mkdir(parents=True)
+        shutil.copy(s / "disp0GT.pfm", pd / "0006.pfm")
+    return d, scenes
+
+
+@pytest.mark.parametrize("name", ["sceneflow", "kitti2015", "kitti2012", "middlebury", "eth3d"])
+def test_every_layout_reads_the_same_scenes(layouts, name):
+    import numpy as np
+
+    from phasornet import datasets
+
+    d, scenes = layouts
+    root = d / ("middlebury" if name == "eth3d" else name)
+    samples = datasets.samples(name, root)
+    assert len(samples) == len(scenes)
+    for sample, scene in zip(samples, scenes):
+        left, right, gt = datasets.load(sample)
+        want = datasets.read_pfm(scene / "disp0GT.pfm")
+        assert left.shape == (3, 96, 160) and gt.shape == (1, 96, 160)
+        assert np.array_equal(left, datasets.read_image(scene / "im0.png"))
+        # KITTI stores disparity * 256 in 16 bits: within half of 1/256 px
+        tol = 0.5 / 256 if name.startswith("kitti") else 0.0
+        assert np.abs(gt[0] - want).max() <= tol
+
+
+def test_training_reads_a_dataset(layouts, tiny, tmp_path):
+    d, _ = layouts
+    r = train(tmp_path / "ds", tiny / "tiny.json", "--steps", "2",
+              "--data", f"kitti2015:{d / 'kitti2015'},procedural")
+    assert r.returncode == 0, r.stderr
+    assert "kitti2015" in json.loads((tmp_path / "ds" / "weights.json").read_text())["data"]
+
+
+def test_a_wrong_layout_is_named(layouts, tiny, tmp_path):
+    d, _ = layouts
+    r = train(tmp_path / "bad", tiny / "tiny.json", "--steps", "1", "--data", f"sceneflow:{d / 'kitti2015'}")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "frames_finalpass/TRAIN is missing" in r.stderr

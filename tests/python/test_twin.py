@@ -1,0 +1,142 @@
+"""The PyTorch twin (graphs/phasornet/python) against the export, on the same weights.
+
+The twin's `state_dict()` is what `phasor-export --save-weights` writes, and on those weights the
+twin and the export compute the same function: all four outputs and the 24 `--probes` tensors
+(features per level and view, the cost volume, each scale's refined volume, both GCFRM streams),
+in onnxruntime with the plugin, onnxruntime on the standard-op export, and tract, at 1x3x64x128,
+1x3x67x131 (padded inside to 96x160) and 2x3x64x128.
+
+Weights: seeded, then sharpened so the disparity is a real function of the images (std >= 20 px
+on every output): the three CVR output convs are scaled by 300, which turns the near-uniform
+softmax of seeded weights into a peaked one, and GCFRM's input conv reads the volume divided by
+300 again so Stream-2 sees its usual range. A flat map would hide errors in the volumes.
+
+Tolerance, per tensor: the reference is the twin in float64. Any float32 evaluation of the same
+maths differs from it by accumulated rounding, and the twin in float32 measures that for each
+tensor on each input. A runner passes when its difference from float64 is at most 8 times the
+float32 twin's (summation orders differ: im2col vs direct convs, pocketfft vs rustfft, fused vs
+split projections, and a sum of products can round a few times worse in one order than another),
+plus 2^-20 of the tensor's scale for tensors whose float32 twin happens to round almost exactly.
+A planted bug (a padding side, a tap, a sign) moves a tensor by 1e-3 to 1e2 of its scale.
+"""
+import subprocess
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from conftest import RELEASE, session
+
+from phasornet import OUTPUTS, PhasorNet
+
+SHARPEN = 300.0
+CASES = [(1, 64, 128), (1, 67, 131), (2, 64, 128)]
+PROBES_EXPECTED = 24
+
+
+def sharpened(weights: dict) -> dict:
+    w = dict(weights)
+    for scale in "421":
+        for leaf in ("weight", "bias"):
+            w[f"c2f.cvr{scale}.2.{leaf}"] = weights[f"c2f.cvr{scale}.2.{leaf}"] * SHARPEN
+    reads = weights["refine.input.weight"].clone()
+    reads[:, :192] /= SHARPEN  # the columns that read the full-resolution volume (D = 192)
+    w["refine.input.weight"] = reads
+    return w
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("twin")
+    seeded = d / "seeded.safetensors"
+    subprocess.run([str(RELEASE / "phasor-export"), str(d / "seeded.onnx"), "--seed", "7",
+                    "--save-weights", str(seeded)], check=True, capture_output=True)
+    weights = d / "sharpened.safetensors"
+    save_file(sharpened(load_file(seeded)), weights)
+    models = {}
+    for form in ("custom", "standard"):
+        models[form] = d / f"{form}.onnx"
+        subprocess.run([str(RELEASE / "phasor-export"), str(models[form]), "--ops", form,
+                        "--weights", str(weights), "--probes"], check=True, capture_output=True)
+    twin = PhasorNet().eval()
+    twin.load_state_dict(load_file(weights), strict=True)
+    return d, models, twin
+
+
+def stereo_pair(n, h, w, seed):
+    """Smooth random texture, the right view shifted left by a disparity that varies by row."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(0, 255, (n, 3, h // 4 + 2, (w + 64) // 4 + 2))
+    tex = torch.nn.functional.interpolate(torch.from_numpy(base), scale_factor=4, mode="bicubic")
+    tex = tex.clamp(0, 255).round().numpy()[..., :h, :]
+    left = tex[..., 32 : 32 + w]
+    right = np.empty_like(left)
+    for y in range(h):
+        shift = 4 + (24 * y) // h
+        right[..., y, :] = tex[..., y, 32 - shift : 32 - shift + w]
+    return left.astype(np.float32), right.astype(np.float32)
+
+
+def run_twin(twin, left, right, dtype):
+    model = twin.to(dtype)
+    with torch.no_grad():
+        out = model(torch.from_numpy(left).to(dtype), torch.from_numpy(right).to(dtype), probes=True)
+    return {k: v.double().numpy() for k, v in out.items()}
+
+
+def run_tract(model, left, right, d):
+    inputs, outputs = d / "in", d / "out"
+    inputs.mkdir(exist_ok=True)
+    np.save(inputs / "left.npy", left)
+    np.save(inputs / "right.npy", right)
+    subprocess.run([str(RELEASE / "phasor-test-graphs"), "--run", "tract", str(model), str(inputs),
+                    str(outputs)], check=True, capture_output=True)
+    return {p.stem: np.load(p).astype(np.float64) for p in outputs.glob("*.npy")}
+
+
+def run_ort(model, left, right, plugin):
+    s = session(model, plugin)
+    names = [o.name for o in s.get_outputs()]
+    return {n: v.astype(np.float64) for n, v in zip(names, s.run(None, {"left": left, "right": right}))}
+
+
+def test_state_dict_is_the_saved_layout(setup):
+    d, _, twin = setup
+    saved = {k: tuple(v.shape) for k, v in load_file(d / "seeded.safetensors").items()}
+    # BatchNorm's num_batches_tracked is a training counter; the export ignores it
+    mine = {k: tuple(v.shape) for k, v in twin.state_dict().items() if not k.endswith("num_batches_tracked")}
+    assert mine == saved
+    assert sum(np.prod(s) for s in saved.values()) == 5_301_985
+
+
+@pytest.mark.parametrize("n,h,w", CASES)
+def test_twin_equals_the_export(setup, plugin, tmp_path, n, h, w):
+    _, models, twin = setup
+    left, right = stereo_pair(n, h, w, seed=h + n)
+    reference = run_twin(twin, left, right, torch.float64)
+    float32 = run_twin(twin, left, right, torch.float32)
+    names = list(OUTPUTS) + [k for k in reference if k.startswith("probe.")]
+    assert len(names) == 4 + PROBES_EXPECTED
+    for name, s in zip(OUTPUTS, (1, 1, 2, 4)):
+        assert reference[name].shape == (n, 1, -(-h // s), -(-w // s))
+        assert reference[name].std() >= 20, f"{name}: std {reference[name].std():.1f} px, a flat map"
+    runners = {
+        "onnxruntime custom": run_ort(models["custom"], left, right, plugin),
+        "onnxruntime standard": run_ort(models["standard"], left, right, None),
+        "tract custom": run_tract(models["custom"], left, right, tmp_path),
+    }
+    worst = {}
+    for runner, got in runners.items():
+        assert set(names) <= set(got), f"{runner}: missing {set(names) - set(got)}"
+        for name in names:
+            ref = reference[name]
+            assert got[name].shape == ref.shape, f"{runner} {name}: {got[name].shape} vs {ref.shape}"
+            scale = np.abs(ref).max()
+            own = np.abs(float32[name] - ref).max()
+            err = np.abs(got[name] - ref).max()
+            bound = 8 * own + scale * 2.0**-20
+            worst[(runner, name)] = err / bound
+            assert err <= bound, (f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64, "
+                                  f"float32 twin {own:.3g}, scale {scale:.3g}")
+    print("largest err/bound:", max(worst.items(), key=lambda kv: kv[1]))
