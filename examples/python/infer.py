@@ -47,6 +47,8 @@ def main():
     p.add_argument("--model", required=True)
     p.add_argument("--plugin", help="libphasornet_ops.so (needed by custom-op exports)")
     p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: default)")
+    p.add_argument("--mem-pattern", action="store_true",
+                   help="keep onnxruntime's memory patterns (about twice the peak memory; for comparison)")
     p.add_argument("left")
     p.add_argument("right")
     p.add_argument("-o", "--output", required=True)
@@ -57,6 +59,9 @@ def main():
             raise SystemExit(f"error: {f}: no such file")
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = a.threads
+    # Memory patterns pre-plan one buffer per shape seen; without them the peak at 384x1248 is
+    # the Rust runtime's (docs/performance.md), at the same speed.
+    opts.enable_mem_pattern = a.mem_pattern
     if a.plugin:
         opts.register_custom_ops_library(os.path.abspath(a.plugin))
     try:

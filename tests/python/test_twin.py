@@ -7,7 +7,7 @@ in onnxruntime with the plugin, onnxruntime on the standard-op export, and tract
 1x3x67x131 (padded inside to 96x160) and 2x3x64x128.
 
 Weights: seeded, then sharpened so the disparity is a real function of the images (std >= 20 px
-on every output): the three CVR output convs are scaled by 300, which turns the near-uniform
+for the disparity, >= 5 px for every per-scale output; 23-48 px on the default model): the three CVR output convs are scaled by 300, which turns the near-uniform
 softmax of seeded weights into a peaked one, and GCFRM's input conv reads the volume divided by
 300 again so Stream-2 sees its usual range. A flat map would hide errors in the volumes.
 
@@ -28,7 +28,7 @@ from safetensors.torch import load_file, save_file
 
 from conftest import RELEASE, session
 
-from phasornet import OUTPUTS, PhasorNet
+from phasornet import OUTPUTS, VARIANTS, Config, PhasorNet
 
 SHARPEN = 300.0
 CASES = [(1, 64, 128), (1, 67, 131), (2, 64, 128)]
@@ -46,22 +46,28 @@ def sharpened(weights: dict) -> dict:
     return w
 
 
-@pytest.fixture(scope="module")
-def setup(tmp_path_factory):
-    d = tmp_path_factory.mktemp("twin")
+def exports(d, variant="default"):
+    """Seeded weights of `variant`, sharpened; its custom and standard exports with probes; the
+    twin holding the same weights."""
     seeded = d / "seeded.safetensors"
-    subprocess.run([str(RELEASE / "phasor-export"), str(d / "seeded.onnx"), "--seed", "7",
-                    "--save-weights", str(seeded)], check=True, capture_output=True)
+    export = [str(RELEASE / "phasor-export"), "--variant", variant]
+    subprocess.run(export + [str(d / "seeded.onnx"), "--seed", "7", "--save-weights", str(seeded)],
+                   check=True, capture_output=True)
     weights = d / "sharpened.safetensors"
     save_file(sharpened(load_file(seeded)), weights)
     models = {}
     for form in ("custom", "standard"):
         models[form] = d / f"{form}.onnx"
-        subprocess.run([str(RELEASE / "phasor-export"), str(models[form]), "--ops", form,
-                        "--weights", str(weights), "--probes"], check=True, capture_output=True)
-    twin = PhasorNet().eval()
+        subprocess.run(export + [str(models[form]), "--ops", form, "--weights", str(weights), "--probes"],
+                       check=True, capture_output=True)
+    twin = PhasorNet(Config.variant(variant)).eval()
     twin.load_state_dict(load_file(weights), strict=True)
     return d, models, twin
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    return exports(tmp_path_factory.mktemp("twin"))
 
 
 def stereo_pair(n, h, w, seed):
@@ -112,6 +118,19 @@ def test_state_dict_is_the_saved_layout(setup):
 
 @pytest.mark.parametrize("n,h,w", CASES)
 def test_twin_equals_the_export(setup, plugin, tmp_path, n, h, w):
+    compare(setup, plugin, tmp_path, n, h, w)
+
+
+@pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "default"])
+def test_each_variant_equals_its_export(plugin, tmp_path, variant):
+    # the paper's ablations and lite, each at the odd size: its parameters are the twin's, and
+    # the twin and the export compute the same function (same tolerance as above)
+    d = tmp_path / "export"
+    d.mkdir()
+    compare(exports(d, variant), plugin, tmp_path, 1, 67, 131)
+
+
+def compare(setup, plugin, tmp_path, n, h, w):
     _, models, twin = setup
     left, right = stereo_pair(n, h, w, seed=h + n)
     reference = run_twin(twin, left, right, torch.float64)
@@ -120,7 +139,10 @@ def test_twin_equals_the_export(setup, plugin, tmp_path, n, h, w):
     assert len(names) == 4 + PROBES_EXPECTED
     for name, s in zip(OUTPUTS, (1, 1, 2, 4)):
         assert reference[name].shape == (n, 1, -(-h // s), -(-w // s))
-        assert reference[name].std() >= 20, f"{name}: std {reference[name].std():.1f} px, a flat map"
+        # seeded weights give 0.05 px; the final disparity must vary by 20 px, the per-scale
+        # ones (lite's coarse 1/4 map saturates near 10 px) by 5
+        least = 20 if name == "disparity" else 5
+        assert reference[name].std() >= least, f"{name}: std {reference[name].std():.1f} px, a flat map"
     runners = {
         "onnxruntime custom": run_ort(models["custom"], left, right, plugin),
         "onnxruntime standard": run_ort(models["standard"], left, right, None),

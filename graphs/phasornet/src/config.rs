@@ -30,7 +30,33 @@ pub struct Config {
     pub odconv_kernels: usize,
     /// The WQA wavelet.
     pub wavelet: String,
+    /// PAC adds the phase phi(X) to Q_L and K_R; false is the paper's "w/o PAC" ablation (plain
+    /// cross-attention).
+    pub phase: bool,
+    /// Where WQA takes wavelet-processed features: the query only (the paper), Q, K and V
+    /// (the "symmetric WQA" ablation), or nowhere (the "w/o WQA" ablation: Restormer's attention).
+    pub wqa: WqaForm,
+    /// CDGA gates the decoder's skip; false is the "w/o CDGA" ablation (the skip as it is).
+    pub cdga: bool,
 }
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WqaForm {
+    Asymmetric,
+    Symmetric,
+    None,
+}
+
+/// The named configurations: the paper's model, its ablations, and a light model for CPUs.
+pub const VARIANTS: [&str; 6] = [
+    "default",
+    "no-pac",
+    "no-wqa",
+    "no-cdga",
+    "symmetric-wqa",
+    "lite",
+];
 
 impl Default for Config {
     fn default() -> Self {
@@ -47,7 +73,67 @@ impl Default for Config {
             stream1_channels: 16,
             odconv_kernels: 4,
             wavelet: "db3".into(),
+            phase: true,
+            wqa: WqaForm::Asymmetric,
+            cdga: true,
         }
+    }
+}
+
+impl Config {
+    /// The named configuration `name` (one of [`VARIANTS`]).
+    pub fn variant(name: &str) -> Result<Config, String> {
+        let mut c = Config::default();
+        match name {
+            "default" => {}
+            "no-pac" => c.phase = false,
+            "no-wqa" => c.wqa = WqaForm::None,
+            "no-cdga" => c.cdga = false,
+            "symmetric-wqa" => c.wqa = WqaForm::Symmetric,
+            "lite" => {
+                c.feature_channels = 16;
+                c.feature_blocks = [1, 1, 2];
+                c.cvr_channels = 36;
+                c.cvr_full_channels = 16;
+                c.refine_channels = 16;
+                c.stream1_channels = 8;
+            }
+            other => {
+                return Err(format!(
+                    "unknown variant `{other}`; the variants are {}",
+                    VARIANTS.join(", ")
+                ))
+            }
+        }
+        Ok(c)
+    }
+
+    /// A configuration file's contents: the fields of [`Config`], each optional, over the
+    /// variant its `"variant"` field names, else over `base` (a variant named on the command
+    /// line), else over the default.
+    pub fn from_json(text: &str, base: Option<&str>) -> Result<Config, String> {
+        let mut value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let base = match (value.as_object_mut().and_then(|o| o.remove("variant")), base) {
+            (Some(_), Some(b)) => {
+                return Err(format!(
+                    "names a variant, and so does the command line (`{b}`); give one"
+                ))
+            }
+            (None, None) => Config::default(),
+            (None, Some(b)) => Config::variant(b)?,
+            (Some(serde_json::Value::String(v)), None) => Config::variant(&v)?,
+            (Some(other), None) => return Err(format!("`variant` must be a name, got {other}")),
+        };
+        let mut merged = serde_json::to_value(&base).map_err(|e| e.to_string())?;
+        if let (Some(m), Some(o)) = (merged.as_object_mut(), value.as_object()) {
+            for (k, v) in o {
+                m.insert(k.clone(), v.clone());
+            }
+        } else {
+            return Err("a configuration is a JSON object".into());
+        }
+        serde_json::from_value(merged).map_err(|e| e.to_string())
     }
 }
 
@@ -127,6 +213,25 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn variants_are_valid_and_files_build_on_them() {
+        for v in VARIANTS {
+            assert_eq!(Config::variant(v).unwrap().validate(), Ok(()), "{v}");
+        }
+        assert!(Config::variant("tiny").unwrap_err().contains("no-pac, no-wqa"));
+        let c = Config::from_json(r#"{"variant": "lite", "max_disp": 96}"#, None).unwrap();
+        assert_eq!((c.feature_channels, c.max_disp), (16, 96));
+        let c = Config::from_json(r#"{"cdga": false}"#, Some("no-pac")).unwrap();
+        assert!(!c.cdga && !c.phase && c.wqa == WqaForm::Asymmetric);
+        assert_eq!(Config::from_json("{}", None).unwrap(), Config::default());
+        let e = Config::from_json(r#"{"variant": "lite"}"#, Some("no-pac")).unwrap_err();
+        assert!(e.contains("give one"), "{e}");
+        let e = Config::from_json(r#"{"wqa": "both"}"#, None).unwrap_err();
+        assert!(e.contains("unknown variant `both`") || e.contains("asymmetric"), "{e}");
+        let e = Config::from_json(r#"{"colour": 1}"#, None).unwrap_err();
+        assert!(e.contains("colour"), "{e}");
+    }
 
     #[test]
     fn every_field_is_range_checked() {

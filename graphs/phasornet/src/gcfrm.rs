@@ -108,7 +108,11 @@ impl Net<'_> {
                 let up = n.scoped(&up_name, |n| {
                     n.g.conv_transpose(z, w, b, &ConvOpts::valid().stride(2))
                 })?;
-                let skip = n.cdga(&format!("decoder.{level}.cdga"), skips[level])?;
+                let skip = if n.cfg.cdga {
+                    n.cdga(&format!("decoder.{level}.cdga"), skips[level])?
+                } else {
+                    skips[level]
+                };
                 let xd = n.phi_down(&format!("decoder.{level}.down_stream1"), x, level, c)?;
                 let fused = n.conv_over(
                     &format!("decoder.{level}.fuse"),

@@ -16,7 +16,7 @@ mod wqa;
 use phasor_graph::{DType, Dim, Graph, PadMode, Result, Tensor, Value};
 use phasor_ops::{OpForm, Wavelet};
 
-pub use config::Config;
+pub use config::{Config, WqaForm, VARIANTS};
 pub use weights::{Init, Weights, WeightsError};
 
 /// The input multiple the network needs: 1/4 features, the 1/8 GCFRM bottleneck whose WQA

@@ -27,13 +27,17 @@ impl Net<'_> {
             let k_r = n.projection_part(nr, w_qkv, w_dw, c, c)?;
             let v_r = n.projection_part(nr, w_qkv, w_dw, 2 * c, c)?;
             // phi(x) = Re(IFFT2(F/(|F|+eps))), projected to the embedding, added to Q_L and K_R
-            let mut phase = Vec::new();
-            for t in [xl, xr] {
-                let phi = phasor_ops::phase_only::phase_only(&mut n.g, t, 1e-5, n.form)?;
-                phase.push(n.conv("phase_proj", phi, c, 1, 1, 1, false)?);
-            }
-            let ql = n.g.add(q_l, phase[0])?;
-            let kr = n.g.add(k_r, phase[1])?;
+            // (without it, the "w/o PAC" ablation: plain cross-attention)
+            let (ql, kr) = if n.cfg.phase {
+                let mut phase = Vec::new();
+                for t in [xl, xr] {
+                    let phi = phasor_ops::phase_only::phase_only(&mut n.g, t, 1e-5, n.form)?;
+                    phase.push(n.conv("phase_proj", phi, c, 1, 1, 1, false)?);
+                }
+                (n.g.add(q_l, phase[0])?, n.g.add(k_r, phase[1])?)
+            } else {
+                (q_l, k_r)
+            };
             let a = n.attention_weights(ql, kr, heads)?;
             let mut outs = Vec::new();
             for (v, x) in [(v_l, xl), (v_r, xr)] {

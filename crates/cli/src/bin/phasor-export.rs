@@ -35,9 +35,14 @@ struct Args {
     /// Maximum disparity D in pixels, a multiple of 4 from 4 to 1024 (overrides the configuration)
     #[arg(long, value_name = "D")]
     max_disp: Option<usize>,
-    /// A JSON configuration of the architecture's open choices (see docs/architecture.md)
+    /// A JSON configuration of the architecture's open choices (see docs/architecture.md); its
+    /// fields override the variant's
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// A named configuration: default, no-pac, no-wqa, no-cdga, symmetric-wqa (the paper's
+    /// ablations) or lite (a light model for CPUs)
+    #[arg(long, value_name = "NAME")]
+    variant: Option<String>,
     /// Fix the input height (with --width) instead of a symbolic H; 64 to 16384
     #[arg(long, value_name = "H", requires = "width")]
     height: Option<usize>,
@@ -110,10 +115,13 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
-            serde_json::from_str::<Config>(&text)
-                .with_context(|| format!("configuration {}", p.display()))?
+            Config::from_json(&text, args.variant.as_deref())
+                .map_err(|e| anyhow::anyhow!("configuration {}: {e}", p.display()))?
         }
-        None => Config::default(),
+        None => match &args.variant {
+            Some(v) => Config::variant(v).map_err(|e| anyhow::anyhow!("--variant: {e}"))?,
+            None => Config::default(),
+        },
     };
     if let Some(d) = args.max_disp {
         config.max_disp = d;

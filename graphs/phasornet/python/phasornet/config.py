@@ -10,6 +10,9 @@ import json
 from pathlib import Path
 
 
+VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite")
+
+
 @dataclasses.dataclass
 class Config:
     max_disp: int = 192
@@ -24,20 +27,45 @@ class Config:
     stream1_channels: int = 16
     odconv_kernels: int = 4
     wavelet: str = "db3"
+    phase: bool = True  # False: the "w/o PAC" ablation, plain cross-attention
+    wqa: str = "asymmetric"  # "symmetric": Q, K and V from wavelets; "none": Restormer's attention
+    cdga: bool = True  # False: the "w/o CDGA" ablation, the skip ungated
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Config":
+    def variant(cls, name: str) -> "Config":
+        """The named configurations, as `phasor-export --variant` has them."""
+        presets = {
+            "default": {},
+            "no-pac": {"phase": False},
+            "no-wqa": {"wqa": "none"},
+            "no-cdga": {"cdga": False},
+            "symmetric-wqa": {"wqa": "symmetric"},
+            "lite": {"feature_channels": 16, "feature_blocks": (1, 1, 2), "cvr_channels": 36,
+                     "cvr_full_channels": 16, "refine_channels": 16, "stream1_channels": 8},
+        }
+        if name not in presets:
+            raise ValueError(f"unknown variant {name!r}; the variants are {', '.join(VARIANTS)}")
+        return dataclasses.replace(cls(), **presets[name])
+
+    @classmethod
+    def from_dict(cls, d: dict, base: str | None = None) -> "Config":
+        d = dict(d)
+        named = d.pop("variant", None)
+        if named and base:
+            raise ValueError(f"names a variant, and so does the command line ({base!r}); give one")
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
             raise ValueError(f"unknown configuration fields: {', '.join(unknown)}")
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**d)
+        if d.get("wqa", "asymmetric") not in ("asymmetric", "symmetric", "none"):
+            raise ValueError(f"wqa must be asymmetric, symmetric or none, got {d['wqa']!r}")
+        return dataclasses.replace(cls.variant(named or base or "default"), **d)
 
     @classmethod
-    def load(cls, path: str | Path) -> "Config":
+    def load(cls, path: str | Path, base: str | None = None) -> "Config":
         try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
+            return cls.from_dict(json.loads(Path(path).read_text()), base)
         except (OSError, ValueError, TypeError) as e:
             raise ValueError(f"configuration {path}: {e}") from None
 

@@ -68,7 +68,7 @@ class EncoderLevel(nn.Module):
         c, cs = cfg.refine_channels << level, cfg.stream1_channels
         self.down_stream1 = phi_down(cs, cs, level)
         self.fuse = conv(c + cs, c, 1)
-        self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet)
+        self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet, cfg.wqa)
         self.downsample = conv(c, 2 * c, 3, stride=2)
 
 
@@ -80,10 +80,11 @@ class DecoderLevel(nn.Module):
         super().__init__()
         c = cfg.refine_channels << level
         self.up = nn.ConvTranspose2d(cfg.refine_channels << (level + 1), 2 * c, 2, stride=2)
-        self.cdga = CDGA(c, cfg.odconv_kernels)
+        # without CDGA (an ablation) the skip joins the fusion ungated
+        self.cdga = CDGA(c, cfg.odconv_kernels) if cfg.cdga else nn.Identity()
         self.down_stream1 = phi_down(cfg.stream1_channels, c, level)
         self.fuse = conv(4 * c, c, 1)
-        self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet)
+        self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet, cfg.wqa)
 
 
 class GCFRM(nn.Module):
@@ -93,7 +94,7 @@ class GCFRM(nn.Module):
         self.input = conv(cfg.max_disp + cfg.feature_channels + 1, cg, 1)
         self.stream1 = StreamOne(cfg)
         self.encoder = nn.ModuleList(EncoderLevel(cfg, level) for level in range(3))
-        self.bottleneck = WQABlock(8 * cg, cfg.refine_heads[3], cfg.ffn_hidden(8 * cg), cfg.wavelet)
+        self.bottleneck = WQABlock(8 * cg, cfg.refine_heads[3], cfg.ffn_hidden(8 * cg), cfg.wavelet, cfg.wqa)
         self.decoder = nn.ModuleList(DecoderLevel(cfg, level) for level in range(3))
         self.output = conv(cg + cs, 1, 1)
 

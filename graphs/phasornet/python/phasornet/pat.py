@@ -17,21 +17,23 @@ class PhaseAugmentedCrossAttention(nn.Module):
     view's output is X + project_out(A V). q, k and v are the thirds of one 1x1 + 3x3 depthwise
     projection of the normed view, in that order; phi is taken from the block input X."""
 
-    def __init__(self, channels: int, heads: int):
+    def __init__(self, channels: int, heads: int, phase: bool = True):
         super().__init__()
-        self.heads = heads
+        self.heads, self.phase = heads, phase
         self.norm = LayerNorm(channels)
         self.qkv = conv(channels, 3 * channels, 1, bias=False)
         self.qkv_dwconv = conv(3 * channels, 3 * channels, 3, groups=3 * channels, bias=False)
-        self.phase_proj = conv(channels, channels, 1, bias=False)
+        if phase:  # without: the "w/o PAC" ablation, plain cross-attention
+            self.phase_proj = conv(channels, channels, 1, bias=False)
         self.temperature = nn.Parameter(torch.ones(heads, 1, 1))
         self.project_out = conv(channels, channels, 1, bias=False)
 
     def forward(self, xl: torch.Tensor, xr: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         q_l, _, v_l = self.qkv_dwconv(self.qkv(self.norm(xl))).chunk(3, 1)
         _, k_r, v_r = self.qkv_dwconv(self.qkv(self.norm(xr))).chunk(3, 1)
-        q_l = q_l + self.phase_proj(phase_only(xl, PHASE_EPS))
-        k_r = k_r + self.phase_proj(phase_only(xr, PHASE_EPS))
+        if self.phase:
+            q_l = q_l + self.phase_proj(phase_only(xl, PHASE_EPS))
+            k_r = k_r + self.phase_proj(phase_only(xr, PHASE_EPS))
         a = attention_weights(q_l, k_r, self.heads, self.temperature)
         out_l = xl + self.project_out(apply_attention(a, v_l, self.heads))
         out_r = xr + self.project_out(apply_attention(a, v_r, self.heads))
@@ -39,9 +41,9 @@ class PhaseAugmentedCrossAttention(nn.Module):
 
 
 class PACBlock(nn.Module):
-    def __init__(self, channels: int, heads: int, ffn_hidden: int):
+    def __init__(self, channels: int, heads: int, ffn_hidden: int, phase: bool = True):
         super().__init__()
-        self.attn = PhaseAugmentedCrossAttention(channels, heads)
+        self.attn = PhaseAugmentedCrossAttention(channels, heads, phase)
         self.norm2 = LayerNorm(channels)
         self.ffn = FeedForward(channels, ffn_hidden)
 
@@ -61,7 +63,7 @@ class PAT(nn.Module):
         self.down = nn.ModuleDict({str(level): conv(c << (level - 1), c << level, 3, stride=2) for level in (1, 2)})
         self.stages = nn.ModuleList(
             nn.ModuleList(
-                PACBlock(c << level, cfg.feature_heads[level], cfg.ffn_hidden(c << level))
+                PACBlock(c << level, cfg.feature_heads[level], cfg.ffn_hidden(c << level), cfg.phase)
                 for _ in range(cfg.feature_blocks[level])
             )
             for level in range(3)

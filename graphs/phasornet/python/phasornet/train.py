@@ -24,7 +24,7 @@ from pathlib import Path
 import torch
 
 from . import augment, datasets, losses, procedural
-from .config import Config
+from .config import VARIANTS, Config
 from .model import PhasorNet
 
 CHECKPOINT = "checkpoint.pt"
@@ -58,6 +58,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=float, default=0.05, help="fraction of the steps spent warming up")
     p.add_argument("--weight-decay", type=float, default=1e-4)
     p.add_argument("--config", type=Path, help="architecture JSON, as for phasor-export --config")
+    p.add_argument("--variant", choices=VARIANTS, help="a named configuration, as for phasor-export --variant")
     p.add_argument("--init", type=Path, help="start from these safetensors weights (stage 2: stage 1's)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--threads", type=int, default=0, help="CPU threads (0: one per core)")
@@ -225,7 +226,10 @@ def main(argv=None) -> int:
         fail(f"--device {args.device}: cpu or cuda[:N]")
     if args.threads:
         torch.set_num_threads(args.threads)
-    cfg = Config.load(args.config) if args.config else Config()
+    try:
+        cfg = Config.load(args.config, args.variant) if args.config else Config.variant(args.variant or "default")
+    except ValueError as e:
+        fail(str(e))
     if args.data_max_disp >= cfg.max_disp:
         fail(f"--data-max-disp {args.data_max_disp}: must be below the model's max_disp {cfg.max_disp}")
     if args.out.exists() and not args.out.is_dir():

@@ -8,6 +8,9 @@ from .layers import FeedForward, LayerNorm, apply_attention, attention_weights, 
 from .ops import dwt2, idwt2
 
 
+BANDS = ("ll", "lh", "hl", "hh")
+
+
 class DepthwiseSeparable(nn.Module):
     def __init__(self, channels: int):
         super().__init__()
@@ -21,22 +24,41 @@ class DepthwiseSeparable(nn.Module):
 class WaveletQueryAttention(nn.Module):
     """Q = IDWT(psi(LL), psi(LH), psi(HL), psi(HH)) cropped to X's size, a depthwise-separable
     3x3 per subband of a one-level zero-mode DWT; K and V the halves of a 1x1 + 3x3 depthwise
-    projection of X (k first); out = project_out(softmax(Q K^T T) V)."""
+    projection of X (k first); out = project_out(softmax(Q K^T T) V).
 
-    def __init__(self, channels: int, heads: int, wavelet: str):
+    form "symmetric" (an ablation) takes K and V from wavelet branches of their own too; "none"
+    (the "w/o WQA" ablation) takes Q, K and V from one 1x1 + 3x3 depthwise `qkv` projection."""
+
+    def __init__(self, channels: int, heads: int, wavelet: str, form: str = "asymmetric"):
         super().__init__()
-        self.heads, self.wavelet = heads, wavelet
-        self.q_ll, self.q_lh, self.q_hl, self.q_hh = (DepthwiseSeparable(channels) for _ in range(4))
-        self.kv = conv(channels, 2 * channels, 1, bias=False)
-        self.kv_dwconv = conv(2 * channels, 2 * channels, 3, groups=2 * channels, bias=False)
+        self.heads, self.wavelet, self.form = heads, wavelet, form
+        if form == "none":
+            self.qkv = conv(channels, 3 * channels, 1, bias=False)
+            self.qkv_dwconv = conv(3 * channels, 3 * channels, 3, groups=3 * channels, bias=False)
+        else:
+            for branch in ("q", "k", "v") if form == "symmetric" else ("q",):
+                for band in BANDS:
+                    self.add_module(f"{branch}_{band}", DepthwiseSeparable(channels))
+            if form == "asymmetric":
+                self.kv = conv(channels, 2 * channels, 1, bias=False)
+                self.kv_dwconv = conv(2 * channels, 2 * channels, 3, groups=2 * channels, bias=False)
         self.temperature = nn.Parameter(torch.ones(heads, 1, 1))
         self.project_out = conv(channels, channels, 1, bias=False)
 
+    def branch(self, name: str, x: torch.Tensor, bands) -> torch.Tensor:
+        processed = tuple(getattr(self, f"{name}_{band}")(b) for band, b in zip(BANDS, bands))
+        return idwt2(processed, self.wavelet)[..., : x.shape[2], : x.shape[3]]
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        ll, lh, hl, hh = dwt2(x, self.wavelet)
-        bands = (self.q_ll(ll), self.q_lh(lh), self.q_hl(hl), self.q_hh(hh))
-        q = idwt2(bands, self.wavelet)[..., : x.shape[2], : x.shape[3]]
-        k, v = self.kv_dwconv(self.kv(x)).chunk(2, 1)
+        if self.form == "none":
+            q, k, v = self.qkv_dwconv(self.qkv(x)).chunk(3, 1)
+        else:
+            bands = dwt2(x, self.wavelet)
+            q = self.branch("q", x, bands)
+            if self.form == "symmetric":
+                k, v = self.branch("k", x, bands), self.branch("v", x, bands)
+            else:
+                k, v = self.kv_dwconv(self.kv(x)).chunk(2, 1)
         a = attention_weights(q, k, self.heads, self.temperature)
         return self.project_out(apply_attention(a, v, self.heads))
 
@@ -44,10 +66,10 @@ class WaveletQueryAttention(nn.Module):
 class WQABlock(nn.Module):
     """x + WQA(norm1(x)), then x + FFN(norm2(x))."""
 
-    def __init__(self, channels: int, heads: int, ffn_hidden: int, wavelet: str):
+    def __init__(self, channels: int, heads: int, ffn_hidden: int, wavelet: str, form: str = "asymmetric"):
         super().__init__()
         self.norm1 = LayerNorm(channels)
-        self.attn = WaveletQueryAttention(channels, heads, wavelet)
+        self.attn = WaveletQueryAttention(channels, heads, wavelet, form)
         self.norm2 = LayerNorm(channels)
         self.ffn = FeedForward(channels, ffn_hidden)
 
