@@ -3,7 +3,8 @@
 The twin's `state_dict()` is what `phasor-export --save-weights` writes, and on those weights the
 twin and the export compute the same function: all four outputs and the 24 `--probes` tensors
 (features per level and view, the cost volume, each scale's refined volume, both GCFRM streams),
-in onnxruntime with the plugin, onnxruntime on the standard-op export, and tract, at 1x3x64x128,
+in onnxruntime with the plugin, onnxruntime on the standard-op export, tract, and OpenVINO (the
+standard-op export, symbolic shapes, float32 precision hint), at 1x3x64x128,
 1x3x67x131 (padded inside to 96x160) and 2x3x64x128.
 
 Weights: seeded, then sharpened so the disparity is a real function of the images (std >= 20 px
@@ -101,6 +102,22 @@ def run_tract(model, left, right, d):
     return {p.stem: np.load(p).astype(np.float64) for p in outputs.glob("*.npy")}
 
 
+def run_openvino(model, left, right):
+    """OpenVINO's CPU plugin on the standard-op export, with symbolic N, H, W, at float32: its
+    default on CPUs with bf16 support (these have AMX) is bf16, which moves the disparity by
+    about half a pixel (docs/deploy.md)."""
+    import openvino as ov
+
+    core = ov.Core()
+    m = core.read_model(str(model))
+    for i in m.inputs:
+        dims = i.get_partial_shape()
+        assert [d.is_dynamic for d in dims] == [True, False, True, True], f"{i.get_any_name()}: {dims}"
+    compiled = core.compile_model(m, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})
+    result = compiled({"left": left, "right": right})
+    return {o.get_any_name(): np.asarray(result[o]).astype(np.float64) for o in compiled.outputs}
+
+
 def run_ort(model, left, right, plugin):
     s = session(model, plugin)
     names = [o.name for o in s.get_outputs()]
@@ -147,6 +164,7 @@ def compare(setup, plugin, tmp_path, n, h, w):
         "onnxruntime custom": run_ort(models["custom"], left, right, plugin),
         "onnxruntime standard": run_ort(models["standard"], left, right, None),
         "tract custom": run_tract(models["custom"], left, right, tmp_path),
+        "openvino standard": run_openvino(models["standard"], left, right),
     }
     worst = {}
     for runner, got in runners.items():

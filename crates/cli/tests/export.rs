@@ -206,6 +206,10 @@ fn bad_arguments_fail_clearly_and_write_nothing() {
             vec!["--config", "/no/such/config.json"],
             "cannot read configuration /no/such/config.json",
         ),
+        (
+            vec!["--variant", "tiny"],
+            "--variant: unknown variant `tiny`; the variants are default, no-pac",
+        ),
     ];
     for (args, msg) in cases {
         let mut full = vec![out.to_str().unwrap()];
@@ -258,6 +262,9 @@ fn help_explains_every_flag() {
         "--seed",
         "--save-weights",
         "--summary",
+        "--variant",
+        "--probes",
+        "--list-mismatches",
     ] {
         assert!(text.contains(flag), "--help does not mention {flag}");
     }

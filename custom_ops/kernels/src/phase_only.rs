@@ -242,27 +242,38 @@ pub fn phase_only(
     }
 }
 
-/// `Re(IDFT_H(IDFT_W(G)))`, `G = F/(|F|+eps)`, `F = DFT_H(DFT_W(x))`, with four opset-20 DFTs on
-/// negative axes (tract mishandles non-negative axes other than 1). The full (not onesided)
+/// `Re(IDFT_H(IDFT_W(G)))`, `G = F/(|F|+eps)`, `F = DFT_H(DFT_W(x))`, with four opset-20 DFTs,
+/// each on axis 1 of a [B, *, *, 1 or 2] view (B the leading dims), transposed there. Axis 1 is
+/// the one axis every runtime reads right: tract mishandles other non-negative axes, and
+/// OpenVINO 2026.5 ignores the axis input and always transforms axis 1. The full (not onesided)
 /// spectrum is kept because an inverse DFT cannot take a onesided input.
 fn phase_only_standard(g: &mut Graph, x: Value, epsilon: f32) -> phasor_graph::Result<Value> {
-    let rank = g.rank(x) as i64;
+    let rank = g.rank(x);
     if rank < 2 {
         let ctx = g.begin(PhaseOnly::OP_TYPE);
         return Err(ctx.err(format!("input has rank {rank}; rank >= 2 is required")));
     }
     g.scoped("phase_only", |g| {
-        let xr = g.unsqueeze(x, &[-1])?;
-        let f = g.dft(xr, -2, false, false)?;
-        let f = g.dft(f, -3, false, false)?;
+        let s = g.shape(x).to_vec();
+        let planes = s[..rank - 2]
+            .iter()
+            .fold(Dim::from(1i64), |acc, d| &acc * d);
+        let x3 = g.reshape(x, &[planes, s[rank - 2].clone(), s[rank - 1].clone()])?;
+        let xr = g.unsqueeze(x3, &[-1])?; // [B, H, W, 1]
+        let swap = [0, 2, 1, 3];
+        let t = g.transpose(xr, &swap)?; // [B, W, H, 1]
+        let f = g.dft(t, 1, false, false)?; // over W
+        let f = g.transpose(f, &swap)?; // [B, H, W, 2]
+        let f = g.dft(f, 1, false, false)?; // over H
         let mag = g.reduce_l2(f, &[-1], true)?;
         let den = g.add_scalar(mag, epsilon)?;
         let phase = g.div(f, den)?;
-        let y = g.dft(phase, -3, true, false)?;
-        let y = g.dft(y, -2, true, false)?;
-        let last = g.rank(y) as i64 - 1;
-        let re = g.slice(y, &[(last, Dim::from(0i64), Dim::from(1i64))])?;
-        g.squeeze(re, &[-1])
+        let y = g.dft(phase, 1, true, false)?; // inverse over H
+        let y = g.transpose(y, &swap)?; // [B, W, H, 2]
+        let y = g.dft(y, 1, true, false)?; // inverse over W
+        let re = g.slice(y, &[(3, Dim::from(0i64), Dim::from(1i64))])?;
+        let re = g.transpose(re, &swap)?; // [B, H, W, 1]
+        g.reshape_as(re, x)
     })
 }
 
