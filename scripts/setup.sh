@@ -22,9 +22,11 @@ venv() {
 # The main environment: the references for the tests, and libonnxruntime for the Rust runtime.
 # torch is the training side (the PhasorNet twin); its default wheel brings CUDA libraries and runs
 # on CPU too. OpenCV gives the StereoSGBM baseline; onnxscript is torch.onnx's dynamo exporter,
-# for graphs/phasornet/python/tools/torch_onnx_report.py.
+# for graphs/phasornet/python/tools/torch_onnx_report.py. OpenVINO runs the standard-op export in
+# tests/python/test_twin.py.
 venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0 \
-  torch==2.15.0 safetensors==0.8.0 tqdm==4.70.1 opencv-python-headless==5.1.0.95 onnxscript==0.7.2
+  torch==2.15.0 safetensors==0.8.0 tqdm==4.70.1 opencv-python-headless==5.1.0.95 onnxscript==0.7.2 \
+  openvino==2026.5.0
 # The twin (graphs/phasornet/python) as an editable package: `import phasornet`, `phasor-train`.
 .venv/bin/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
   -e graphs/phasornet/python
