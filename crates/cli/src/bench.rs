@@ -36,6 +36,9 @@ pub struct Report {
     /// run, in milliseconds, largest first.
     pub by_kind: Vec<(String, f64)>,
     pub by_module: Vec<(String, f64)>,
+    /// The same run in the paper's efficiency breakdown (see [`paper_component`]).
+    #[serde(default)]
+    pub by_component: Vec<(String, f64)>,
     /// The same run by the backend's own op types (after its fusions), the 15 largest.
     pub by_op: Vec<(String, f64)>,
     /// The profiled run's slowest nodes: (node, op, ms).
@@ -215,6 +218,22 @@ pub fn module(node: &str) -> &'static str {
     }
 }
 
+/// The paper's efficiency breakdown: PAT (the feature extractor's phase-augmented transformer
+/// blocks), WQA (the wavelet query attention inside GCFRM's blocks), CDGA, and the backbone
+/// (everything else: stem, cost volume, C2F, Stream-1, fusion, norms and FFNs of GCFRM's blocks).
+pub fn paper_component(node: &str) -> &'static str {
+    let scope = node.split('/').next().unwrap_or(node);
+    if scope.starts_with("feature.stages") {
+        "PAT"
+    } else if scope.contains(".cdga") {
+        "CDGA"
+    } else if scope.starts_with("refine") && scope.contains(".attn") {
+        "WQA"
+    } else {
+        "backbone"
+    }
+}
+
 fn totals<'a>(times: &'a [NodeTime], key: impl Fn(&'a NodeTime) -> &'a str) -> Vec<(String, f64)> {
     let mut m: std::collections::HashMap<&str, f64> = Default::default();
     for t in times {
@@ -326,8 +345,8 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     drop(session);
     let mut sorted = runs_ms.clone();
     let median_ms = median(&mut sorted);
-    let (mut by_kind, mut by_module, mut by_op, mut slowest) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut by_kind, mut by_module, mut by_component, mut by_op, mut slowest) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     if p.profile {
         say("profiling one more run".into());
         let mut prof = Session::load(
@@ -344,6 +363,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         let times = prof.take_profile()?;
         by_kind = totals(&times, |t| op_kind(&t.node, &t.op));
         by_module = totals(&times, |t| module(&t.node));
+        by_component = totals(&times, |t| paper_component(&t.node));
         by_op = totals(&times, |t| t.op.as_str());
         by_op.truncate(15);
         let mut nodes: Vec<&NodeTime> = times.iter().collect();
@@ -377,6 +397,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         gflops,
         by_kind,
         by_module,
+        by_component,
         by_op,
         slowest,
         reference,
@@ -433,6 +454,7 @@ pub fn render(r: &Report) -> String {
     for (title, rows) in [
         ("op kind", &r.by_kind),
         ("module", &r.by_module),
+        ("the paper's component (PAT, WQA, CDGA, backbone)", &r.by_component),
         ("backend op (largest 15)", &r.by_op),
     ] {
         if rows.is_empty() {
@@ -521,6 +543,14 @@ mod tests {
             "GCFRM Stream-1 and fusion"
         );
         assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
+        assert_eq!(paper_component("feature.stages.1.0.attn/PhaseOnly"), "PAT");
+        assert_eq!(paper_component("feature.stages.2.3.ffn/Gelu"), "PAT");
+        assert_eq!(paper_component("feature.stem/Conv"), "backbone");
+        assert_eq!(paper_component("refine.encoder.0.block.attn/Dwt2"), "WQA");
+        assert_eq!(paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"), "WQA");
+        assert_eq!(paper_component("refine.bottleneck.ffn/Conv"), "backbone");
+        assert_eq!(paper_component("refine.decoder.2.cdga.odconv/MatMul"), "CDGA");
+        assert_eq!(paper_component("c2f/ReduceMax_3"), "backbone");
     }
 
     #[test]

@@ -513,6 +513,15 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         };
         // both views split the same profiled run
         assert!((total("by_kind") - total("by_module")).abs() < 1e-6 * total("by_kind"));
+        assert!((total("by_kind") - total("by_component")).abs() < 1e-6 * total("by_kind"));
+        let mut parts: Vec<&str> = r["by_component"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|row| row[0].as_str().unwrap())
+            .collect();
+        parts.sort();
+        assert_eq!(parts, ["CDGA", "PAT", "WQA", "backbone"]);
         // the reference: 10 Conv3x3 64->64 on a quarter of 64x96, 2 FLOPs per multiply-add
         let re = &r["reference"];
         let shape: Vec<u64> = re["shape"]
