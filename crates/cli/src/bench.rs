@@ -218,17 +218,28 @@ pub fn module(node: &str) -> &'static str {
     }
 }
 
-/// The paper's efficiency breakdown: PAT (the feature extractor's phase-augmented transformer
-/// blocks), WQA (the wavelet query attention inside GCFRM's blocks), CDGA, and the backbone
-/// (everything else: stem, cost volume, C2F, Stream-1, fusion, norms and FFNs of GCFRM's blocks).
+/// The paper's efficiency breakdown (its per-component table), where each component is the
+/// cost of what its removal takes out: PAT (FFT/IFFT) is phi and its projection in the feature
+/// blocks, WQA (DWT/IDWT) the wavelet transforms and subband convs of GCFRM's attention, CDGA the
+/// gates, and the backbone everything else.
 pub fn paper_component(node: &str) -> &'static str {
-    let scope = node.split('/').next().unwrap_or(node);
-    if scope.starts_with("feature.stages") {
-        "PAT"
+    let scope = node.rsplit_once('/').map_or(node, |(s, _)| s);
+    let leaf = node.rsplit('/').next().unwrap_or(node);
+    let wavelet = leaf.starts_with("Dwt2")
+        || leaf.starts_with("Idwt2")
+        || scope.ends_with(".dwt2")
+        || scope.ends_with(".idwt2")
+        || [".q_", ".k_", ".v_"].iter().any(|b| scope.contains(b));
+    if scope.starts_with("feature.stages")
+        && (leaf.starts_with("PhaseOnly")
+            || scope.ends_with(".phase_only")
+            || scope.contains(".phase_proj"))
+    {
+        "PAT (FFT/IFFT)"
     } else if scope.contains(".cdga") {
         "CDGA"
-    } else if scope.starts_with("refine") && scope.contains(".attn") {
-        "WQA"
+    } else if scope.starts_with("refine") && wavelet {
+        "WQA (DWT/IDWT)"
     } else {
         "backbone"
     }
@@ -454,7 +465,7 @@ pub fn render(r: &Report) -> String {
     for (title, rows) in [
         ("op kind", &r.by_kind),
         ("module", &r.by_module),
-        ("the paper's component (PAT, WQA, CDGA, backbone)", &r.by_component),
+        ("the paper's component", &r.by_component),
         ("backend op (largest 15)", &r.by_op),
     ] {
         if rows.is_empty() {
@@ -543,13 +554,34 @@ mod tests {
             "GCFRM Stream-1 and fusion"
         );
         assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
-        assert_eq!(paper_component("feature.stages.1.0.attn/PhaseOnly"), "PAT");
-        assert_eq!(paper_component("feature.stages.2.3.ffn/Gelu"), "PAT");
+        assert_eq!(
+            paper_component("feature.stages.1.0.attn/PhaseOnly"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(
+            paper_component("feature.stages.1.0.attn.phase_only/DFT_2"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(
+            paper_component("feature.stages.0.0.attn.phase_proj/Conv"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(paper_component("feature.stages.2.3.ffn/Gelu"), "backbone");
         assert_eq!(paper_component("feature.stem/Conv"), "backbone");
-        assert_eq!(paper_component("refine.encoder.0.block.attn/Dwt2"), "WQA");
-        assert_eq!(paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"), "WQA");
+        assert_eq!(
+            paper_component("refine.encoder.0.block.attn/Dwt2"),
+            "WQA (DWT/IDWT)"
+        );
+        assert_eq!(
+            paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"),
+            "WQA (DWT/IDWT)"
+        );
+        assert_eq!(paper_component("refine.bottleneck.attn/MatMul"), "backbone");
         assert_eq!(paper_component("refine.bottleneck.ffn/Conv"), "backbone");
-        assert_eq!(paper_component("refine.decoder.2.cdga.odconv/MatMul"), "CDGA");
+        assert_eq!(
+            paper_component("refine.decoder.2.cdga.odconv/MatMul"),
+            "CDGA"
+        );
         assert_eq!(paper_component("c2f/ReduceMax_3"), "backbone");
     }
 

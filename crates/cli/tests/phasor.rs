@@ -176,7 +176,14 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
 fn another_methods_predictions_are_scored_over_a_dataset() {
     let dir = scratch();
     let root = dir.path().join("scenes");
-    let o = phasor(&["synth", root.to_str().unwrap(), "--count", "2", "--size", "64x96"]);
+    let o = phasor(&[
+        "synth",
+        root.to_str().unwrap(),
+        "--count",
+        "2",
+        "--size",
+        "64x96",
+    ]);
     assert!(o.status.success(), "{}", text(&o).1);
     // predictions: the ground truth plus 1 px in scene_000, exact in scene_001 (as .npy)
     let preds = dir.path().join("preds");
@@ -189,8 +196,15 @@ fn another_methods_predictions_are_scored_over_a_dataset() {
     phasor_eval::formats::write_npy(&preds.join("scene_001.npy"), &gt1).unwrap();
     let json = dir.path().join("m.json");
     let o = phasor(&[
-        "eval", "--pred-dir", preds.to_str().unwrap(), "--dataset", "middlebury", "--root",
-        root.to_str().unwrap(), "--json", json.to_str().unwrap(),
+        "eval",
+        "--pred-dir",
+        preds.to_str().unwrap(),
+        "--dataset",
+        "middlebury",
+        "--root",
+        root.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o).1);
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
@@ -201,7 +215,12 @@ fn another_methods_predictions_are_scored_over_a_dataset() {
     assert!((doc["total"]["epe"].as_f64().unwrap() - 0.5).abs() < 1e-6);
     std::fs::remove_file(preds.join("scene_001.npy")).unwrap();
     let o = phasor(&[
-        "eval", "--pred-dir", preds.to_str().unwrap(), "--dataset", "middlebury", "--root",
+        "eval",
+        "--pred-dir",
+        preds.to_str().unwrap(),
+        "--dataset",
+        "middlebury",
+        "--root",
         root.to_str().unwrap(),
     ]);
     let (_, err) = text(&o);
@@ -521,7 +540,10 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
             .map(|row| row[0].as_str().unwrap())
             .collect();
         parts.sort();
-        assert_eq!(parts, ["CDGA", "PAT", "WQA", "backbone"]);
+        assert_eq!(
+            parts,
+            ["CDGA", "PAT (FFT/IFFT)", "WQA (DWT/IDWT)", "backbone"]
+        );
         // the reference: 10 Conv3x3 64->64 on a quarter of 64x96, 2 FLOPs per multiply-add
         let re = &r["reference"];
         let shape: Vec<u64> = re["shape"]

@@ -112,9 +112,11 @@ impl Config {
     /// variant its `"variant"` field names, else over `base` (a variant named on the command
     /// line), else over the default.
     pub fn from_json(text: &str, base: Option<&str>) -> Result<Config, String> {
-        let mut value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| e.to_string())?;
-        let base = match (value.as_object_mut().and_then(|o| o.remove("variant")), base) {
+        let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let base = match (
+            value.as_object_mut().and_then(|o| o.remove("variant")),
+            base,
+        ) {
             (Some(_), Some(b)) => {
                 return Err(format!(
                     "names a variant, and so does the command line (`{b}`); give one"
@@ -219,7 +221,9 @@ mod tests {
         for v in VARIANTS {
             assert_eq!(Config::variant(v).unwrap().validate(), Ok(()), "{v}");
         }
-        assert!(Config::variant("tiny").unwrap_err().contains("no-pac, no-wqa"));
+        assert!(Config::variant("tiny")
+            .unwrap_err()
+            .contains("no-pac, no-wqa"));
         let c = Config::from_json(r#"{"variant": "lite", "max_disp": 96}"#, None).unwrap();
         assert_eq!((c.feature_channels, c.max_disp), (16, 96));
         let c = Config::from_json(r#"{"cdga": false}"#, Some("no-pac")).unwrap();
@@ -228,7 +232,10 @@ mod tests {
         let e = Config::from_json(r#"{"variant": "lite"}"#, Some("no-pac")).unwrap_err();
         assert!(e.contains("give one"), "{e}");
         let e = Config::from_json(r#"{"wqa": "both"}"#, None).unwrap_err();
-        assert!(e.contains("unknown variant `both`") || e.contains("asymmetric"), "{e}");
+        assert!(
+            e.contains("unknown variant `both`") || e.contains("asymmetric"),
+            "{e}"
+        );
         let e = Config::from_json(r#"{"colour": 1}"#, None).unwrap_err();
         assert!(e.contains("colour"), "{e}");
     }

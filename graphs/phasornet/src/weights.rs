@@ -332,10 +332,12 @@ impl Weights {
         let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
         let st = match safetensors::SafeTensors::deserialize(&bytes) {
             Ok(st) => st,
-            Err(_) if is_pytorch_pickle(path, &bytes) => return Err(read_err(format!(
+            Err(_) if is_pytorch_pickle(path, &bytes) => {
+                return Err(read_err(format!(
                 "a PyTorch pickle (torch.save), not safetensors; loading a pickle runs the code \
                      it carries, so phasor-export reads only safetensors. To {CONVERT_HINT}"
-            ))),
+            )))
+            }
             Err(e) => return Err(read_err(format!("not a safetensors file: {e}"))),
         };
         let mut notes = Vec::new();

@@ -13,7 +13,15 @@ impl Net<'_> {
         let mut processed = Vec::new();
         for (b, name) in bands.iter().zip(["ll", "lh", "hl", "hh"]) {
             let y = self.conv(&format!("{prefix}_{name}.depthwise"), *b, c, 3, 1, c, false)?;
-            processed.push(self.conv(&format!("{prefix}_{name}.pointwise"), y, c, 1, 1, 1, false)?);
+            processed.push(self.conv(
+                &format!("{prefix}_{name}.pointwise"),
+                y,
+                c,
+                1,
+                1,
+                1,
+                false,
+            )?);
         }
         let bands = [processed[0], processed[1], processed[2], processed[3]];
         let wavelet = self.wavelet.clone();
