@@ -5,6 +5,7 @@ ETH3D scene folders. `--data NAME:ROOT` in phasor-train; several sources may be 
 uniformly."""
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,15 @@ def read_pfm(path: Path) -> np.ndarray:
     if data.size != w * h:
         raise LayoutError(f"{path}: {data.size} values for {w}x{h}")
     return np.flipud(data.reshape(h, w)).astype(np.float32)
+
+
+def write_pfm(path: Path, d: np.ndarray) -> None:
+    """[H, W] float32 as a little-endian PFM (rows bottom to top), atomically."""
+    h, w = d.shape
+    data = b"Pf\n%d %d\n-1.0\n" % (w, h) + np.flipud(d).astype("<f4").tobytes()
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
 
 
 def read_kitti_png(path: Path) -> np.ndarray:

@@ -13,11 +13,12 @@ left and right (the background), so every pixel is scored.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from phasornet.datasets import write_pfm
 
 BLOCK = 5
 
@@ -48,14 +49,6 @@ def fill_background(d: np.ndarray) -> np.ndarray:
         rv = np.where(right < w, row[np.clip(right, 0, w - 1)], np.inf)
         out[y] = np.where(valid, row, np.minimum(lv, rv))
     return out
-
-
-def write_pfm(path: Path, d: np.ndarray) -> None:
-    h, w = d.shape
-    data = b"Pf\n%d %d\n-1.0\n" % (w, h) + np.flipud(d).astype("<f4").tobytes()
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def main():
