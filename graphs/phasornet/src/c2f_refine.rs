@@ -50,15 +50,15 @@ impl Net<'_> {
         let (h, hf) = (self.cfg.cvr_channels, self.cfg.cvr_full_channels);
         self.scoped("c2f", |n| {
             let cv4 = n.cvr("cvr4", cv4, feats[2], h, false)?;
-            n.probe("c2f.cvr4", cv4);
+            n.probe("c2f.cvr4".into(), cv4);
             let d4 = n.soft_argmin(cv4, 4.0)?;
             let cv2 = n.upsample_volume(cv4)?;
             let cv2 = n.cvr("cvr2", cv2, feats[1], h, false)?;
-            n.probe("c2f.cvr2", cv2);
+            n.probe("c2f.cvr2".into(), cv2);
             let d2 = n.soft_argmin(cv2, 2.0)?;
             let cv1 = n.upsample_volume(cv2)?;
             let cv1 = n.cvr("cvr1", cv1, feats[0], hf, true)?;
-            n.probe("c2f.cvr1", cv1);
+            n.probe("c2f.cvr1".into(), cv1);
             let d1 = n.soft_argmin(cv1, 1.0)?;
             Ok((cv1, [d4, d2, d1]))
         })

@@ -5,16 +5,6 @@ use phasor_graph::{ConvOpts, ResizeMode, Result, Value};
 
 use crate::{c_of, Net};
 
-const STREAM1: [&str; 7] = [
-    "refine.stream1.0",
-    "refine.stream1.1",
-    "refine.stream1.2",
-    "refine.stream1.3",
-    "refine.stream1.4",
-    "refine.stream1.5",
-    "refine.stream1.6",
-];
-
 impl Net<'_> {
     /// pi: three 3x3 convs with ReLU (Stream-1 stage) over the concatenation of `parts`.
     pub(crate) fn pi(&mut self, name: &str, parts: &[Value]) -> Result<Value> {
@@ -69,7 +59,7 @@ impl Net<'_> {
             // Stream-1 input and Stream-2 input projection
             let s1_in = n.conv_over("stream1.input", &[f1, d_init], cs, 1, true)?;
             let mut x = n.pi("stream1.stages.0", &[s1_in])?;
-            n.probe(STREAM1[0], x);
+            n.probe("refine.stream1.0".into(), x);
             let mut cur = n.conv_over("input", &[cv1, f1, d_init], cg, 1, true)?;
             let mut skips = Vec::new();
             let mut stage = 1;
@@ -81,12 +71,9 @@ impl Net<'_> {
                 let e = n.wqa_block(&format!("encoder.{level}.block"), fused, heads[level])?;
                 let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), e, level)?;
                 x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
-                n.probe(STREAM1[stage], x);
+                n.probe(format!("refine.stream1.{stage}"), x);
                 stage += 1;
-                n.probe(
-                    ["refine.encoder.0", "refine.encoder.1", "refine.encoder.2"][level],
-                    e,
-                );
+                n.probe(format!("refine.encoder.{level}"), e);
                 skips.push(e);
                 cur = n.conv(
                     &format!("encoder.{level}.downsample"),
@@ -99,7 +86,7 @@ impl Net<'_> {
                 )?;
             }
             let mut z = n.wqa_block("bottleneck", cur, heads[3])?;
-            n.probe("refine.bottleneck", z);
+            n.probe("refine.bottleneck".into(), z);
             for level in (0..3).rev() {
                 let c = cg << level;
                 let up_name = format!("decoder.{level}.up");
@@ -122,13 +109,10 @@ impl Net<'_> {
                     true,
                 )?;
                 z = n.wqa_block(&format!("decoder.{level}.block"), fused, heads[level])?;
-                n.probe(
-                    ["refine.decoder.0", "refine.decoder.1", "refine.decoder.2"][level],
-                    z,
-                );
+                n.probe(format!("refine.decoder.{level}"), z);
                 let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), z, level)?;
                 x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
-                n.probe(STREAM1[stage], x);
+                n.probe(format!("refine.stream1.{stage}"), x);
                 stage += 1;
             }
             let residual = n.conv_over("output", &[z, x], 1, 1, true)?;

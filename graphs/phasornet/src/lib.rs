@@ -79,7 +79,7 @@ pub struct Net<'a> {
     /// Parameters already in the graph: both views share the feature weights.
     params: std::collections::HashMap<String, Value>,
     /// The internal tensors recorded for [`ExportOptions::probes`], when asked for.
-    probes: Option<Vec<(&'static str, Value)>>,
+    probes: Option<Vec<(String, Value)>>,
 }
 
 /// Builds PhasorNet; the weights used are in `weights` afterwards (see [`Weights::finish`]).
@@ -132,8 +132,8 @@ impl Net<'_> {
     }
 
     /// Records `v` as the probe `name` (one of [`PROBES`]) when probes are asked for.
-    pub(crate) fn probe(&mut self, name: &'static str, v: Value) {
-        debug_assert!(PROBES.contains(&name), "{name} is not in PROBES");
+    pub(crate) fn probe(&mut self, name: String, v: Value) {
+        debug_assert!(PROBES.contains(&name.as_str()), "{name} is not in PROBES");
         if let Some(p) = &mut self.probes {
             p.push((name, v));
         }
@@ -205,7 +205,7 @@ impl Net<'_> {
         }
         let feats = self.pat(views[0], views[1])?;
         let cv4 = self.cost_volume(feats[2].0, feats[2].1, self.cfg.max_disp / 4)?;
-        self.probe("cost_volume", cv4);
+        self.probe("cost_volume".into(), cv4);
         let (cv1, [d4, d2, d1]) = self.c2f_refine(cv4, [feats[0].0, feats[1].0, feats[2].0])?;
         let d = self.gcfrm(cv1, feats[0].0, d1)?;
         let out = self.crop(d, &h, &w, 1)?;

@@ -81,14 +81,8 @@ impl Net<'_> {
                         n.pac_block(xl, xr, heads)
                     })?;
                 }
-                n.probe(
-                    ["feature.0.left", "feature.1.left", "feature.2.left"][level],
-                    xl,
-                );
-                n.probe(
-                    ["feature.0.right", "feature.1.right", "feature.2.right"][level],
-                    xr,
-                );
+                n.probe(format!("feature.{level}.left"), xl);
+                n.probe(format!("feature.{level}.right"), xr);
                 out.push((xl, xr));
             }
             Ok([out[0], out[1], out[2]])
