@@ -85,10 +85,9 @@ fn single_files_print_a_table_or_json() {
     );
 }
 
-#[test]
-fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
-    let tmp = scratch();
-    let root = tmp.path().join("synth");
+/// Two 64x96 synthetic scenes (foreground disparities up to 24 px) in `dir/synth`.
+fn two_scenes(dir: &std::path::Path) -> PathBuf {
+    let root = dir.join("synth");
     let o = phasor(&[
         "synth",
         root.to_str().unwrap(),
@@ -100,6 +99,13 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
         "24",
     ]);
     assert!(o.status.success(), "{}", text(&o).1);
+    root
+}
+
+#[test]
+fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
+    let tmp = scratch();
+    let root = two_scenes(tmp.path());
     let model = tmp.path().join("m.onnx");
     let e = Command::new(env!("CARGO_BIN_EXE_phasor-export"))
         .args([model.to_str().unwrap(), "--max-disp", "32"])
@@ -175,16 +181,7 @@ fn a_model_is_scored_over_a_synthetic_middlebury_dataset() {
 #[test]
 fn another_methods_predictions_are_scored_over_a_dataset() {
     let dir = scratch();
-    let root = dir.path().join("scenes");
-    let o = phasor(&[
-        "synth",
-        root.to_str().unwrap(),
-        "--count",
-        "2",
-        "--size",
-        "64x96",
-    ]);
-    assert!(o.status.success(), "{}", text(&o).1);
+    let root = two_scenes(dir.path());
     // predictions: the ground truth plus 1 px in scene_000, exact in scene_001 (as .npy)
     let preds = dir.path().join("preds");
     std::fs::create_dir(&preds).unwrap();
