@@ -123,3 +123,22 @@ def test_stage2_is_smooth_l1_plus_discounted_scales():
     total, parts = L.stage2_loss(outputs, gt, MAX_DISP)
     # SmoothL1(0.5) = 0.5 * 0.5^2 = 0.125; then 0.9^2 * 4 + 0.9 * 2 + 1 * 1
     assert total.item() == pytest.approx(0.125 + 0.81 * 4 + 0.9 * 2 + 1.0, rel=1e-6)
+
+
+def test_cost_volume_loss_is_the_cross_entropy_at_the_true_hypothesis():
+    # ground truth 8 px everywhere is hypothesis 2 at 1/4; one pixel is invalid (inf) and one
+    # lies beyond the volume (200 px, hypothesis 50 of 12): both are left out
+    torch.manual_seed(0)
+    cv = torch.randn(1, 12, 4, 4)
+    gt = torch.full((1, 1, 16, 16), 8.0)
+    gt[..., 0, 0] = float("inf")
+    gt[..., 4, 4] = 200.0
+    logp = cv.log_softmax(1)[0, 2]
+    keep = torch.ones(4, 4, dtype=torch.bool)
+    keep[0, 0] = keep[1, 1] = False
+    want = -logp[keep].mean()
+    assert torch.allclose(L.cost_volume_loss(cv, gt), want, atol=1e-6)
+    # 9.9 px is hypothesis 2.475, rounded to 2: the same loss; 10.1 px rounds to 3
+    assert torch.allclose(L.cost_volume_loss(cv, torch.where(gt == 8.0, 9.9, gt)), want, atol=1e-6)
+    other = -cv.log_softmax(1)[0, 3][keep].mean()
+    assert torch.allclose(L.cost_volume_loss(cv, torch.where(gt == 8.0, 10.1, gt)), other, atol=1e-6)

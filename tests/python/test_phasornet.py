@@ -19,7 +19,9 @@ def exports(tmp_path_factory):
     paths = {}
     for form in ["custom", "standard"]:
         paths[form] = d / f"{form}.onnx"
-        subprocess.run([str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form], check=True)
+        # seeded: these tests are about the graph, whichever checkpoint ships (test_shipped.py)
+        subprocess.run([str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form, "--seed", "0"],
+                       check=True)
     return paths
 
 

@@ -60,6 +60,50 @@ def test_a_few_steps_lower_the_loss(tiny):
     assert label["steps"] == 12 and label["data"].startswith("procedural")
 
 
+def held_back_cost_volume_loss(weights, config):
+    model = PhasorNet(Config.load(config)).eval()
+    model.load_state_dict(load_file(weights))
+    g = torch.Generator().manual_seed(12345)
+    left, right, gt = procedural.scenes(8, 64, 64, 16, g)
+    with torch.no_grad():
+        cv = model(left, right, probes=True)["probe.cost_volume"]
+        return losses.cost_volume_loss(cv, gt).item()
+
+
+def test_stage_0_trains_only_the_features_and_sharpens_the_volume(tiny):
+    # the cost-volume cross-entropy on held-back scenes falls (measured: 2.08 -> 1.68), and nothing
+    # outside `feature` moves; a sign error in the volume's shift or target raises it instead
+    out = tiny / "stage0"
+    r = train(out, tiny / "tiny.json", "--stage", "0", "--steps", "60", "--lr", "1e-2", "--warmup", "0.2")
+    assert r.returncode == 0, r.stderr
+    untrained = tiny / "untrained0"
+    assert train(untrained, tiny / "tiny.json", "--stage", "0", "--steps", "1", "--lr", "1e-12").returncode == 0
+    before = held_back_cost_volume_loss(untrained / "weights.safetensors", tiny / "tiny.json")
+    after = held_back_cost_volume_loss(out / "weights.safetensors", tiny / "tiny.json")
+    print(f"held-back cost-volume cross-entropy {before:.3f} -> {after:.3f}")
+    assert after < 0.9 * before, (before, after)
+    a, b = load_file(untrained / "weights.safetensors"), load_file(out / "weights.safetensors")
+    moved = {k.split(".")[0] for k in a if not torch.equal(a[k], b[k])}
+    assert moved == {"feature"}, moved
+
+
+def test_a_checkpoint_exports_mid_run(tiny):
+    out = tiny / "midrun"
+    r = train(out, tiny / "tiny.json", "--steps", "10", "--until", "4")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "weights.safetensors").exists()
+    r = train(out, tiny / "tiny.json", "--steps", "10", "--export-checkpoint")
+    assert r.returncode == 0, r.stderr
+    label = json.loads((out / "weights.json").read_text())
+    assert (label["steps"], label["steps_planned"]) == (4, 10)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    saved = load_file(out / "weights.safetensors")
+    assert all(torch.equal(saved[k], v) for k, v in state["model"].items())
+    r = train(tiny / "none", tiny / "tiny.json", "--steps", "10", "--export-checkpoint")
+    assert r.returncode != 0 and "does not exist" in r.stderr
+    assert not (tiny / "none").exists()
+
+
 def test_a_resumed_run_takes_the_same_steps(tiny):
     whole, split = tiny / "whole", tiny / "split"
     assert train(whole, tiny / "tiny.json", "--steps", "4").returncode == 0

@@ -77,8 +77,14 @@ fn custom_and_standard_forms_agree_in_tract_and_onnxruntime() {
     ] {
         let (l, r) = pair(&shape, seed);
         let mut results = Vec::new();
-        for path in [&custom, &standard] {
-            for b in [Backend::Ort, Backend::Tract] {
+        for (path, standard_form) in [(&custom, false), (&standard, true)] {
+            // OpenVINO runs the standard form only
+            let backends: &[Backend] = if standard_form {
+                &[Backend::Ort, Backend::Tract, Backend::OpenVino]
+            } else {
+                &[Backend::Ort, Backend::Tract]
+            };
+            for &b in backends {
                 let mut s = Session::load(path, b, &Options::default())
                     .unwrap_or_else(|e| panic!("{b}: {e}"));
                 let out = s
@@ -112,10 +118,19 @@ fn custom_and_standard_forms_agree_in_tract_and_onnxruntime() {
         for (name, out) in &results[1..] {
             for ((o, a), (_, b)) in out.iter().zip(reference) {
                 let err = relative_to_scale(a, b);
+                eprintln!("{shape:?} {o}: {name} vs {ref_name}: {err:e}");
                 assert!(err < TOL, "{shape:?} {o}: {name} vs {ref_name}: {err:e}");
             }
         }
     }
+    let e = Session::load(&custom, Backend::OpenVino, &Options::default())
+        .err()
+        .expect("OpenVINO cannot run custom ops")
+        .to_string();
+    assert!(
+        e.contains("phasornet_custom") && e.contains("--ops standard"),
+        "{e}"
+    );
 }
 
 fn write_safetensors(

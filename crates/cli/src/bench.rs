@@ -358,7 +358,9 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     let median_ms = median(&mut sorted);
     let (mut by_kind, mut by_module, mut by_component, mut by_op, mut slowest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    if p.profile {
+    if p.profile && p.backend == phasor_runtime::Backend::OpenVino {
+        say("no per-node profile for OpenVINO (the openvino crate does not expose it)".into());
+    } else if p.profile {
         say("profiling one more run".into());
         let mut prof = Session::load(
             p.model,

@@ -186,11 +186,35 @@ pub fn turbo(t: f32) -> [u8; 3] {
     [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
-/// A turbo-coloured PNG of `d` over its finite range, and that range.
-pub fn encode_colour(d: &Disparity) -> anyhow::Result<(Vec<u8>, f32, f32)> {
+/// `LO:HI` for `--color-range`: finite, LO below HI.
+pub fn parse_colour_range(text: &str) -> Result<(f32, f32), String> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let values: Vec<f32> = match parts.as_slice() {
+        [lo, hi] => [lo, hi]
+            .iter()
+            .map(|p| p.trim().parse::<f32>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{text}: {e}"))?,
+        _ => return Err(format!("{text}: expected LO:HI in pixels, e.g. 0:48")),
+    };
+    let (lo, hi) = (values[0], values[1]);
+    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+        return Err(format!("{text}: LO and HI must be finite, LO below HI"));
+    }
+    Ok((lo, hi))
+}
+
+/// A turbo-coloured PNG of `d`, and the range its colours span: `range`, or else `d`'s finite
+/// range. Values outside the range take the end colours; unknown (non-finite) pixels are black.
+pub fn encode_colour(
+    d: &Disparity,
+    range: Option<(f32, f32)>,
+) -> anyhow::Result<(Vec<u8>, f32, f32)> {
     let finite = d.data.iter().copied().filter(|v| v.is_finite());
-    let (lo, hi) = finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
+    let (lo, hi) = range.unwrap_or_else(|| {
+        finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        })
     });
     let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 0.0) };
     let span = (hi - lo).max(1e-6);

@@ -84,7 +84,11 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
         Some("libphasornet_ops.so")
     );
     assert_eq!(m.metadata("ai.phasornet.version"), Some("1"));
-    assert_eq!(m.metadata("phasornet.weights"), Some("seeded:0"));
+    let weights = m.metadata("phasornet.weights").unwrap();
+    assert!(
+        weights.starts_with("shipped:phasornet-procedural-v1 (trained by phasor-train"),
+        "{weights}"
+    );
     // the per-pixel FLOPs that `phasor bench` reads, at 384x1248, equal the --summary total
     let per_pixel: f64 = m
         .metadata("phasornet.flops_per_pixel")
@@ -179,6 +183,85 @@ fn saved_weights_load_back_and_name_every_parameter() {
         b.metadata("phasornet.weights"),
         Some(format!("file:{}", w.display()).as_str())
     );
+}
+
+/// Values by name, f16 and f32 read as f32.
+fn tensors(bytes: &[u8]) -> std::collections::BTreeMap<String, Vec<f32>> {
+    let st = safetensors::SafeTensors::deserialize(bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .filter(|(n, _)| !n.ends_with("num_batches_tracked"))
+        .map(|(n, v)| {
+            let values = match v.dtype() {
+                safetensors::Dtype::F16 => v
+                    .data()
+                    .chunks_exact(2)
+                    .map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32())
+                    .collect(),
+                safetensors::Dtype::F32 => v
+                    .data()
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect(),
+                d => panic!("{n}: {d:?}"),
+            };
+            (n, values)
+        })
+        .collect()
+}
+
+#[test]
+fn the_default_weights_are_the_shipped_checkpoint_and_seed_or_variant_opt_out() {
+    let tmp = scratch();
+    let (out, saved) = (tmp.path().join("d.onnx"), tmp.path().join("d.safetensors"));
+    let o = export(&[
+        out.to_str().unwrap(),
+        "--save-weights",
+        saved.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let used = tensors(&std::fs::read(&saved).unwrap());
+    let shipped = tensors(phasornet::shipped::SAFETENSORS);
+    assert_eq!(
+        used.keys().collect::<Vec<_>>(),
+        shipped.keys().collect::<Vec<_>>()
+    );
+    for (name, values) in &shipped {
+        assert!(
+            used[name] == *values,
+            "{name} differs from the shipped value"
+        );
+    }
+
+    let seeded = tmp.path().join("s.onnx");
+    let o = export(&[seeded.to_str().unwrap(), "--seed", "0"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        load(&seeded).metadata("phasornet.weights"),
+        Some("seeded:0")
+    );
+    assert_ne!(load(&seeded).graph, load(&out).graph);
+
+    // the checkpoint fits the default architecture only; any other gets seeded weights, said so
+    let lite = tmp.path().join("l.onnx");
+    let o = export(&[lite.to_str().unwrap(), "--variant", "lite"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains(
+        "warning: the shipped checkpoint phasornet-procedural-v1 is for the default architecture"
+    ));
+    assert_eq!(load(&lite).metadata("phasornet.weights"), Some("seeded:0"));
+    let o = export(&[lite.to_str().unwrap(), "--variant", "lite", "--seed", "0"]);
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+
+    let o = export(&[
+        lite.to_str().unwrap(),
+        "--seed",
+        "1",
+        "--weights",
+        saved.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--seed"), "{}", stderr(&o));
 }
 
 #[test]

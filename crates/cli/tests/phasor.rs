@@ -622,3 +622,144 @@ fn bench_errors_are_clear() {
     assert!(!o.status.success() && err.contains("is not HxW"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn color_maps_a_disparity_file_over_a_given_range() {
+    let tmp = scratch();
+    let dir = tmp.path();
+    // a 64x64 ramp 0..63 px with one unknown pixel
+    let mut data: Vec<f32> = (0..64 * 64).map(|i| (i % 64) as f32).collect();
+    data[64 * 10 + 5] = f32::INFINITY;
+    let gt = dir.join("gt.pfm");
+    phasor_eval::formats::write_pfm(&gt, &phasor_eval::formats::Disparity::new(64, 64, data))
+        .unwrap();
+    let png = dir.join("gt.png");
+    let o = phasor(&[
+        "color",
+        gt.to_str().unwrap(),
+        png.to_str().unwrap(),
+        "--range",
+        "0:31",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert!(text(&o).1.contains("0.00 px (blue) to 31.00 px (red)"));
+    let img = image::open(&png).unwrap().to_rgb8();
+    let at = |x: u32, y: u32| img.get_pixel(x, y).0;
+    assert_eq!(at(0, 0), phasor_cli::turbo(0.0));
+    assert_eq!(at(31, 0), phasor_cli::turbo(1.0));
+    assert_eq!(
+        at(63, 0),
+        phasor_cli::turbo(1.0),
+        "above the range: the end colour"
+    );
+    assert_eq!(at(16, 3), phasor_cli::turbo(16.0 / 31.0));
+    assert_eq!(at(5, 10), [0, 0, 0], "unknown pixels are black");
+    // without a range, the file's own finite range
+    let o = phasor(&["color", gt.to_str().unwrap(), png.to_str().unwrap()]);
+    assert!(
+        text(&o).1.contains("0.00 px (blue) to 63.00 px (red)"),
+        "{}",
+        text(&o).1
+    );
+
+    for (range, message) in [
+        ("9:3", "LO below HI"),
+        ("3", "expected LO:HI"),
+        ("a:b", "a:b"),
+    ] {
+        let o = phasor(&[
+            "color",
+            gt.to_str().unwrap(),
+            png.to_str().unwrap(),
+            "--range",
+            range,
+        ]);
+        assert!(!o.status.success());
+        assert!(text(&o).1.contains(message), "{range}: {}", text(&o).1);
+    }
+    let o = phasor(&[
+        "color",
+        dir.join("none.pfm").to_str().unwrap(),
+        png.to_str().unwrap(),
+    ]);
+    assert!(
+        !o.status.success() && text(&o).1.contains("none.pfm"),
+        "{}",
+        text(&o).1
+    );
+}
+
+#[test]
+fn openvino_runs_the_standard_export_and_refuses_the_custom_one() {
+    let tmp = scratch();
+    let dir = tmp.path();
+    let standard = exported(
+        dir,
+        "standard.onnx",
+        &["--max-disp", "32", "--ops", "standard"],
+    );
+    let custom = exported(dir, "custom.onnx", &["--max-disp", "32"]);
+    let rgb = image::RgbImage::from_fn(70, 64, |x, y| {
+        image::Rgb([(x * 7 % 256) as u8, (y * 5) as u8, ((x * y) % 251) as u8])
+    });
+    let (l, r) = (dir.join("l.png"), dir.join("r.png"));
+    rgb.save(&l).unwrap();
+    rgb.save(&r).unwrap();
+    let infer = |model: &std::path::Path, backend: &str, out: &str| {
+        phasor(&[
+            "infer",
+            "--model",
+            model.to_str().unwrap(),
+            "--backend",
+            backend,
+            l.to_str().unwrap(),
+            r.to_str().unwrap(),
+            "-o",
+            dir.join(out).to_str().unwrap(),
+        ])
+    };
+    let o = infer(&standard, "openvino", "ov.pfm");
+    assert!(o.status.success(), "{}", text(&o).1);
+    assert!(infer(&standard, "ort", "ort.pfm").status.success());
+    let (a, b) = (
+        phasor_eval::read_disparity(&dir.join("ov.pfm")).unwrap(),
+        phasor_eval::read_disparity(&dir.join("ort.pfm")).unwrap(),
+    );
+    // float32 in both: the Rust cross-runtime tolerance, 1e-5 of the disparity's scale
+    let scale = b.data.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let worst = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+    assert!(
+        worst <= 1e-5 * scale,
+        "openvino vs onnxruntime: {worst} px of {scale}"
+    );
+
+    let o = infer(&custom, "openvino", "bad.pfm");
+    assert!(!o.status.success());
+    let err = text(&o).1;
+    assert!(
+        err.contains("custom.onnx") && err.contains("--ops standard"),
+        "{err}"
+    );
+    assert!(!dir.join("bad.pfm").exists());
+
+    let o = phasor(&[
+        "check",
+        "--model",
+        custom.to_str().unwrap(),
+        "--against",
+        standard.to_str().unwrap(),
+        "--size",
+        "64x64",
+        "--openvino",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        out.contains("standard (openvino)") && !out.contains("model (openvino)"),
+        "{out}"
+    );
+}

@@ -1,5 +1,6 @@
-//! One interface over two ONNX runtimes: tract (pure Rust) and onnxruntime (through `ort`), both
-//! with the `ai.phasornet` custom operators registered in-process.
+//! One interface over three ONNX runtimes: tract (pure Rust) and onnxruntime (through `ort`), both
+//! with the `ai.phasornet` custom operators registered in-process, and OpenVINO (through the
+//! `openvino` crate), which runs the standard-op export.
 //!
 //! Load a model once, run it on many inputs. tract optimises one plan per input shape on its
 //! first run at that shape; onnxruntime is loaded from the library [`ort_library::find`] locates.
@@ -29,12 +30,15 @@ use std::sync::OnceLock;
 
 use ndarray::{ArrayD, ArrayViewD, IxDyn};
 
+mod library_search;
+pub mod openvino_backend;
 pub mod ort_library;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Backend {
     Tract,
     Ort,
+    OpenVino,
 }
 
 impl Backend {
@@ -42,6 +46,7 @@ impl Backend {
         match self {
             Backend::Tract => "tract",
             Backend::Ort => "onnxruntime",
+            Backend::OpenVino => "openvino",
         }
     }
 }
@@ -85,6 +90,8 @@ pub enum RuntimeError {
     Ort(String),
     #[error("tract: {0}")]
     Tract(String),
+    #[error("openvino: {0}")]
+    OpenVino(String),
     #[error("input: {0}")]
     Input(String),
 }
@@ -94,6 +101,7 @@ pub type Result<T, E = RuntimeError> = std::result::Result<T, E>;
 enum Inner {
     Tract(tract_impl::TractSession),
     Ort(ort_impl::OrtSession),
+    OpenVino(openvino_backend::OpenVinoSession),
 }
 
 /// A model loaded once and run many times.
@@ -116,6 +124,9 @@ impl Session {
         let inner = match backend {
             Backend::Tract => Inner::Tract(tract_impl::TractSession::load(path, opts)?),
             Backend::Ort => Inner::Ort(ort_impl::OrtSession::load(path, opts)?),
+            Backend::OpenVino => {
+                Inner::OpenVino(openvino_backend::OpenVinoSession::load(path, opts)?)
+            }
         };
         Ok(Session { inner })
     }
@@ -124,6 +135,7 @@ impl Session {
         match self.inner {
             Inner::Tract(_) => Backend::Tract,
             Inner::Ort(_) => Backend::Ort,
+            Inner::OpenVino(_) => Backend::OpenVino,
         }
     }
 
@@ -131,6 +143,7 @@ impl Session {
         match &self.inner {
             Inner::Tract(s) => &s.inputs,
             Inner::Ort(s) => &s.inputs,
+            Inner::OpenVino(s) => &s.inputs,
         }
     }
 
@@ -138,6 +151,7 @@ impl Session {
         match &self.inner {
             Inner::Tract(s) => &s.outputs,
             Inner::Ort(s) => &s.outputs,
+            Inner::OpenVino(s) => &s.outputs,
         }
     }
 
@@ -147,6 +161,10 @@ impl Session {
         match &mut self.inner {
             Inner::Tract(s) => s.take_profile(),
             Inner::Ort(s) => s.take_profile(),
+            Inner::OpenVino(_) => Err(RuntimeError::OpenVino(
+                "no per-node profile: the openvino crate does not expose OpenVINO's profiling info"
+                    .into(),
+            )),
         }
     }
 
@@ -165,9 +183,22 @@ impl Session {
         let arrays = match &mut self.inner {
             Inner::Tract(s) => s.run(inputs)?,
             Inner::Ort(s) => s.run(inputs)?,
+            Inner::OpenVino(s) => s.run(inputs)?,
         };
         Ok(self.output_names().iter().cloned().zip(arrays).collect())
     }
+}
+
+/// The model's op types, domains and imports only (its weights are skipped).
+fn read_ops(path: &Path) -> Result<phasor_onnx_proto::ModelOps> {
+    use prost::Message;
+    let fail = |message: String| RuntimeError::Model {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    phasor_onnx_proto::ModelOps::decode(bytes.as_slice())
+        .map_err(|e| fail(format!("not an ONNX model: {e}")))
 }
 
 /// Refuses a model that uses `ai.phasornet` ops without importing the domain at the version the
@@ -175,14 +206,11 @@ impl Session {
 /// custom kernels by name whatever version the model imports), so its loader calls this first.
 fn check_domain_import(path: &Path) -> Result<()> {
     use phasor_ops::{DOMAIN, DOMAIN_VERSION};
-    use prost::Message;
     let fail = |message: String| RuntimeError::Model {
         path: path.to_path_buf(),
         message,
     };
-    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-    let model = phasor_onnx_proto::ModelOps::decode(bytes.as_slice())
-        .map_err(|e| fail(format!("not an ONNX model: {e}")))?;
+    let model = read_ops(path)?;
     let nodes = model.graph.iter().flat_map(|g| &g.node);
     let Some(node) = nodes
         .into_iter()

@@ -5,9 +5,17 @@
 //! installs). The crate is built with ort's lowest API level (17), so any onnxruntime from 1.17 on
 //! loads; the project tests 1.20 and 1.32.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
+
+use crate::library_search::{Found, Library};
 
 pub const ENV_VAR: &str = "ORT_DYLIB_PATH";
+
+const LIBRARY: Library = Library {
+    env_var: ENV_VAR,
+    stem: "libonnxruntime.so",
+    wheel_dir: "onnxruntime/capi",
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LibraryError {
@@ -22,66 +30,11 @@ pub enum LibraryError {
     NotFound(Vec<PathBuf>),
 }
 
-/// The checkout's virtual environment, as `scripts/setup.sh` creates it.
-fn checkout_venv() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv")
-}
-
-fn versioned_lib_in(dir: &Path) -> Option<PathBuf> {
-    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
-        .ok()?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
-                n == "libonnxruntime.so"
-                    || n.starts_with("libonnxruntime.so.")
-                    || n == "libonnxruntime.dylib"
-            })
-        })
-        .collect();
-    found.sort();
-    found.pop()
-}
-
-fn venv_library(venv: &Path) -> Option<PathBuf> {
-    let lib = venv.join("lib");
-    let mut pythons: Vec<PathBuf> = std::fs::read_dir(&lib)
-        .ok()?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    pythons.sort();
-    pythons
-        .iter()
-        .rev()
-        .find_map(|py| versioned_lib_in(&py.join("site-packages/onnxruntime/capi")))
-}
-
 /// The path of the onnxruntime shared library to load.
 pub fn find() -> Result<PathBuf, LibraryError> {
-    if let Some(p) = std::env::var_os(ENV_VAR).filter(|p| !p.is_empty()) {
-        let p = PathBuf::from(p);
-        return if p.is_file() {
-            Ok(p)
-        } else {
-            Err(LibraryError::EnvPathMissing(p))
-        };
+    match crate::library_search::find(&LIBRARY) {
+        Found::At(p) => Ok(p),
+        Found::EnvPathMissing(p) => Err(LibraryError::EnvPathMissing(p)),
+        Found::NotFound(looked) => Err(LibraryError::NotFound(looked)),
     }
-    let mut looked = Vec::new();
-    if let Some(exe_dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        for dir in [exe_dir.clone(), exe_dir.join("../lib")] {
-            if let Some(p) = versioned_lib_in(&dir) {
-                return Ok(p);
-            }
-            looked.push(dir);
-        }
-    }
-    let venv = checkout_venv();
-    if let Some(p) = venv_library(&venv) {
-        return Ok(p);
-    }
-    looked.push(venv.join("lib/python3*/site-packages/onnxruntime/capi"));
-    Err(LibraryError::NotFound(looked))
 }

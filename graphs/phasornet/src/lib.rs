@@ -10,6 +10,7 @@ mod cost_volume;
 mod gcfrm;
 mod layers;
 mod pat;
+pub mod shipped;
 pub mod weights;
 mod wqa;
 

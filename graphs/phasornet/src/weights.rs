@@ -325,14 +325,22 @@ impl Weights {
     /// note). A DataParallel/DDP `module.` prefix on every name is stripped, with a note.
     /// PyTorch pickles are refused: reading one runs whatever code it holds.
     pub fn from_file(path: &Path) -> Result<Weights, WeightsError> {
+        let bytes = std::fs::read(path).map_err(|e| WeightsError::Read {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Weights::from_bytes(path, &bytes)
+    }
+
+    /// As [`Weights::from_file`], from bytes already read; `path` names them in messages.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Weights, WeightsError> {
         let read_err = |message: String| WeightsError::Read {
             path: path.to_path_buf(),
             message,
         };
-        let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
-        let st = match safetensors::SafeTensors::deserialize(&bytes) {
+        let st = match safetensors::SafeTensors::deserialize(bytes) {
             Ok(st) => st,
-            Err(_) if is_pytorch_pickle(path, &bytes) => {
+            Err(_) if is_pytorch_pickle(path, bytes) => {
                 return Err(read_err(format!(
                 "a PyTorch pickle (torch.save), not safetensors; loading a pickle runs the code \
                      it carries, so phasor-export reads only safetensors. To {CONVERT_HINT}"

@@ -26,7 +26,9 @@ enum Ops {
 struct Args {
     /// Where to write the model (written atomically)
     out: PathBuf,
-    /// Load parameters from a safetensors file with PyTorch names and layouts (f32, f16 or bf16)
+    /// Load parameters from a safetensors file with PyTorch names and layouts (f32, f16, bf16 or
+    /// f64). Without it (and without --seed) the default architecture gets the shipped checkpoint,
+    /// trained on procedural scenes (see docs/training.md)
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Operator form for the FFT and wavelet ops
@@ -52,9 +54,9 @@ struct Args {
     /// Default-domain ONNX opset, 20 to 22 (20 needs onnxruntime 1.17 or newer)
     #[arg(long, value_name = "N", default_value_t = phasor_graph::DEFAULT_OPSET)]
     opset: i64,
-    /// Seed of the deterministic initial weights used without --weights
-    #[arg(long, value_name = "S", default_value_t = 0)]
-    seed: u64,
+    /// Use deterministic untrained weights from this seed instead of the shipped checkpoint
+    #[arg(long, value_name = "S", conflicts_with = "weights")]
+    seed: Option<u64>,
     /// Also write the parameters used, as safetensors (names and shapes to convert a checkpoint to)
     #[arg(long, value_name = "FILE")]
     save_weights: Option<PathBuf>,
@@ -107,6 +109,29 @@ fn print_summary(
     println!("| total | {tp} | {:.2} |", tf / 1e9);
 }
 
+/// --weights, then --seed, then the shipped checkpoint where it fits the architecture, else
+/// seed 0 with a warning. Returns the weights and the metadata entry naming them.
+fn choose_weights(args: &Args, config: &Config) -> anyhow::Result<(Weights, String)> {
+    if let Some(p) = &args.weights {
+        return Ok((Weights::from_file(p)?, format!("file:{}", p.display())));
+    }
+    if let Some(seed) = args.seed {
+        return Ok((Weights::seeded(seed), format!("seeded:{seed}")));
+    }
+    let shipped = phasornet::shipped::config().map_err(anyhow::Error::msg)?;
+    if *config == shipped {
+        let summary = phasornet::shipped::summary().map_err(anyhow::Error::msg)?;
+        let source = format!("shipped:{} ({summary})", phasornet::shipped::NAME);
+        return Ok((phasornet::shipped::weights()?, source));
+    }
+    eprintln!(
+        "phasor-export: warning: the shipped checkpoint {} is for the default architecture, not this \
+         one; using untrained weights (seed 0). Give --weights, or --seed to silence this",
+        phasornet::shipped::NAME
+    );
+    Ok((Weights::seeded(0), "seeded:0".into()))
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
     let mut config = match &args.config {
         Some(p) => {
@@ -156,10 +181,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         Ops::Custom => OpForm::Custom,
         Ops::Standard => OpForm::Standard,
     };
-    let mut weights = match &args.weights {
-        Some(p) => Weights::from_file(p)?,
-        None => Weights::seeded(args.seed),
-    };
+    let (mut weights, source) = choose_weights(&args, &config)?;
     if let Some(p) = &args.weights {
         for note in weights.notes() {
             eprintln!("phasor-export: weights {}: {note}", p.display());
@@ -183,10 +205,6 @@ fn run(args: Args) -> anyhow::Result<()> {
                     Output disparity: float32 [N,1,H,W] in pixels; then disparity_init, disparity_half, disparity_quarter."
         .into();
     let params: usize = used.iter().map(|(_, t)| t.len()).sum();
-    let source = match &args.weights {
-        Some(p) => format!("file:{}", p.display()),
-        None => format!("seeded:{}", args.seed),
-    };
     g.metadata = vec![
         ("phasornet.config".into(), serde_json::to_string(&config)?),
         ("phasornet.ops".into(), form.name().into()),

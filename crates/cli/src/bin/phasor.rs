@@ -26,6 +26,9 @@ enum BackendArg {
     Tract,
     /// onnxruntime (the library from the onnxruntime wheel, or ORT_DYLIB_PATH)
     Ort,
+    /// OpenVINO on the CPU at f32 (the openvino wheel's library, or OPENVINO_DYLIB_PATH); runs
+    /// `phasor-export --ops standard` models
+    Openvino,
 }
 
 impl From<BackendArg> for Backend {
@@ -33,8 +36,20 @@ impl From<BackendArg> for Backend {
         match b {
             BackendArg::Tract => Backend::Tract,
             BackendArg::Ort => Backend::Ort,
+            BackendArg::Openvino => Backend::OpenVino,
         }
     }
+}
+
+#[derive(clap::Args)]
+struct ColorArgs {
+    /// A disparity: .pfm (inf for unknown), KITTI .png (0 for unknown) or .npy
+    disparity: PathBuf,
+    /// The PNG to write (atomically)
+    out: PathBuf,
+    /// The disparities the colours span, blue to red (default: the file's finite range)
+    #[arg(long, value_name = "LO:HI", value_parser = phasor_cli::parse_colour_range)]
+    range: Option<(f32, f32)>,
 }
 
 #[derive(Subcommand)]
@@ -58,6 +73,8 @@ enum Command {
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
     #[command(after_help = limits::help())]
     Synth(SynthArgs),
+    /// Colour a disparity file (a prediction or a ground truth) with `infer --color`'s turbo map.
+    Color(ColorArgs),
     /// Measure latency, peak memory and the time per op kind, per backend.
     ///
     /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
@@ -104,6 +121,10 @@ struct InferArgs {
     /// Also write a turbo-coloured PNG of the disparity (its range is printed)
     #[arg(long, value_name = "FILE.png")]
     color: Option<PathBuf>,
+    /// The disparities --color spans, blue to red, instead of the map's own range (to compare
+    /// maps, or a map with its ground truth through `phasor color`)
+    #[arg(long, value_name = "LO:HI", requires = "color", value_parser = phasor_cli::parse_colour_range)]
+    color_range: Option<(f32, f32)>,
     /// Batch: left images; the right image of the same name is read from --right-dir
     #[arg(long, requires_all = ["right_dir", "output"])]
     left_dir: Option<PathBuf>,
@@ -133,6 +154,10 @@ struct CheckArgs {
     /// Size of the synthetic pair, HxW
     #[arg(long, default_value = "96x160", value_parser = limits::parse_size)]
     size: (usize, usize),
+    /// Also run OpenVINO (f32) on every standard-op model: --against, and MODEL where it has no
+    /// custom ops
+    #[arg(long)]
+    openvino: bool,
 }
 
 #[derive(clap::Args)]
@@ -410,11 +435,14 @@ fn write_output(
     right: &Path,
     out: &Path,
     colour: Option<&Path>,
+    colour_range: Option<(f32, f32)>,
 ) -> anyhow::Result<()> {
     let d = stereo.run_files(left, right)?;
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
-    let view = colour.map(|_| phasor_cli::encode_colour(&d)).transpose()?;
+    let view = colour
+        .map(|_| phasor_cli::encode_colour(&d, colour_range))
+        .transpose()?;
     if let (Some(c), Some((png, _, _))) = (colour, &view) {
         files.push((c, png));
     }
@@ -430,10 +458,7 @@ fn write_output(
         )
     })?;
     if let (Some(c), Some((_, lo, hi))) = (colour, view) {
-        eprintln!(
-            "{}: turbo colours span {lo:.2} px (blue) to {hi:.2} px (red)",
-            c.display()
-        );
+        say_colour_range(c, lo, hi);
     }
     Ok(())
 }
@@ -491,12 +516,12 @@ fn infer(a: InferArgs) -> anyhow::Result<()> {
     let mut stereo = phasor_cli::Stereo::load(&a.model, a.backend.into(), threads)?;
     if jobs.len() == 1 {
         let (l, r, o) = &jobs[0];
-        return write_output(&mut stereo, l, r, o, a.color.as_deref());
+        return write_output(&mut stereo, l, r, o, a.color.as_deref(), a.color_range);
     }
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
     for (l, r, o) in &jobs {
         bar.set_message(l.display().to_string());
-        write_output(&mut stereo, l, r, o, None)?;
+        write_output(&mut stereo, l, r, o, None, None)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -524,7 +549,11 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
         models.push(("standard", s.clone()));
     }
     for (label, path) in &models {
-        for backend in [Backend::Ort, Backend::Tract] {
+        let mut backends = vec![Backend::Ort, Backend::Tract];
+        if a.openvino && !phasor_runtime::openvino_backend::uses_custom_ops(path)? {
+            backends.push(Backend::OpenVino);
+        }
+        for backend in backends {
             let mut s =
                 phasor_runtime::Session::load(path, backend, &phasor_runtime::Options::default())
                     .with_context(|| format!("loading {} with {backend}", path.display()))?;
@@ -725,6 +754,22 @@ fn synth(s: SynthArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn color(a: ColorArgs) -> anyhow::Result<()> {
+    let d = phasor_eval::formats::read_disparity(&a.disparity)?;
+    let (png, lo, hi) = phasor_cli::encode_colour(&d, a.range)?;
+    phasor_graph::write_atomic(&a.out, &png)
+        .with_context(|| format!("cannot write {}", a.out.display()))?;
+    say_colour_range(&a.out, lo, hi);
+    Ok(())
+}
+
+fn say_colour_range(png: &Path, lo: f32, hi: f32) {
+    eprintln!(
+        "{}: turbo colours span {lo:.2} px (blue) to {hi:.2} px (red)",
+        png.display()
+    );
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -733,6 +778,7 @@ fn main() -> ExitCode {
         Command::Check(a) => check(a),
         Command::Bench(a) => bench(a),
         Command::Synth(s) => synth(s),
+        Command::Color(a) => color(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -19,6 +19,11 @@ Stage 1: L_total = sum over scales s of L1^s + L_EHR^s, L_EHR = 1.0 L_edge + 0.5
 - L1^s: the mean |e| over valid pixels.
 Valid pixels: finite ground truth in [0, max_disp).
 
+Cost-volume warm-up (not in the paper; docs/training.md says why): the cross-entropy of the raw
+1/4 volume (eq. 1, softmax over hypotheses) against the ground-truth hypothesis, the ground truth
+taken at every fourth pixel (nearest) and divided by 4, rounded. Pixels whose hypothesis falls
+outside the volume, or whose ground truth is invalid, are left out.
+
 Stage 2: SmoothL1(D_base - D_gt) + sum_j 0.9^(n-j) |D_j - D_gt|_1, D_base the final output, D_j
 the per-scale outputs in order 1/4, 1/2, d_init (n = 3), each the mean over valid pixels.
 """
@@ -133,3 +138,13 @@ def stage2_loss(outputs: dict, gt: torch.Tensor, max_disp: float) -> tuple[torch
         total = total + STAGE2_GAMMA ** (len(scales) - j) * l1
         parts[f"{name}.l1"] = l1.item()
     return total, parts
+
+
+def cost_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the 1/4 volume [N, D/4, H/4, W/4] against gt [N, 1, H, W]."""
+    hypotheses = cv.shape[1]
+    g = F.interpolate(gt, size=cv.shape[-2:], mode="nearest")[:, 0] / 4
+    valid = torch.isfinite(g) & (g > -0.5) & (g < hypotheses - 0.5)
+    target = torch.where(valid, g, torch.zeros_like(g)).round().long()
+    ce = F.cross_entropy(cv, target, reduction="none")
+    return (ce * valid).sum() / valid.sum().clamp(min=1)

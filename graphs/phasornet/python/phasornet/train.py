@@ -1,7 +1,10 @@
 """phasor-train: trains the PhasorNet twin with the paper's losses and writes weights that
 `phasor-export --weights` loads as they are.
 
-Stage 1 trains everything with L_total (losses.stage1_loss); stage 2 starts from stage-1 weights
+Stage 0 (not in the paper; docs/training.md) is a warm-up of the feature module alone: the
+cross-entropy of the raw 1/4 cost volume against the ground-truth hypothesis
+(losses.cost_volume_loss). Here, without it, stage 1 settled on a constant disparity. Stage 1
+trains everything with L_total (losses.stage1_loss); stage 2 starts from stage-1 weights
 (--init), freezes the feature and cost-volume modules (`feature`, `c2f`) and trains GCFRM with
 losses.stage2_loss. AdamW (0.9, 0.999), weight decay 1e-4, OneCycle to --lr with a linear
 warm-up over --warmup of the steps and cosine annealing, as in the paper.
@@ -26,7 +29,8 @@ import torch
 
 from . import augment, datasets, losses, procedural
 from .config import VARIANTS, Config
-from .model import PhasorNet
+from .cost_volume import cost_volume, soft_argmin
+from .model import PhasorNet, normalise
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -46,7 +50,10 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     p.add_argument("out", type=Path, help="output folder (checkpoint, log, weights)")
-    p.add_argument("--stage", type=int, choices=(1, 2), default=1)
+    p.add_argument("--stage", type=int, choices=(0, 1, 2), default=1,
+                   help="0: feature warm-up on the cost volume; 1, 2: the paper's stages (default 1)")
+    p.add_argument("--cost-volume-loss", type=float, default=0.0, metavar="W",
+                   help="stage 1: add W x the stage-0 cross-entropy to L_total (default 0, the paper's loss)")
     p.add_argument("--steps", type=int, default=7000, help="optimiser steps in all (default 7000)")
     p.add_argument("--batch", type=int, default=4, help="pairs per step, at least 2 (BatchNorm in ODConv)")
     p.add_argument("--crop", type=parse_size, default=(64, 128), help="training crop HxW, multiples of 32")
@@ -67,6 +74,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=50)
     p.add_argument("--until", type=int, metavar="STEP",
                    help="stop after this step (checkpointed) without finishing: a run split across sittings")
+    p.add_argument("--export-checkpoint", action="store_true",
+                   help="write weights.safetensors and weights.json from OUT's checkpoint as it stands, "
+                        "without training (the label gives the step reached and the steps planned)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
     return p
 
@@ -106,6 +116,8 @@ def load_weights(model: PhasorNet, path: Path) -> None:
 
 
 def trainable(model: PhasorNet, stage: int):
+    if stage == 0:
+        return list(model.feature.parameters())
     if stage == 2:
         for module in (model.feature, model.c2f):
             module.requires_grad_(False)
@@ -180,6 +192,14 @@ class Trainer:
         right = augment.eraser(right, self.data_rng)
         return left, right, disp
 
+    def cost_volume_step(self, left, right, gt):
+        """Stage 0: the features and the raw 1/4 volume only. The disparity reported is the
+        volume's soft-argmin, upsampled."""
+        feats = self.model.feature(normalise(left), normalise(right))
+        cv = cost_volume(feats[2][0], feats[2][1], self.cfg.max_disp // 4)
+        d = losses.to_full_size(soft_argmin(cv, 4.0), gt)
+        return losses.cost_volume_loss(cv, gt), {"disparity": d}
+
     def train_step(self) -> dict:
         self.model.train()
         if self.args.stage == 2:  # frozen modules keep inference behaviour
@@ -188,9 +208,17 @@ class Trainer:
         t0 = time.perf_counter()
         left, right, gt = self.batch()
         t_data = time.perf_counter() - t0
-        outputs = self.model(left, right)
-        loss_fn = losses.stage1_loss if self.args.stage == 1 else losses.stage2_loss
-        loss, parts = loss_fn(outputs, gt, float(self.cfg.max_disp))
+        if self.args.stage == 0:
+            loss, outputs = self.cost_volume_step(left, right, gt)
+            parts = {"cost_volume.ce": loss.item()}
+        else:
+            outputs = self.model(left, right, probes=self.args.cost_volume_loss > 0)
+            loss_fn = losses.stage1_loss if self.args.stage == 1 else losses.stage2_loss
+            loss, parts = loss_fn(outputs, gt, float(self.cfg.max_disp))
+            if self.args.cost_volume_loss > 0:
+                ce = losses.cost_volume_loss(outputs["probe.cost_volume"], gt)
+                loss = loss + self.args.cost_volume_loss * ce
+                parts["cost_volume.ce"] = ce.item()
         if not torch.isfinite(loss):
             fail(f"step {self.step + 1}: the loss is {float(loss)}; lower --lr or check --init")
         self.optimizer.zero_grad(set_to_none=True)
@@ -199,7 +227,8 @@ class Trainer:
         lr = self.schedule.get_last_lr()[0]
         self.schedule.step()
         self.step += 1
-        epe = float((outputs["disparity"].detach() - gt).abs().mean())
+        valid = losses.valid_mask(gt, float(self.cfg.max_disp))
+        epe = float((outputs["disparity"].detach() - gt).abs()[valid].mean())
         return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, **parts,
                 "seconds": time.perf_counter() - t0, "data_seconds": t_data}
 
@@ -232,6 +261,8 @@ def main(argv=None) -> int:
         fail(f"--data-max-disp {args.data_max_disp}: must be below the model's max_disp {cfg.max_disp}")
     if args.out.exists() and not args.out.is_dir():
         fail(f"{args.out}: exists and is not a folder")
+    if args.export_checkpoint and not (args.out / CHECKPOINT).is_file():
+        fail(f"--export-checkpoint: {args.out / CHECKPOINT} does not exist")
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         trainer = Trainer(args, cfg)
@@ -244,12 +275,18 @@ def main(argv=None) -> int:
         except Exception as e:
             fail(f"{ckpt}: cannot read the checkpoint: {e}")
         saved = state["args"]
-        for key in ("stage", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp"):
+        for key in ("stage", "cost_volume_loss", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp"):
             if saved.get(key) != str(getattr(args, key)):
                 fail(f"{ckpt} was written with --{key.replace('_', '-')} {saved.get(key)}, not "
                      f"{getattr(args, key)}; use another folder or the same arguments")
         trainer.restore(state)
-        print(f"phasor-train: resuming {ckpt} at step {trainer.step} of {args.steps}", file=sys.stderr)
+        if not args.export_checkpoint:
+            print(f"phasor-train: resuming {ckpt} at step {trainer.step} of {args.steps}", file=sys.stderr)
+    if args.export_checkpoint:
+        write_weights(trainer, args)
+        print(f"phasor-train: wrote {args.out / 'weights.safetensors'} from step {trainer.step} of "
+              f"{args.steps}", file=sys.stderr)
+        return 0
     log_path = args.out / "log.jsonl"
     # a run killed between checkpoints logged steps the resumed run will take again
     if log_path.exists():
@@ -284,7 +321,9 @@ def write_weights(trainer: Trainer, args) -> None:
     label = {
         "trained_by": "phasor-train",
         "stage": args.stage,
+        "cost_volume_loss": args.cost_volume_loss,
         "steps": trainer.step,
+        "steps_planned": args.steps,
         "batch": args.batch,
         "crop": list(args.crop),
         "data": args.data.replace("procedural", f"procedural scenes (disparities 0..{args.data_max_disp:g} px)"),

@@ -1,0 +1,101 @@
+"""Turns a phasor-train run into the checkpoint the toolchain ships: float16 safetensors and a
+label saying how it was trained and what it scored.
+
+    .venv/bin/python graphs/phasornet/python/tools/ship_checkpoint.py RUN_DIR... \\
+        --eval EVAL.json --sgbm SGBM.json --heldout "phasor synth ..." \\
+        --subset-eval EVAL8.json --subset-root ROOT8 --subset-synth "--count 8 ..." \\
+        --hours H --machine "..." --out graphs/phasornet/weights/NAME
+
+RUN_DIR: each stage's output folder in training order (their weights.json are kept); the last one's
+weights.safetensors is shipped. EVAL.json and SGBM.json: `phasor eval --json` on the held-out set,
+of the float16 export and of the SGBM baseline. The subset (the first scenes of the same set) is
+what tests/python/test_shipped.py re-scores; its flat EPE is that of predicting each scene's mean
+ground-truth disparity everywhere. float16 keeps 11 significant bits; the largest
+relative change it makes to any tensor is printed and recorded.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def totals(path: Path) -> dict:
+    t = json.loads(path.read_text())["total"]
+    return {"epe": round(t["epe"], 3), "d1": round(t["d1"], 2), "bad2": round(t["bad"]["2"], 2),
+            "d1_edge": round(t["d1_edge"], 2)}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", type=Path, nargs="+")
+    p.add_argument("--eval", type=Path, required=True)
+    p.add_argument("--sgbm", type=Path, required=True)
+    p.add_argument("--heldout", required=True, help="the command that made the held-out set")
+    p.add_argument("--hours", type=float, required=True, help="training wall-clock hours, all stages")
+    p.add_argument("--machine", required=True)
+    p.add_argument("--subset-eval", type=Path, required=True)
+    p.add_argument("--subset-root", type=Path, required=True)
+    p.add_argument("--subset-synth", required=True, help="phasor synth's arguments for the subset")
+    p.add_argument("--data-note", required=True, help="what the training data was, for the summary")
+    p.add_argument("--out", type=Path, required=True, help="path without extension")
+    a = p.parse_args()
+    state = load_file(a.runs[-1] / "weights.safetensors")
+    halved, worst = {}, 0.0
+    for name, t in state.items():
+        if not t.is_floating_point():
+            continue  # num_batches_tracked: phasor-export ignores it
+        h = t.half()
+        if not torch.isfinite(h).all():
+            raise SystemExit(f"{name}: does not fit float16")
+        scale = t.abs().max().clamp(min=1e-30)
+        worst = max(worst, float(((h.float() - t).abs().max() / scale)))
+        halved[name] = h.contiguous()
+    stages = [json.loads((r / "weights.json").read_text()) for r in a.runs]
+    model, sgbm = totals(a.eval), totals(a.sgbm)
+    steps = sum(s["steps"] for s in stages)
+    label = {
+        "name": a.out.name,
+        "summary": (f"trained by phasor-train on procedural scenes only ({a.data_note}), {steps} steps on a CPU; "
+                    f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
+                    f"{sgbm['d1']}%); not trained on any real dataset"),
+        "dtype": "float16",
+        "float16_largest_relative_change": worst,
+        "config": stages[-1]["config"],
+        "stages": stages,
+        "training": {"wall_hours": a.hours, "machine": a.machine},
+        "heldout": {"set": a.heldout, "model": model, "sgbm": sgbm},
+    }
+    from phasornet import datasets
+
+    flat_error, flat_pixels = 0.0, 0
+    for sample in datasets.samples("middlebury", a.subset_root):
+        gt = datasets.load(sample)[2]
+        known = gt[np.isfinite(gt)]
+        flat_error += float(np.abs(known - known.mean()).sum())
+        flat_pixels += known.size
+    subset = json.loads(a.subset_eval.read_text())["total"]
+    label["heldout"]["first_8"] = {"synth": a.subset_synth, "epe": round(subset["epe"], 4),
+                                   "d1": round(subset["d1"], 4), "flat_epe": round(flat_error / flat_pixels, 3)}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(a.out.with_suffix(".safetensors"), save(halved))
+    atomic_write(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
+    size = a.out.with_suffix(".safetensors").stat().st_size
+    print(f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; float16 changes any tensor by "
+          f"at most {worst:.2e} of its largest value")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,63 @@
+"""The shipped checkpoint (graphs/phasornet/weights/phasornet-procedural-v1): phasor-export's
+default model scores what its label says on the first held-out scenes, and sees depth.
+
+The label records `phasor eval` (onnxruntime) on the first 8 scenes of its held-out set. Another
+sitting gives the same numbers up to float32 summation order inside onnxruntime's kernels,
+about 1e-6 px per pixel: EPE may move by far less than 0.005 px, and D1 by the few pixels whose
+error sits within that of the 3 px threshold, far below 0.02 percentage points (26 of 1,048,576
+pixels). A wrong weight, tap or padding moves both by much more.
+"""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import RELEASE, ROOT
+
+LABEL = ROOT / "graphs" / "phasornet" / "weights" / "phasornet-procedural-v1.json"
+EPE_TOLERANCE = 0.005
+D1_TOLERANCE = 0.02
+
+
+def run(args):
+    return subprocess.run([str(a) for a in args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def scored(tmp_path_factory):
+    label = json.loads(LABEL.read_text())
+    subset = label["heldout"]["first_8"]
+    d = tmp_path_factory.mktemp("shipped")
+    o = run([RELEASE / "phasor", "synth", d / "scenes", *subset["synth"].split()])
+    assert o.returncode == 0, o.stderr
+    o = run([RELEASE / "phasor-export", d / "model.onnx"])
+    assert o.returncode == 0, o.stderr
+    o = run([RELEASE / "phasor", "eval", "--model", d / "model.onnx", "--dataset", "middlebury",
+             "--root", d / "scenes", "--json", d / "eval.json", "--threads", "2"])
+    assert o.returncode == 0, o.stderr
+    return label, subset, json.loads((d / "eval.json").read_text())
+
+
+def test_scores_its_documented_figures(scored):
+    label, subset, result = scored
+    total = result["total"]
+    assert len(result["images"]) == 8
+    assert abs(total["epe"] - subset["epe"]) <= EPE_TOLERANCE, (total["epe"], subset["epe"])
+    assert abs(total["d1"] - subset["d1"]) <= D1_TOLERANCE, (total["d1"], subset["d1"])
+
+
+def test_is_labelled_with_how_it_was_trained(scored):
+    label, _, _ = scored
+    assert "procedural" in label["summary"] and "not trained on any real dataset" in label["summary"]
+    assert label["dtype"] == "float16"
+    assert label["stages"] and all(s["trained_by"] == "phasor-train" for s in label["stages"])
+    size = (ROOT / "graphs" / "phasornet" / "weights" / "phasornet-procedural-v1.safetensors").stat().st_size
+    assert size <= 25_000_000
+
+
+def test_sees_depth(scored):
+    # a flat map scores the spread of the ground truth; on these scenes predicting each scene's
+    # mean disparity gives an EPE of several pixels, which the model must beat by far
+    _, subset, result = scored
+    assert result["total"]["epe"] < 0.5 * subset["flat_epe"], (result["total"]["epe"], subset["flat_epe"])
