@@ -1,8 +1,9 @@
 //! `cargo bench -p phasor-tests --bench ops`: the custom ops against their standard-op lowering in
-//! onnxruntime and tract, and PhaseOnly against numpy's rfft2 path. Prints a markdown table.
+//! onnxruntime, tract and OpenVINO (f32), and PhaseOnly against numpy's rfft2 path. Prints a
+//! markdown table.
 //!
-//! onnxruntime runs with `PHASOR_BENCH_THREADS` intra-op threads (default 2); tract runs single
-//! threaded; the custom kernels use rayon's pool (all cores) inside either runtime.
+//! The runtimes run with `PHASOR_BENCH_THREADS` intra-op threads (default 2); the custom kernels
+//! use rayon's pool (all cores) inside either runtime.
 
 use std::time::Instant;
 
@@ -85,18 +86,34 @@ fn main() {
                 time_graph(&custom, Backend::Tract, threads, &x, 15),
             ),
             (
-                "DFT lowering, onnxruntime",
+                "DFT-matrix lowering, onnxruntime",
                 time_graph(
                     &standard,
                     Backend::Ort,
                     threads,
                     &x,
-                    if big { 3 } else { 7 },
+                    if big { 5 } else { 15 },
                 ),
             ),
             (
-                "DFT lowering, tract",
-                time_graph(&standard, Backend::Tract, threads, &x, 3),
+                "DFT-matrix lowering, tract",
+                time_graph(
+                    &standard,
+                    Backend::Tract,
+                    threads,
+                    &x,
+                    if big { 5 } else { 15 },
+                ),
+            ),
+            (
+                "DFT-matrix lowering, OpenVINO",
+                time_graph(
+                    &standard,
+                    Backend::OpenVino,
+                    threads,
+                    &x,
+                    if big { 5 } else { 15 },
+                ),
             ),
         ];
         for (name, ms) in rows {
@@ -120,6 +137,11 @@ fn main() {
                 "Conv/ConvTranspose lowering, tract",
                 &standard,
                 Backend::Tract,
+            ),
+            (
+                "Conv/ConvTranspose lowering, OpenVINO",
+                &standard,
+                Backend::OpenVino,
             ),
         ] {
             println!(

@@ -1,9 +1,9 @@
 """The ai.phasornet ops through Python onnxruntime: the plugin library and the standard-op form,
 against numpy's FFT and PyWavelets. Bad inputs raise errors and the process survives.
 
-Tolerance 1e-5 of the output's scale (max |reference|) for the plugin: float32 FFTs and filters
-of at most 8 taps per axis. onnxruntime's own DFT (the standard PhaseOnly form) is looser for
-lengths that are not powers of two: 1e-4, see tests/rust/custom_ops.rs for the measurements.
+Tolerance 1e-5 of the output's scale (max |reference|) for both forms: float32 FFTs, float32
+DFT-matrix products (the standard PhaseOnly form) and filters of at most 8 taps per axis round to
+about 1e-6 of it (tests/rust/custom_ops.rs has the measurements).
 """
 import os
 import subprocess
@@ -19,7 +19,6 @@ from onnx import TensorProto, helper
 from conftest import PLUGIN, session
 
 TOL = 1e-5
-TOL_ORT_DFT = 1e-4
 SHAPES = [(1, 32, 96, 312), (2, 3, 37, 53), (1, 3, 16, 16), (3, 2, 64, 65)]
 
 
@@ -39,7 +38,7 @@ def test_phase_only_matches_numpy(zoo, plugin, shape, form):
     s = session(zoo / f"phase_only_{form}.onnx", plugin if form == "custom" else None)
     y = s.run(None, {"x": x})[0]
     assert y.shape == x.shape
-    assert rel(y, phase_only_ref(x)) < (TOL if form == "custom" else TOL_ORT_DFT)
+    assert rel(y, phase_only_ref(x)) < TOL
 
 
 @pytest.mark.parametrize("eps", [1, 10])
@@ -50,7 +49,7 @@ def test_phase_only_epsilon_reaches_the_kernel(zoo, plugin, eps, form):
     x = np.random.default_rng(5).uniform(-1, 1, (2, 3, 37, 53)).astype(np.float32)
     s = session(zoo / f"phase_only_eps{eps}_{form}.onnx", plugin if form == "custom" else None)
     y = s.run(None, {"x": x})[0]
-    assert rel(y, phase_only_ref(x, eps)) < (TOL if form == "custom" else TOL_ORT_DFT)
+    assert rel(y, phase_only_ref(x, eps)) < TOL
     assert rel(phase_only_ref(x), phase_only_ref(x, eps)) > 0.1
 
 

@@ -1,5 +1,6 @@
-"""The shipped checkpoint (graphs/phasornet/weights/phasornet-procedural-v1): phasor-export's
-default model scores what its label says on the first held-out scenes, and sees depth.
+"""The shipped checkpoints (graphs/phasornet/weights/): phasor-export's default model and its
+`--variant lite` model each score what their label says on the first held-out scenes, and see
+depth.
 
 The label records `phasor eval` (onnxruntime) on the first 8 scenes of its held-out set. Another
 sitting gives the same numbers up to float32 summation order inside onnxruntime's kernels,
@@ -15,7 +16,9 @@ import pytest
 
 from conftest import RELEASE, ROOT
 
-LABEL = ROOT / "graphs" / "phasornet" / "weights" / "phasornet-procedural-v1.json"
+WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
+# each checkpoint, and the phasor-export arguments whose architecture it was trained for
+CHECKPOINTS = {"phasornet-procedural-v1": [], "phasornet-lite-procedural-v1": ["--variant", "lite"]}
 EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.02
 
@@ -24,14 +27,18 @@ def run(args):
     return subprocess.run([str(a) for a in args], capture_output=True, text=True)
 
 
-@pytest.fixture(scope="module")
-def scored(tmp_path_factory):
-    label = json.loads(LABEL.read_text())
+@pytest.fixture(scope="module", params=sorted(CHECKPOINTS))
+def scored(request, tmp_path_factory):
+    name = request.param
+    label = json.loads((WEIGHTS / f"{name}.json").read_text())
+    assert label["name"] == name
     subset = label["heldout"]["first_8"]
     d = tmp_path_factory.mktemp("shipped")
     o = run([RELEASE / "phasor", "synth", d / "scenes", *subset["synth"].split()])
     assert o.returncode == 0, o.stderr
-    o = run([RELEASE / "phasor-export", d / "model.onnx"])
+    o = run([RELEASE / "phasor-export", d / "model.onnx", *CHECKPOINTS[name]])
+    assert o.returncode == 0, o.stderr
+    assert "warning" not in o.stderr, o.stderr
     assert o.returncode == 0, o.stderr
     o = run([RELEASE / "phasor", "eval", "--model", d / "model.onnx", "--dataset", "middlebury",
              "--root", d / "scenes", "--json", d / "eval.json", "--threads", "2"])
@@ -52,7 +59,7 @@ def test_is_labelled_with_how_it_was_trained(scored):
     assert "procedural" in label["summary"] and "not trained on any real dataset" in label["summary"]
     assert label["dtype"] == "float16"
     assert label["stages"] and all(s["trained_by"] == "phasor-train" for s in label["stages"])
-    size = (ROOT / "graphs" / "phasornet" / "weights" / "phasornet-procedural-v1.safetensors").stat().st_size
+    size = (WEIGHTS / f"{label['name']}.safetensors").stat().st_size
     assert size <= 25_000_000
 
 

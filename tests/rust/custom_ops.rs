@@ -1,8 +1,11 @@
 //! The ai.phasornet ops in tract and in onnxruntime (in-process), custom and standard-op forms,
 //! against the kernels' direct evaluation and each other; and their errors.
 //!
-//! Tolerance: 1e-5 of the output's scale (max |y|): float32 FFTs and 2-D filters of at most 8x8
-//! taps on O(1) data round to about 1e-6 of the scale.
+//! Tolerance: 1e-5 of the output's scale (max |y|): float32 FFTs, float32 DFT-matrix products
+//! (the standard PhaseOnly form) and 2-D filters of at most 8x8 taps on O(1) data round to about
+//! 1e-6 of the scale. Measured for the DFT-matrix form against float64 numpy: 4.0e-7 at 16x16,
+//! 7.1e-7 at 37x53, 1.1e-6 at 96x312 and 1.8e-6 at 384x1248 in onnxruntime, 1.8e-6 at 96x312 in
+//! OpenVINO.
 
 use ndarray::ArrayD;
 use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly, TensorView};
@@ -10,10 +13,6 @@ use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 
 const TOL: f64 = 1e-5;
-/// onnxruntime's CPU DFT is exact-radix only for power-of-two lengths and its float32 error grows
-/// with other lengths: measured against float64 numpy, 4.9e-7 of scale at 64x64, 1.0e-5 at
-/// 37x53, 2.7e-5 at 96x312 (numpy's own float32 FFT: 2e-7). This bounds the DFT form there only.
-const TOL_ORT_DFT: f64 = 1e-4;
 const SHAPES: [[usize; 4]; 3] = [[1, 3, 96, 312], [2, 3, 37, 53], [1, 3, 16, 16]];
 
 fn direct<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
@@ -31,9 +30,20 @@ fn direct<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
         .collect()
 }
 
-fn run_all(path: &std::path::Path, x: &ArrayD<f32>) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
-    [Backend::Tract, Backend::Ort]
-        .into_iter()
+/// tract and onnxruntime, and OpenVINO too for a standard-op graph (it cannot load the plugin).
+fn run_all(
+    path: &std::path::Path,
+    form: OpForm,
+    x: &ArrayD<f32>,
+) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
+    let backends: &[Backend] = if form == OpForm::Standard {
+        &[Backend::Tract, Backend::Ort, Backend::OpenVino]
+    } else {
+        &[Backend::Tract, Backend::Ort]
+    };
+    backends
+        .iter()
+        .copied()
         .map(|b| {
             let mut s = Session::load(path, b, &Options::default())
                 .unwrap_or_else(|e| panic!("{b} {}: {e}", path.display()));
@@ -50,23 +60,18 @@ fn run_all(path: &std::path::Path, x: &ArrayD<f32>) -> Vec<(Backend, Vec<ArrayD<
 }
 
 #[test]
-fn phase_only_custom_and_standard_agree_in_both_runtimes() {
+fn phase_only_custom_and_standard_agree_in_every_runtime() {
     let custom = save_temp(&phase_only_graph(OpForm::Custom).unwrap(), "po_custom");
     let standard = save_temp(&phase_only_graph(OpForm::Standard).unwrap(), "po_standard");
     let mut rng = Rng::new(11);
     for shape in SHAPES {
         let x = rng.array(&shape, 1.0);
         let want = direct(&PhaseOnly::default(), &[&x]).remove(0);
-        for path in [&custom, &standard] {
-            for (b, outs) in run_all(path, &x) {
+        for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+            for (b, outs) in run_all(path, form, &x) {
                 let err = relative_to_scale(&outs[0], &want);
-                let tol = if std::ptr::eq(path, &standard) && b == Backend::Ort {
-                    TOL_ORT_DFT
-                } else {
-                    TOL
-                };
                 assert!(
-                    err < tol,
+                    err < TOL,
                     "{} {shape:?} {b}: error {err:e} of the output's scale",
                     path.display()
                 );
@@ -76,7 +81,7 @@ fn phase_only_custom_and_standard_agree_in_both_runtimes() {
 }
 
 #[test]
-fn phase_only_epsilon_reaches_the_kernel_in_both_runtimes_and_forms() {
+fn phase_only_epsilon_reaches_the_kernel_in_every_runtime_and_form() {
     // The kernel with the same epsilon is the reference here; tests/python/test_custom_ops.py
     // holds the kernel (through the plugin) to numpy at these epsilons. Tolerances as above.
     let x = Rng::new(5).array(&[2, 3, 37, 53], 1.0);
@@ -88,22 +93,20 @@ fn phase_only_epsilon_reaches_the_kernel_in_both_runtimes_and_forms() {
             "epsilon {eps} changes little"
         );
         for form in [OpForm::Custom, OpForm::Standard] {
-            let path = save_temp(&phase_only_with_epsilon(form, eps).unwrap(), "po_eps");
-            for (b, out) in run_all(&path, &x) {
+            let path = save_temp(
+                &phase_only_with_epsilon(form, eps).unwrap(),
+                &format!("po_eps_{}", form.name()),
+            );
+            for (b, out) in run_all(&path, form, &x) {
                 let e = relative_to_scale(&out[0], &want);
-                let tol = if form == OpForm::Standard && b == Backend::Ort {
-                    TOL_ORT_DFT
-                } else {
-                    TOL
-                };
-                assert!(e < tol, "epsilon {eps}, {} form, {b}: {e:e}", form.name());
+                assert!(e < TOL, "epsilon {eps}, {} form, {b}: {e:e}", form.name());
             }
         }
     }
 }
 
 #[test]
-fn wavelet_pair_custom_and_standard_agree_in_both_runtimes() {
+fn wavelet_pair_custom_and_standard_agree_in_every_runtime() {
     let mut rng = Rng::new(12);
     for name in ["haar", "db2", "db3", "db4"] {
         let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
@@ -127,8 +130,8 @@ fn wavelet_pair_custom_and_standard_agree_in_both_runtimes() {
                 &[shape[0], 3, (shape[2] + l - 1) / 2, (shape[3] + l - 1) / 2]
             );
             assert_eq!(want[4].shape()[2], 2 * ((shape[2] + l - 1) / 2) + 2 - l);
-            for path in [&custom, &standard] {
-                for (b, outs) in run_all(path, &x) {
+            for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+                for (b, outs) in run_all(path, form, &x) {
                     for (i, (got, exp)) in outs.iter().zip(&want).enumerate() {
                         let err = scaled_diff(got, exp);
                         assert!(

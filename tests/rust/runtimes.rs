@@ -57,3 +57,54 @@ fn a_missing_model_is_a_clear_error() {
         "cannot read model /nonexistent/model.onnx: no such file"
     );
 }
+
+/// `Range` to a symbolic length, int64 `Mod` with Python's sign rule, `Cos` and `Sin`: the ops
+/// the standard PhaseOnly form builds its DFT matrices from, with the input's W known only at run
+/// time. Every runtime that runs the standard form must agree on them.
+#[test]
+fn range_mod_cos_and_sin_over_a_symbolic_length_in_every_runtime() {
+    use phasor_graph::{DType, Dim, Graph};
+    let mut g = Graph::new("range_mod");
+    let x = g
+        .input("x", DType::F32, &[Dim::sym("N"), Dim::sym("W")])
+        .unwrap();
+    let w = Dim::sym("W");
+    let k = g.range(&w).unwrap();
+    let three = g.const_i64(&[3]).unwrap();
+    let five = g.const_i64(&[5]).unwrap();
+    let shifted = g.sub(k, three).unwrap();
+    let m = g.modulo(shifted, five).unwrap(); // (k - 3) mod 5, in 0..5 also for k < 3
+    let m = g.cast(m, DType::F32).unwrap();
+    let c = g.cos(x).unwrap();
+    let s = g.sin(m).unwrap();
+    let y = g.add(c, s).unwrap();
+    let y = g.add(y, m).unwrap();
+    g.output(y, "y").unwrap();
+    let path = save_temp(&g, "range_mod");
+    for width in [1usize, 7, 12] {
+        let x = Rng::new(3).array(&[2, width], 3.0);
+        let want: Vec<f64> = x
+            .indexed_iter()
+            .map(|(i, &v)| {
+                let m = (i[1] as i64 - 3).rem_euclid(5) as f64;
+                (v as f64).cos() + m.sin() + m
+            })
+            .collect();
+        for backend in [Backend::Tract, Backend::Ort, Backend::OpenVino] {
+            let mut sess = Session::load(&path, backend, &Options::default())
+                .unwrap_or_else(|e| panic!("{backend}: {e}"));
+            let out = sess
+                .run(&[x.view()])
+                .unwrap_or_else(|e| panic!("{backend}: {e}"));
+            let got = &out[0].1;
+            assert_eq!(got.shape(), x.shape(), "{backend}");
+            for (g, w) in got.iter().zip(&want) {
+                // float32 cos and sin of O(1) arguments: a few ulps of values below 6
+                assert!(
+                    (*g as f64 - w).abs() < 1e-5,
+                    "{backend} width {width}: {g} vs {w}"
+                );
+            }
+        }
+    }
+}

@@ -500,8 +500,8 @@ mod tests {
                 "PhaseOnly (FFT)",
             ),
             (
-                "feature.stages.0.0.attn.phase_only/DFT_2",
-                "DFT",
+                "feature.stages.0.0.attn.phase_only/MatMul_2",
+                "MatMul",
                 "PhaseOnly (FFT)",
             ),
             (
@@ -561,7 +561,7 @@ mod tests {
             "PAT (FFT/IFFT)"
         );
         assert_eq!(
-            paper_component("feature.stages.1.0.attn.phase_only/DFT_2"),
+            paper_component("feature.stages.1.0.attn.phase_only/MatMul_2"),
             "PAT (FFT/IFFT)"
         );
         assert_eq!(

@@ -210,29 +210,55 @@ fn tensors(bytes: &[u8]) -> std::collections::BTreeMap<String, Vec<f32>> {
         .collect()
 }
 
-#[test]
-fn the_default_weights_are_the_shipped_checkpoint_and_seed_or_variant_opt_out() {
-    let tmp = scratch();
-    let (out, saved) = (tmp.path().join("d.onnx"), tmp.path().join("d.safetensors"));
-    let o = export(&[
+/// Exports `args` with `--save-weights` and asserts that the weights used are exactly `shipped`'s.
+fn assert_exports_shipped(
+    dir: &std::path::Path,
+    args: &[&str],
+    shipped: &phasornet::shipped::Shipped,
+) {
+    let (out, saved) = (dir.join("s.onnx"), dir.join("s.safetensors"));
+    let mut full = vec![
         out.to_str().unwrap(),
         "--save-weights",
         saved.to_str().unwrap(),
-    ]);
+    ];
+    full.extend_from_slice(args);
+    let o = export(&full);
     assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let source = load(&out)
+        .metadata("phasornet.weights")
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        source.starts_with(&format!("shipped:{} (", shipped.name)),
+        "{args:?}: {source}"
+    );
     let used = tensors(&std::fs::read(&saved).unwrap());
-    let shipped = tensors(phasornet::shipped::SAFETENSORS);
+    let want = tensors(shipped.safetensors);
     assert_eq!(
         used.keys().collect::<Vec<_>>(),
-        shipped.keys().collect::<Vec<_>>()
+        want.keys().collect::<Vec<_>>()
     );
-    for (name, values) in &shipped {
+    for (name, values) in &want {
         assert!(
             used[name] == *values,
-            "{name} differs from the shipped value"
+            "{args:?}: {name} differs from {}",
+            shipped.name
         );
     }
+}
 
+#[test]
+fn the_default_weights_are_the_shipped_checkpoints_and_seed_or_variant_opt_out() {
+    let tmp = scratch();
+    let [default, lite_ckpt] = &phasornet::shipped::CHECKPOINTS;
+    assert_exports_shipped(tmp.path(), &[], default);
+    assert_exports_shipped(tmp.path(), &["--variant", "lite"], lite_ckpt);
+    assert_ne!(default.safetensors, lite_ckpt.safetensors);
+
+    let out = tmp.path().join("d.onnx");
+    assert!(export(&[out.to_str().unwrap()]).status.success());
     let seeded = tmp.path().join("s.onnx");
     let o = export(&[seeded.to_str().unwrap(), "--seed", "0"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -242,19 +268,26 @@ fn the_default_weights_are_the_shipped_checkpoint_and_seed_or_variant_opt_out() 
     );
     assert_ne!(load(&seeded).graph, load(&out).graph);
 
-    // the checkpoint fits the default architecture only; any other gets seeded weights, said so
-    let lite = tmp.path().join("l.onnx");
-    let o = export(&[lite.to_str().unwrap(), "--variant", "lite"]);
+    // an architecture no checkpoint was trained for gets seeded weights, said so
+    let other = tmp.path().join("o.onnx");
+    let o = export(&[other.to_str().unwrap(), "--variant", "no-pac"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(
-        "warning: the shipped checkpoint phasornet-procedural-v1 is for the default architecture"
-    ));
-    assert_eq!(load(&lite).metadata("phasornet.weights"), Some("seeded:0"));
-    let o = export(&[lite.to_str().unwrap(), "--variant", "lite", "--seed", "0"]);
+        "warning: no shipped checkpoint (phasornet-procedural-v1, phasornet-lite-procedural-v1) was trained for this architecture"
+    ), "{}", stderr(&o));
+    assert_eq!(load(&other).metadata("phasornet.weights"), Some("seeded:0"));
+    let o = export(&[
+        other.to_str().unwrap(),
+        "--variant",
+        "no-pac",
+        "--seed",
+        "0",
+    ]);
     assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
 
+    let saved = tmp.path().join("s.safetensors"); // written by assert_exports_shipped
     let o = export(&[
-        lite.to_str().unwrap(),
+        other.to_str().unwrap(),
         "--seed",
         "1",
         "--weights",

@@ -10,9 +10,9 @@ use phasor_onnx_proto as pb;
 use crate::dim::{Dim, DimAtom};
 use crate::tensor::{DType, Tensor};
 
-/// The default-domain opset written by the builder. Opset 20 is the lowest with `DFT` taking its
-/// axis as an input (tract mishandles opset-17 DFT on axes other than 1) and the first with
-/// `Gelu`; onnxruntime supports it from 1.17 on, tract 0.23 fully.
+/// The default-domain opset written by the builder. Opset 20 is the first with `Gelu` and the
+/// lowest where `DFT` takes its axis as an input (tract mishandles opset-17 DFT on axes other
+/// than 1); onnxruntime supports it from 1.17 on, tract 0.23 fully.
 pub const DEFAULT_OPSET: i64 = 20;
 
 /// A handle to a tensor in the graph: a graph input, an initializer or a node output.

@@ -243,7 +243,8 @@ impl Graph {
     }
 
     unary_ops!(relu "Relu", sigmoid "Sigmoid", exp "Exp", log "Log", sqrt "Sqrt", abs "Abs", neg "Neg",
-        erf "Erf", tanh "Tanh", reciprocal "Reciprocal", floor "Floor", ceil "Ceil", identity "Identity");
+        erf "Erf", tanh "Tanh", reciprocal "Reciprocal", floor "Floor", ceil "Ceil", identity "Identity",
+        cos "Cos", sin "Sin");
 
     pub fn leaky_relu(&mut self, x: Value, alpha: f32) -> Result<Value> {
         self.unary("LeakyRelu", x, vec![attr_float("alpha", alpha)])
@@ -297,6 +298,36 @@ impl Graph {
     }
 
     binary_ops!(add "Add", sub "Sub", mul "Mul", div "Div", pow "Pow", max "Max", min "Min");
+
+    /// `Mod` of int64 tensors (`fmod` 0: the result takes the divisor's sign, as Python's `%`).
+    pub fn modulo(&mut self, a: Value, b: Value) -> Result<Value> {
+        let ctx = self.begin("Mod");
+        self.expect_dtype(&ctx, a, "A", &[DType::I64])?;
+        self.expect_dtype(&ctx, b, "B", &[DType::I64])?;
+        let shape = broadcast(&ctx, self.shape(a), self.shape(b))?;
+        self.single(&ctx, &[Some(a), Some(b)], vec![], DType::I64, shape)
+    }
+
+    /// `Range(0, n, 1)`: the int64 vector 0, 1, ..., n-1, for a length known only at run time.
+    pub fn range(&mut self, n: &Dim) -> Result<Value> {
+        let zero = self.scalar_i64(0)?;
+        let one = self.scalar_i64(1)?;
+        let limit = match n.as_const() {
+            Some(c) => self.scalar_i64(c)?,
+            None => {
+                let v = self.dim_value(n)?;
+                self.reshape(v, &[])?
+            }
+        };
+        let ctx = self.begin("Range");
+        self.single(
+            &ctx,
+            &[Some(zero), Some(limit), Some(one)],
+            vec![],
+            DType::I64,
+            vec![n.clone()],
+        )
+    }
 
     /// `x + c`, `x * c`: arithmetic with a float scalar constant.
     pub fn add_scalar(&mut self, x: Value, c: f32) -> Result<Value> {

@@ -1,40 +1,74 @@
-//! The trained checkpoint that ships inside the toolchain, `phasor-export`'s default weights.
-//! How it was trained and what it scored are in its label, `weights/<NAME>.json`, and in
-//! docs/training.md.
+//! The trained checkpoints that ship inside the toolchain, `phasor-export`'s default weights for
+//! the architectures they were trained for. How each was trained and what it scored are in its
+//! label, `weights/<NAME>.json`, and in docs/training.md.
 
 use std::path::Path;
 
 use crate::{Config, Weights, WeightsError};
 
-pub const NAME: &str = "phasornet-procedural-v1";
-/// float16 safetensors with the twin's names, as `phasor-train` wrote them, halved.
-pub const SAFETENSORS: &[u8] = include_bytes!("../weights/phasornet-procedural-v1.safetensors");
-/// `phasor-train`'s weights.json for it, plus the held-out figures it was shipped with.
-pub const LABEL: &str = include_str!("../weights/phasornet-procedural-v1.json");
-
-fn label() -> Result<serde_json::Value, String> {
-    serde_json::from_str(LABEL).map_err(|e| format!("shipped label {NAME}.json: {e}"))
+/// One shipped checkpoint: float16 safetensors with the twin's names, as `phasor-train` wrote
+/// them, halved; and its label, `phasor-train`'s weights.json plus the held-out figures.
+pub struct Shipped {
+    pub name: &'static str,
+    pub safetensors: &'static [u8],
+    pub label: &'static str,
 }
 
-/// The architecture the checkpoint was trained for, from its label.
-pub fn config() -> Result<Config, String> {
-    let label = label()?;
-    let config = label
-        .get("config")
-        .ok_or_else(|| format!("shipped label {NAME}.json: no \"config\""))?;
-    Config::from_json(&config.to_string(), None)
-        .map_err(|e| format!("shipped label {NAME}.json: {e}"))
+macro_rules! shipped {
+    ($name:literal) => {
+        Shipped {
+            name: $name,
+            safetensors: include_bytes!(concat!("../weights/", $name, ".safetensors")),
+            label: include_str!(concat!("../weights/", $name, ".json")),
+        }
+    };
 }
 
-/// One line for the model's metadata: what the weights are and how they were trained.
-pub fn summary() -> Result<String, String> {
-    label()?
-        .get("summary")
-        .and_then(|s| s.as_str())
-        .map(str::to_string)
-        .ok_or_else(|| format!("shipped label {NAME}.json: no \"summary\""))
+/// The default architecture's checkpoint, then `lite`'s.
+pub const CHECKPOINTS: [Shipped; 2] = [
+    shipped!("phasornet-procedural-v1"),
+    shipped!("phasornet-lite-procedural-v1"),
+];
+
+impl Shipped {
+    fn label_json(&self) -> Result<serde_json::Value, String> {
+        serde_json::from_str(self.label)
+            .map_err(|e| format!("shipped label {}.json: {e}", self.name))
+    }
+
+    /// The architecture the checkpoint was trained for, from its label.
+    pub fn config(&self) -> Result<Config, String> {
+        let label = self.label_json()?;
+        let config = label
+            .get("config")
+            .ok_or_else(|| format!("shipped label {}.json: no \"config\"", self.name))?;
+        Config::from_json(&config.to_string(), None)
+            .map_err(|e| format!("shipped label {}.json: {e}", self.name))
+    }
+
+    /// One line for the model's metadata: what the weights are and how they were trained.
+    pub fn summary(&self) -> Result<String, String> {
+        self.label_json()?
+            .get("summary")
+            .and_then(|s| s.as_str())
+            .map(str::to_string)
+            .ok_or_else(|| format!("shipped label {}.json: no \"summary\"", self.name))
+    }
+
+    pub fn weights(&self) -> Result<Weights, WeightsError> {
+        Weights::from_bytes(
+            Path::new(&format!("<shipped {}>", self.name)),
+            self.safetensors,
+        )
+    }
 }
 
-pub fn weights() -> Result<Weights, WeightsError> {
-    Weights::from_bytes(Path::new(&format!("<shipped {NAME}>")), SAFETENSORS)
+/// The shipped checkpoint trained for exactly this architecture, if any.
+pub fn for_config(config: &Config) -> Result<Option<&'static Shipped>, String> {
+    for s in &CHECKPOINTS {
+        if s.config()? == *config {
+            return Ok(Some(s));
+        }
+    }
+    Ok(None)
 }

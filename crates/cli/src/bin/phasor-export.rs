@@ -27,8 +27,8 @@ struct Args {
     /// Where to write the model (written atomically)
     out: PathBuf,
     /// Load parameters from a safetensors file with PyTorch names and layouts (f32, f16, bf16 or
-    /// f64). Without it (and without --seed) the default architecture gets the shipped checkpoint,
-    /// trained on procedural scenes (see docs/training.md)
+    /// f64). Without it (and without --seed) the default and `lite` architectures get their
+    /// shipped checkpoints, trained on procedural scenes (see docs/training.md)
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Operator form for the FFT and wavelet ops
@@ -54,7 +54,7 @@ struct Args {
     /// Default-domain ONNX opset, 20 to 22 (20 needs onnxruntime 1.17 or newer)
     #[arg(long, value_name = "N", default_value_t = phasor_graph::DEFAULT_OPSET)]
     opset: i64,
-    /// Use deterministic untrained weights from this seed instead of the shipped checkpoint
+    /// Use deterministic untrained weights from this seed instead of a shipped checkpoint
     #[arg(long, value_name = "S", conflicts_with = "weights")]
     seed: Option<u64>,
     /// Also write the parameters used, as safetensors (names and shapes to convert a checkpoint to)
@@ -118,16 +118,19 @@ fn choose_weights(args: &Args, config: &Config) -> anyhow::Result<(Weights, Stri
     if let Some(seed) = args.seed {
         return Ok((Weights::seeded(seed), format!("seeded:{seed}")));
     }
-    let shipped = phasornet::shipped::config().map_err(anyhow::Error::msg)?;
-    if *config == shipped {
-        let summary = phasornet::shipped::summary().map_err(anyhow::Error::msg)?;
-        let source = format!("shipped:{} ({summary})", phasornet::shipped::NAME);
-        return Ok((phasornet::shipped::weights()?, source));
+    if let Some(shipped) = phasornet::shipped::for_config(config).map_err(anyhow::Error::msg)? {
+        let summary = shipped.summary().map_err(anyhow::Error::msg)?;
+        let source = format!("shipped:{} ({summary})", shipped.name);
+        return Ok((shipped.weights()?, source));
     }
+    let names: Vec<&str> = phasornet::shipped::CHECKPOINTS
+        .iter()
+        .map(|s| s.name)
+        .collect();
     eprintln!(
-        "phasor-export: warning: the shipped checkpoint {} is for the default architecture, not this \
-         one; using untrained weights (seed 0). Give --weights, or --seed to silence this",
-        phasornet::shipped::NAME
+        "phasor-export: warning: no shipped checkpoint ({}) was trained for this architecture; \
+         using untrained weights (seed 0). Give --weights, or --seed to silence this",
+        names.join(", ")
     );
     Ok((Weights::seeded(0), "seeded:0".into()))
 }
