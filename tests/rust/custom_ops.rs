@@ -80,6 +80,44 @@ fn phase_only_custom_and_standard_agree_in_every_runtime() {
     }
 }
 
+/// PhaseOnly over the last two axes of a rank-2 and a rank-5 input: the standard form flattens the
+/// leading axes into planes, and must find H and W at ranks other than the model's 4.
+#[test]
+fn phase_only_of_rank_2_and_rank_5_inputs_in_every_runtime_and_form() {
+    use phasor_graph::{DType, Dim, Graph};
+    let mut rng = Rng::new(13);
+    for shape in [vec![37usize, 53], vec![2, 1, 3, 16, 24]] {
+        let x = rng.array(&shape, 1.0);
+        let want = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        for form in [OpForm::Custom, OpForm::Standard] {
+            let mut g = Graph::new("phase_only_rank");
+            let dims: Vec<Dim> = (0..shape.len())
+                .map(|i| Dim::sym(&format!("D{i}")))
+                .collect();
+            let xv = g.input("x", DType::F32, &dims).unwrap();
+            let y = phasor_ops::phase_only::phase_only(
+                &mut g,
+                xv,
+                phasor_ops::phase_only::DEFAULT_EPSILON,
+                form,
+            )
+            .unwrap();
+            g.output(y, "y").unwrap();
+            let path = save_temp(&g, &format!("po_rank{}_{}", shape.len(), form.name()));
+            for (b, out) in run_all(&path, form, &x) {
+                assert_eq!(out[0].shape(), x.shape(), "{b} {}", form.name());
+                let e = relative_to_scale(&out[0], &want);
+                assert!(
+                    e < TOL,
+                    "rank {} {} form, {b}: {e:e}",
+                    shape.len(),
+                    form.name()
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn phase_only_epsilon_reaches_the_kernel_in_every_runtime_and_form() {
     // The kernel with the same epsilon is the reference here; tests/python/test_custom_ops.py
