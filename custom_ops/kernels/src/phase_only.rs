@@ -294,7 +294,9 @@ fn phase_only_standard(g: &mut Graph, x: Value, epsilon: f32) -> phasor_graph::R
         let q_re = g.add(chg_re, shg_im_neg)?;
         let q_im = g.sub(shg_re, chg_im_neg)?;
 
-        let (c_wi, s_wi) = dft_matrices(g, &bins, &w, &w)?; // [bins, W]
+        // the inverse's [bins, W] matrices are the forward ones transposed (the angles are symmetric)
+        let c_wi = g.transpose(c_w, &[1, 0])?;
+        let s_wi = g.transpose(s_w, &[1, 0])?;
         let weight = half_spectrum_weights(g, &bins, &w, &(&h * &w))?; // [bins, 1]
         let c_wi = g.mul(c_wi, weight)?;
         let s_wi = g.mul(s_wi, weight)?;

@@ -25,7 +25,7 @@ macro_rules! shipped {
 }
 
 /// The default architecture's checkpoint, then `lite`'s.
-pub const CHECKPOINTS: [Shipped; 2] = [
+pub static CHECKPOINTS: [Shipped; 2] = [
     shipped!("phasornet-procedural-v1"),
     shipped!("phasornet-lite-procedural-v1"),
 ];
