@@ -33,10 +33,6 @@ impl Disparity {
         }
     }
 
-    pub fn is_valid(v: f32) -> bool {
-        v.is_finite()
-    }
-
     pub fn at(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x]
     }

@@ -271,3 +271,200 @@ fn draw_scenes(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Mean, variance, the largest deviation of 16 equal buckets from 1/16, and the lag-1
+    /// correlation of `xs`, which should be uniform on [0, 1).
+    fn uniformity(xs: &[f64]) -> (f64, f64, f64, f64) {
+        let n = xs.len() as f64;
+        let mean = xs.iter().sum::<f64>() / n;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let mut buckets = [0usize; 16];
+        for x in xs {
+            assert!((0.0..1.0).contains(x), "{x} is outside [0, 1)");
+            buckets[(x * 16.0) as usize] += 1;
+        }
+        let worst = buckets
+            .iter()
+            .map(|&b| (b as f64 / n - 1.0 / 16.0).abs())
+            .fold(0.0, f64::max);
+        let lag1 = xs
+            .windows(2)
+            .map(|p| (p[0] - mean) * (p[1] - mean))
+            .sum::<f64>()
+            / (n - 1.0)
+            / var;
+        (mean, var, worst, lag1)
+    }
+
+    // For 40,000 uniform draws the standard errors are 0.0014 (mean), 0.0004 (variance), 0.0012
+    // (a bucket's share) and 0.005 (correlation): each bound is about four of them.
+    fn assert_uniform(what: &str, xs: &[f64]) {
+        let (mean, var, worst, lag1) = uniformity(xs);
+        assert!((mean - 0.5).abs() < 0.006, "{what}: mean {mean}");
+        assert!((var - 1.0 / 12.0).abs() < 0.0017, "{what}: variance {var}");
+        assert!(worst < 0.005, "{what}: a bucket is {worst} off 1/16");
+        assert!(lag1.abs() < 0.02, "{what}: neighbours correlate by {lag1}");
+    }
+
+    #[test]
+    fn the_generator_is_uniform_and_uncorrelated() {
+        for seed in [1u64, 0x5EED_CAFE, u64::MAX] {
+            let mut rng = Rng(seed);
+            let xs: Vec<f64> = (0..40_000).map(|_| rng.next()).collect();
+            assert_uniform(&format!("seed {seed}"), &xs);
+            let ys: Vec<f64> = (0..40_000)
+                .map(|_| (rng.range(3.0, 9.0) - 3.0) / 6.0)
+                .collect();
+            assert_uniform(&format!("range, seed {seed}"), &ys);
+        }
+    }
+
+    #[test]
+    fn the_lattice_hash_is_uniform_uncorrelated_and_seeded() {
+        for seed in [0u64, 42] {
+            // row by row, so the lag-1 correlation is that of horizontal neighbours
+            let xs: Vec<f64> = (-100..100)
+                .flat_map(|j| (-100..100).map(move |i| hash(seed, i, j)))
+                .collect();
+            assert_uniform(&format!("seed {seed}"), &xs);
+            let cols: Vec<f64> = (-100..100)
+                .flat_map(|i| (-100..100).map(move |j| hash(seed, i, j)))
+                .collect();
+            assert_uniform(&format!("columns, seed {seed}"), &cols);
+        }
+        let same = (0..1000)
+            .filter(|&i| hash(1, i, 3) == hash(2, i, 3))
+            .count();
+        assert!(same < 5, "{same} of 1000 values equal under two seeds");
+    }
+
+    #[test]
+    fn shapes_cover_half_open_rectangles_and_open_discs() {
+        let rect = Shape::Rect {
+            x0: 2.0,
+            y0: 3.0,
+            x1: 5.0,
+            y1: 7.0,
+        };
+        let disc = Shape::Disc {
+            cx: 10.0,
+            cy: 4.0,
+            r: 3.0,
+        };
+        let object = |shape| Object {
+            shape,
+            disparity: 1.0,
+            texture: texture(),
+        };
+        let (rect, disc) = (object(rect), object(disc));
+        for (x, y, inside) in [
+            (2.0, 3.0, true),
+            (4.999, 6.999, true),
+            (5.0, 5.0, false),
+            (3.0, 7.0, false),
+            (1.999, 5.0, false),
+            (3.0, 2.999, false),
+        ] {
+            assert_eq!(rect.covers(x, y), inside, "rect at ({x}, {y})");
+        }
+        for (x, y, inside) in [
+            (10.0, 4.0, true),
+            (12.999, 4.0, true),
+            (10.0, 1.001, true),
+            (13.0, 4.0, false),
+            (10.0, 7.0, false),
+            (12.2, 6.2, false), // inside the bounding square, outside the disc
+            (7.5, 2.5, true),
+        ] {
+            assert_eq!(disc.covers(x, y), inside, "disc at ({x}, {y})");
+        }
+        assert!(object(Shape::Everywhere).covers(-1e9, 1e9));
+    }
+
+    #[test]
+    fn the_nearest_covering_object_is_seen_in_each_view() {
+        let object = |shape, disparity| Object {
+            shape,
+            disparity,
+            texture: texture(),
+        };
+        // background at 2 px; a far box at 5 px over x in [10, 20); a near one at 9 px over [15, 30)
+        let scene = Scene {
+            objects: vec![
+                object(Shape::Everywhere, 2.0),
+                object(
+                    Shape::Rect {
+                        x0: 10.0,
+                        y0: 0.0,
+                        x1: 20.0,
+                        y1: 9.0,
+                    },
+                    5.0,
+                ),
+                object(
+                    Shape::Rect {
+                        x0: 15.0,
+                        y0: 0.0,
+                        x1: 30.0,
+                        y1: 9.0,
+                    },
+                    9.0,
+                ),
+            ],
+        };
+        let left: Vec<usize> = [5.0, 12.0, 17.0, 25.0, 35.0]
+            .map(|x| scene.front_left(x, 1.0))
+            .to_vec();
+        assert_eq!(left, [0, 1, 2, 2, 0]);
+        assert_eq!(scene.front_left(12.0, 10.0), 0, "below both boxes");
+        // the right view sees an object at x' when it covers x' + d in the left view
+        let right: Vec<usize> = [3.0, 5.5, 8.0, 16.0, 21.0, 29.0]
+            .map(|x| scene.front_right(x, 1.0))
+            .to_vec();
+        assert_eq!(right, [0, 1, 2, 2, 0, 0]);
+    }
+
+    fn texture() -> Texture {
+        Texture {
+            seed: 77,
+            cell: 4.3,
+            colour: [0.9, 0.5, 0.7],
+            stripe: 0.6,
+        }
+    }
+
+    #[test]
+    fn textures_are_continuous_across_cells_and_one_colour_scaled() {
+        let t = texture();
+        // across every lattice line, value noise and stripes both join: the ground truth is exact
+        // to sub-pixel shifts only if the texture has no jumps
+        for k in -6..6 {
+            for v in [0.3, 7.9, 13.0] {
+                let u = k as f64 * t.cell;
+                let (a, b) = (t.sample(u - 1e-9, v), t.sample(u + 1e-9, v));
+                let (c, d) = (t.sample(v, u - 1e-9), t.sample(v, u + 1e-9));
+                for ch in 0..3 {
+                    assert!((a[ch] - b[ch]).abs() < 1e-5, "u = {u}: {a:?} vs {b:?}");
+                    assert!((c[ch] - d[ch]).abs() < 1e-5, "v = {u}: {c:?} vs {d:?}");
+                }
+            }
+        }
+        // one brightness in [0, 1] scales the colour; it uses its range
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for i in 0..4000 {
+            let (u, v) = (i as f64 * 0.731 % 97.0, i as f64 * 0.377 % 53.0);
+            let c = t.sample(u, v);
+            let b = c[0] / (t.colour[0] * 255.0);
+            assert!((0.0..=1.0).contains(&b), "brightness {b}");
+            for ch in 1..3 {
+                assert!((c[ch] / (t.colour[ch] * 255.0) - b).abs() < 1e-12, "{c:?}");
+            }
+            (lo, hi) = (lo.min(b), hi.max(b));
+        }
+        assert!(lo < 0.25 && hi > 0.75, "brightness spans only {lo}..{hi}");
+    }
+}

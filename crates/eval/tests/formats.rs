@@ -127,3 +127,114 @@ fn bad_files_name_the_file() {
         .to_string()
         .starts_with(&format!("cannot read {}", p.display())));
 }
+
+#[test]
+fn at_indexes_row_major_from_the_top_left() {
+    let d = sample();
+    let got: Vec<f32> = (0..2)
+        .flat_map(|y| (0..3).map(move |x| (x, y)))
+        .map(|(x, y)| d.at(x, y))
+        .collect();
+    assert_eq!(got, d.data);
+    assert_eq!(d.at(0, 1), 4.0);
+}
+
+#[test]
+fn pfm_headers_are_checked_token_by_token() {
+    let tmp = scratch();
+    let err = |name: &str, bytes: &[u8]| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, bytes).unwrap();
+        read_pfm(&p).unwrap_err().to_string()
+    };
+    assert!(err("e.pfm", b"").contains("not a PFM file: empty"));
+    assert!(err("w.pfm", b"Pf\n").contains("no width"));
+    assert!(err("h.pfm", b"Pf\n2").contains("no height"));
+    assert!(err("s.pfm", b"Pf\n2 2\n  ").contains("no scale"));
+    assert!(err("bw.pfm", b"Pf\nx 2\n-1\n").contains("bad width"));
+    // the scale's sign is the byte order; zero and non-finite scales say nothing
+    for scale in ["0", "-0.0", "inf", "-inf", "nan"] {
+        let e = err("z.pfm", format!("Pf\n1 1\n{scale}\n\0\0\0\0").as_bytes());
+        assert!(e.contains("scale must be non-zero"), "{scale}: {e}");
+    }
+}
+
+#[test]
+fn three_channel_pfm_reads_the_first_channel_of_each_pixel_and_needs_all_three() {
+    let tmp = scratch();
+    // 2x2, bottom row first; pixel (x, y) holds (10y + x, -1, -2)
+    let mut bytes = b"PF\n2 2\n1\n".to_vec();
+    for y in [1.0f32, 0.0] {
+        for x in [0.0f32, 1.0] {
+            for v in [10.0 * y + x, -1.0, -2.0] {
+                bytes.extend_from_slice(&v.to_be_bytes());
+            }
+        }
+    }
+    let p = tmp.path().join("rgb.pfm");
+    std::fs::write(&p, &bytes).unwrap();
+    assert_eq!(read_pfm(&p).unwrap().data, vec![0.0, 1.0, 10.0, 11.0]);
+    // one float per pixel is a third of the data a PF file needs
+    let p = tmp.path().join("short-rgb.pfm");
+    std::fs::write(&p, &bytes[..bytes.len() - 16]).unwrap();
+    let e = read_pfm(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("2x2 PFM needs 48 data bytes, the file has 32"),
+        "{e}"
+    );
+}
+
+#[test]
+fn sizes_up_to_the_pixel_limit_are_read_and_larger_headers_refused() {
+    let tmp = scratch();
+    // more pixels than 2 x 16384: a limit built from the side by any other rule refuses it
+    let big = Disparity::new(
+        400,
+        300,
+        (0..120_000).map(|i| (i % 25_600) as f32 / 128.0).collect(),
+    );
+    for ext in ["pfm", "npy", "png"] {
+        let p = tmp.path().join(format!("big.{ext}"));
+        write_disparity(&p, &big).unwrap();
+        assert_eq!(read_disparity(&p).unwrap().width, 400, "{ext}");
+    }
+    assert_eq!(MAX_PIXELS, 1 << 28);
+    let p = tmp.path().join("forged.pfm");
+    std::fs::write(&p, b"Pf\n16384 16385\n-1\n").unwrap();
+    let e = read_pfm(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("16384x16385 is more than the 268435456 pixels"),
+        "{e}"
+    );
+}
+
+#[test]
+fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
+    let tmp = scratch();
+    let p = tmp.path().join("v2.npy");
+    for version in [2u8, 3] {
+        let mut header = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2), }".to_string();
+        // numpy pads the header with spaces and a newline to a multiple of 64 bytes
+        while (12 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut bytes = b"\x93NUMPY".to_vec();
+        bytes.extend([version, 0]);
+        bytes.extend((header.len() as u32).to_le_bytes());
+        bytes.extend(header.as_bytes());
+        for v in [1.5f32, -2.0] {
+            bytes.extend(v.to_le_bytes());
+        }
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(
+            read_npy(&p).unwrap(),
+            Disparity::new(2, 1, vec![1.5, -2.0]),
+            "version {version}"
+        );
+        // cut inside the header length
+        std::fs::write(&p, &bytes[..11]).unwrap();
+        let e = read_npy(&p).unwrap_err().to_string();
+        assert!(e.contains(&format!("format version {version}")), "{e}");
+    }
+}

@@ -65,3 +65,73 @@ fn ground_truth_aligns_the_views() {
         );
     }
 }
+
+#[test]
+fn scenes_differ_by_seed_and_index_and_keep_their_disparity_range() {
+    let scratch = tempfile::tempdir().unwrap();
+    let (a, b) = (scratch.path().join("a"), scratch.path().join("b"));
+    let max_disp = 64.0;
+    // seeds 0 and 1: a seed mix that dropped the low bit would give both the same scenes
+    phasor_eval::synth::generate(&a, 3, 48, 80, max_disp, 0).unwrap();
+    phasor_eval::synth::generate(&b, 1, 48, 80, max_disp, 1).unwrap();
+    let read = |dir: &std::path::Path, s: usize| {
+        let d = dir.join(format!("scene_{s:03}"));
+        (
+            std::fs::read(d.join("im0.png")).unwrap(),
+            read_pfm(&d.join("disp0GT.pfm")).unwrap(),
+        )
+    };
+    let scenes: Vec<_> = (0..3).map(|s| read(&a, s)).chain([read(&b, 0)]).collect();
+    for i in 0..scenes.len() {
+        for j in i + 1..scenes.len() {
+            assert_ne!(
+                scenes[i].0, scenes[j].0,
+                "scenes {i} and {j} share their left view"
+            );
+        }
+        // the background lies in [2, max/4), objects in (background + 2, 0.9 max)
+        let d = &scenes[i].1.data;
+        let (lo, hi) = d
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+        assert!(
+            lo >= 2.0 && lo < max_disp as f32 / 4.0,
+            "scene {i}: background at {lo}"
+        );
+        assert!(
+            hi > lo + 2.0 && hi < 0.9 * max_disp as f32,
+            "scene {i}: nearest at {hi}"
+        );
+    }
+}
+
+#[test]
+fn pixels_whose_match_falls_off_the_right_view_are_occluded() {
+    let scratch = tempfile::tempdir().unwrap();
+    phasor_eval::synth::generate(scratch.path(), 2, 40, 72, 48.0, 3).unwrap();
+    for s in 0..2 {
+        let dir = scratch.path().join(format!("scene_{s:03}"));
+        let d = read_pfm(&dir.join("disp0GT.pfm")).unwrap();
+        let mask = image::open(dir.join("mask0nocc.png"))
+            .unwrap()
+            .to_luma8()
+            .into_raw();
+        let (mut off, mut visible) = (0, 0);
+        for (i, &m) in mask.iter().enumerate() {
+            assert!(m == 255 || m == 128, "scene {s}: mask value {m}");
+            if ((i % d.width) as f32) < d.data[i] {
+                assert_eq!(
+                    m, 128,
+                    "scene {s}: pixel {i} matches x < 0 in the right view"
+                );
+                off += 1;
+            }
+            visible += (m == 255) as usize;
+        }
+        assert!(
+            off >= 2 * d.height,
+            "scene {s}: the background's left band is {off} px"
+        );
+        assert!(visible > d.data.len() / 2, "scene {s}: {visible} visible");
+    }
+}

@@ -63,18 +63,6 @@ pub fn wrong_type(found: &str, expected: &str) -> String {
     format!("has type {found}; {expected} is expected")
 }
 
-/// No attributes at all: every default applies.
-pub struct NoAttrs;
-
-impl Attrs for NoAttrs {
-    fn float(&self, _: &str) -> Result<Option<f32>, String> {
-        Ok(None)
-    }
-    fn string(&self, _: &str) -> Result<Option<String>, String> {
-        Ok(None)
-    }
-}
-
 /// An operator of the domain: attributes, shape rule, and kernel.
 pub trait Kernel:
     Sized + Clone + std::fmt::Debug + PartialEq + Eq + std::hash::Hash + Send + Sync + 'static
@@ -136,6 +124,22 @@ pub fn dtype_error(op: &'static str, index: usize, found: &str) -> OpError {
         op,
         format!("input {index} is {found}; only float32 is supported"),
     )
+}
+
+/// The builder's error for a non-float32 input, worded as [`dtype_error`].
+pub(crate) fn check_f32(
+    g: &phasor_graph::Graph,
+    ctx: &phasor_graph::NodeCtx,
+    v: phasor_graph::Value,
+) -> phasor_graph::Result<()> {
+    if g.dtype(v) != phasor_graph::DType::F32 {
+        return Err(ctx.err(format!(
+            "input `{}` is {}; only float32 is supported",
+            g.name_of(v),
+            g.dtype(v)
+        )));
+    }
+    Ok(())
 }
 
 /// A zero-filled buffer of `len` elements, or an error naming the op and the size. Kernels never
@@ -264,6 +268,138 @@ pub fn import_domain(g: &mut phasor_graph::Graph) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A node with no attributes, or with every attribute of the wrong type (an INT where a
+    /// FLOAT or STRING belongs), as tract's and the C API's adapters report it.
+    struct Node {
+        wrong_types: bool,
+    }
+
+    impl Attrs for Node {
+        fn float(&self, _: &str) -> Result<Option<f32>, String> {
+            match self.wrong_types {
+                true => Err(wrong_type("INT", "FLOAT")),
+                false => Ok(None),
+            }
+        }
+        fn string(&self, _: &str) -> Result<Option<String>, String> {
+            match self.wrong_types {
+                true => Err(wrong_type("INT", "STRING")),
+                false => Ok(None),
+            }
+        }
+    }
+
+    #[test]
+    fn absent_attributes_take_the_defaults_and_mistyped_ones_are_refused() {
+        let bare = Node { wrong_types: false };
+        assert_eq!(PhaseOnly::from_attrs(&bare).unwrap().epsilon, 1e-5);
+        assert_eq!(Dwt2::from_attrs(&bare).unwrap().wavelet, Wavelet::db3());
+        assert_eq!(Idwt2::from_attrs(&bare).unwrap().wavelet, Wavelet::db3());
+        let typed = Node { wrong_types: true };
+        let e = |r: Result<(), OpError>| r.unwrap_err().to_string();
+        assert_eq!(
+            e(PhaseOnly::from_attrs(&typed).map(drop)),
+            "ai.phasornet.PhaseOnly: attribute `epsilon`: has type INT; FLOAT is expected"
+        );
+        assert_eq!(
+            e(Dwt2::from_attrs(&typed).map(drop)),
+            "ai.phasornet.Dwt2: attribute `wavelet`: has type INT; STRING is expected"
+        );
+    }
+
+    #[test]
+    fn every_op_refuses_another_number_of_inputs() {
+        let x = TensorView {
+            shape: &[1, 1, 4, 4],
+            data: &[0.0; 16],
+        };
+        let cases: [(&str, Result<_, OpError>); 4] = [
+            (
+                "PhaseOnly: takes 1 inputs, got 2",
+                PhaseOnly::default().evaluate(&[x, x]),
+            ),
+            (
+                "Dwt2: takes 1 inputs, got 0",
+                Dwt2 {
+                    wavelet: Wavelet::db3(),
+                }
+                .evaluate(&[]),
+            ),
+            (
+                "Idwt2: takes 4 inputs, got 3",
+                Idwt2 {
+                    wavelet: Wavelet::db3(),
+                }
+                .evaluate(&[x, x, x]),
+            ),
+            (
+                "Idwt2: takes 4 inputs, got 5",
+                Idwt2 {
+                    wavelet: Wavelet::db3(),
+                }
+                .evaluate(&[x; 5]),
+            ),
+        ];
+        for (want, got) in cases {
+            assert_eq!(got.unwrap_err().to_string(), format!("ai.phasornet.{want}"));
+        }
+        let shapes = PhaseOnly::default().shapes::<i64>(&[&[1, 4], &[1, 4]]);
+        assert_eq!(
+            shapes.unwrap_err().to_string(),
+            "ai.phasornet.PhaseOnly: takes 1 inputs, got 2"
+        );
+    }
+
+    #[test]
+    fn symbolic_and_concrete_shape_rules_agree() {
+        use phasor_graph::Dim;
+        let h = Dim::sym("H");
+        for name in ["haar", "db3", "db4"] {
+            let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
+            for n in [4i64, 7, 8, 61] {
+                let at_n = |d: Dim| d.eval(&|s| (s == "H").then_some(n));
+                assert_eq!(
+                    at_n(w.analysis_len(&h)),
+                    Some(w.analysis_len(&n)),
+                    "{name} {n}"
+                );
+                assert_eq!(
+                    at_n(w.synthesis_len(&h)),
+                    Some(w.synthesis_len(&n)),
+                    "{name} {n}"
+                );
+            }
+        }
+        // db3 keeps (n + 5) / 2 coefficients and rebuilds 2n - 4 samples
+        let db3 = Wavelet::db3();
+        assert_eq!((db3.analysis_len(&9i64), db3.synthesis_len(&9i64)), (7, 14));
+    }
+
+    #[test]
+    fn a_refused_allocation_names_the_op_the_buffer_and_its_bytes() {
+        let n = usize::MAX / 2;
+        let e = try_zeroed::<f32>("Dwt2", "an output", n).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "ai.phasornet.Dwt2: cannot allocate an output of {n} elements ({} bytes)",
+                n as u128 * 4
+            )
+        );
+    }
+
+    #[test]
+    fn forms_and_the_domain_are_named_as_exports_write_them() {
+        assert_eq!(
+            (OpForm::Custom.name(), OpForm::Standard.name()),
+            ("custom", "standard")
+        );
+        let mut g = phasor_graph::Graph::new("g");
+        assert_eq!(g.opset(DOMAIN), None);
+        import_domain(&mut g);
+        assert_eq!(g.opset("ai.phasornet"), Some(1));
+    }
 
     #[test]
     fn guarded_turns_a_panic_into_an_error() {

@@ -24,7 +24,7 @@ use rustfft::{Fft, FftPlanner};
 
 use phasor_graph::{DType, Dim, Graph, Value};
 
-use crate::{in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PhaseOnly {
@@ -215,17 +215,15 @@ pub fn phase_only(
     epsilon: f32,
     form: OpForm,
 ) -> phasor_graph::Result<Value> {
+    // before the forms part: the standard form would fail deep inside its products
+    if g.dtype(x) != DType::F32 {
+        let ctx = g.begin(PhaseOnly::OP_TYPE);
+        check_f32(g, &ctx, x)?;
+    }
     match form {
         OpForm::Custom => {
             crate::import_domain(g);
             let ctx = g.begin(PhaseOnly::OP_TYPE);
-            if g.dtype(x) != DType::F32 {
-                return Err(ctx.err(format!(
-                    "input `{}` is {}; only float32 is supported",
-                    g.name_of(x),
-                    g.dtype(x)
-                )));
-            }
             let shape = PhaseOnly { epsilon }
                 .output_shape(g.shape(x))
                 .map_err(|e| ctx.err(e.message))?;
@@ -414,13 +412,11 @@ mod tests {
 
     #[test]
     fn matches_a_direct_dft_on_odd_and_even_sizes() {
-        for &(n, h, w) in &[
-            (2usize, 5usize, 7usize),
-            (1, 6, 8),
-            (3, 4, 9),
-            (1, 1, 6),
-            (1, 7, 1),
-        ] {
+        // ranks 2 to 5: the planes are the last two axes whatever the rank
+        let shapes: [&[usize]; 5] = [&[2, 5, 7], &[6, 8], &[1, 3, 1, 4, 9], &[1, 1, 6], &[7, 1]];
+        for shape in shapes {
+            let (h, w) = (shape[shape.len() - 2], shape[shape.len() - 1]);
+            let n = shape.iter().product::<usize>() / (h * w);
             // pseudo-random: a structured ramp can have exactly-zero bins, whose phase is noise
             let mut state = 0x9E37_79B9u32;
             let x: Vec<f32> = (0..n * h * w)
@@ -431,12 +427,8 @@ mod tests {
                     state as f32 / u32::MAX as f32 - 0.5
                 })
                 .collect();
-            let shape = [n, h, w];
             let out = PhaseOnly::default()
-                .evaluate(&[TensorView {
-                    shape: &shape,
-                    data: &x,
-                }])
+                .evaluate(&[TensorView { shape, data: &x }])
                 .unwrap();
             assert_eq!(out[0].0, shape.to_vec());
             for p in 0..n {
@@ -450,7 +442,7 @@ mod tests {
                 // float32 FFT rounding is ~1e-7 per butterfly stage: 1e-5 of the output's scale
                 assert!(
                     err <= 1e-5 * scale,
-                    "{n}x{h}x{w}: max error {err:e} for scale {scale}"
+                    "{shape:?}: max error {err:e} for scale {scale}"
                 );
             }
         }
@@ -484,5 +476,23 @@ mod tests {
             .message
             .contains("epsilon"));
         assert_eq!(PhaseOnly::from_attrs(&Eps(0.5)).unwrap().epsilon, 0.5);
+    }
+
+    #[test]
+    fn the_builder_takes_float32_and_names_any_other_input() {
+        for form in [OpForm::Custom, OpForm::Standard] {
+            let mut g = Graph::new("g");
+            let x = g
+                .input("x", DType::F32, &[1.into(), 4.into(), 6.into()])
+                .unwrap();
+            let y = phase_only(&mut g, x, 1e-5, form).unwrap();
+            assert_eq!(g.shape(y), g.shape(x), "{form:?}");
+            let i = g.input("ids", DType::I64, &[4.into(), 6.into()]).unwrap();
+            let e = phase_only(&mut g, i, 1e-5, form).unwrap_err().to_string();
+            assert!(
+                e.contains("input `ids` is int64; only float32 is supported"),
+                "{form:?}: {e}"
+            );
+        }
     }
 }

@@ -17,7 +17,7 @@
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
 use rayon::prelude::*;
 
-use crate::{in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
 /// The Daubechies scaling filters (PyWavelets' `rec_lo`), from which the other three derive.
 const DB1: [f64; 2] = [0.7071067811865476, 0.7071067811865476];
@@ -157,17 +157,8 @@ impl Wavelet {
         n.mul_i(2).add_i(2 - self.len() as i64)
     }
 
-    /// 1-D analysis of `x` (len values, stride `xs`) into `out` (n values, stride `os`).
-    fn analyse(
-        &self,
-        f: &[f32],
-        x: &[f32],
-        xs: usize,
-        len: usize,
-        out: &mut [f32],
-        os: usize,
-        n: usize,
-    ) {
+    /// 1-D analysis of `x` (len contiguous values) into `out` (n values).
+    fn analyse(&self, f: &[f32], x: &[f32], len: usize, out: &mut [f32], n: usize) {
         let l = f.len() as isize;
         for k in 0..n as isize {
             // taps j with 0 <= 2k+1-j < len
@@ -175,23 +166,14 @@ impl Wavelet {
             let jmax = (2 * k + 1).min(l - 1);
             let mut acc = 0.0f32;
             for j in jmin..=jmax {
-                acc += f[j as usize] * x[(2 * k + 1 - j) as usize * xs];
+                acc += f[j as usize] * x[(2 * k + 1 - j) as usize];
             }
-            out[k as usize * os] += acc;
+            out[k as usize] += acc;
         }
     }
 
-    /// 1-D synthesis: adds the reconstruction from `c` (n values) into `out` (m values).
-    fn synthesise(
-        &self,
-        f: &[f32],
-        c: &[f32],
-        cs: usize,
-        n: usize,
-        out: &mut [f32],
-        os: usize,
-        m: usize,
-    ) {
+    /// 1-D synthesis: adds the reconstruction from `c` (n contiguous values) into `out` (m).
+    fn synthesise(&self, f: &[f32], c: &[f32], n: usize, out: &mut [f32], m: usize) {
         let l = f.len() as isize;
         for i in 0..m as isize {
             // coefficients k with 0 <= i+L-2-2k < L
@@ -199,9 +181,9 @@ impl Wavelet {
             let kmax = (i + l - 2).div_euclid(2);
             let mut acc = 0.0f32;
             for k in kmin.max(0)..=kmax.min(n as isize - 1) {
-                acc += c[k as usize * cs] * f[(i + l - 2 - 2 * k) as usize];
+                acc += c[k as usize] * f[(i + l - 2 - 2 * k) as usize];
             }
-            out[i as usize * os] += acc;
+            out[i as usize] += acc;
         }
     }
 }
@@ -339,8 +321,8 @@ impl Kernel for Dwt2 {
                     let mut hi: Vec<f32> = try_zeroed(op, "the row-filtered plane", h * wo)?;
                     for r in 0..h {
                         let row = &xp[r * w..(r + 1) * w];
-                        w_.analyse(&dec_lo, row, 1, w, &mut lo[r * wo..], 1, wo);
-                        w_.analyse(&dec_hi, row, 1, w, &mut hi[r * wo..], 1, wo);
+                        w_.analyse(&dec_lo, row, w, &mut lo[r * wo..], wo);
+                        w_.analyse(&dec_hi, row, w, &mut hi[r * wo..], wo);
                     }
                     for (out, src, filt) in [
                         (ll, &lo, &dec_lo),
@@ -464,24 +446,13 @@ impl Kernel for Idwt2 {
                     synthesise_rows(&rec_lo, band(2), h, w, &mut hi, ho);
                     synthesise_rows(&rec_hi, band(3), h, w, &mut hi, ho);
                     for r in 0..ho {
-                        w_.synthesise(&rec_lo, &lo[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
-                        w_.synthesise(&rec_hi, &hi[r * w..], 1, w, &mut yp[r * wo..], 1, wo);
+                        w_.synthesise(&rec_lo, &lo[r * w..], w, &mut yp[r * wo..], wo);
+                        w_.synthesise(&rec_hi, &hi[r * w..], w, &mut yp[r * wo..], wo);
                     }
                     Ok(())
                 })
         })?
     }
-}
-
-fn check_f32(g: &Graph, ctx: &phasor_graph::NodeCtx, v: Value) -> phasor_graph::Result<()> {
-    if g.dtype(v) != DType::F32 {
-        return Err(ctx.err(format!(
-            "input `{}` is {}; only float32 is supported",
-            g.name_of(v),
-            g.dtype(v)
-        )));
-    }
-    Ok(())
 }
 
 fn wavelet_attrs(w: &Wavelet) -> Vec<phasor_graph::proto::AttributeProto> {
