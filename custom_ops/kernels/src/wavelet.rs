@@ -602,6 +602,77 @@ pub fn idwt2(
 mod tests {
     use super::*;
 
+    #[test]
+    fn the_builder_gives_both_forms_the_kernel_s_shapes_and_the_custom_node_its_attributes() {
+        for name in WAVELETS {
+            let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
+            for form in [OpForm::Custom, OpForm::Standard] {
+                let mut g = Graph::new("g");
+                let dims: Vec<Dim> = [2, 3, 21, 14].map(Dim::from).to_vec();
+                let x = g.input("x", DType::F32, &dims).unwrap();
+                let bands = dwt2(&mut g, x, &w, form).unwrap();
+                let sub = [2, 3, w.analysis_len(&21), w.analysis_len(&14)].map(Dim::from);
+                for b in bands {
+                    assert_eq!(g.shape(b), sub, "{name} {form:?}");
+                }
+                let y = idwt2(&mut g, bands, &w, form).unwrap();
+                let full = [2, 3, w.synthesis_len(&sub[2].as_const().unwrap()), 14];
+                assert_eq!(g.shape(y), full.map(Dim::from), "{name} {form:?}");
+
+                let ids = g.input("ids", DType::I64, &dims).unwrap();
+                let e = dwt2(&mut g, ids, &w, form).unwrap_err().to_string();
+                assert!(
+                    e.contains("input `ids` is int64; only float32"),
+                    "{name} {form:?}: {e}"
+                );
+                let e = idwt2(&mut g, [bands[0], bands[1], bands[2], ids], &w, form).unwrap_err();
+                assert!(
+                    e.to_string().contains("input `ids` is int64"),
+                    "{name} {form:?}: {e}"
+                );
+
+                g.output(y, "y").unwrap();
+                let model = g.to_model().unwrap();
+                let nodes = model.graph.unwrap().node;
+                let custom: Vec<_> = nodes
+                    .iter()
+                    .filter(|n| n.domain.as_deref() == Some(crate::DOMAIN))
+                    .collect();
+                match form {
+                    OpForm::Standard => assert!(custom.is_empty(), "{name}: {custom:?}"),
+                    OpForm::Custom => {
+                        assert_eq!(custom.len(), 2, "{name}");
+                        for n in custom {
+                            let attr = |k: &str| {
+                                let a = n.attribute.iter().find(|a| a.name.as_deref() == Some(k));
+                                a.and_then(|a| a.s.clone())
+                                    .map(|s| String::from_utf8(s).unwrap())
+                            };
+                            assert_eq!(attr("wavelet").as_deref(), Some(name), "{n:?}");
+                            assert_eq!(attr("mode").as_deref(), Some("zero"), "{n:?}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_shape_rules_tract_uses_give_four_subbands_and_one_image() {
+        let w = Wavelet::db3();
+        let (dwt, idwt) = (Dwt2 { wavelet: w.clone() }, Idwt2 { wavelet: w });
+        let sub = vec![2i64, 3, 13, 8];
+        assert_eq!(
+            dwt.shapes::<i64>(&[&[2, 3, 21, 12]]).unwrap(),
+            vec![sub.clone(); 4]
+        );
+        let s = sub.as_slice();
+        assert_eq!(
+            idwt.shapes::<i64>(&[s, s, s, s]).unwrap(),
+            vec![vec![2, 3, 22, 12]]
+        );
+    }
+
     fn run_dwt(w: &Wavelet, shape: [usize; 4], x: &[f32]) -> Vec<(Vec<usize>, Vec<f32>)> {
         Dwt2 { wavelet: w.clone() }
             .evaluate(&[TensorView {
