@@ -243,7 +243,25 @@ mod tests {
     #[test]
     fn every_field_is_range_checked() {
         assert_eq!(Config::default().validate(), Ok(()));
-        let bad: [(&str, fn(&mut Config)); 9] = [
+        let bad: [(&str, fn(&mut Config)); 16] = [
+            ("feature_heads[1] = 0 does not divide 64", |c| {
+                c.feature_heads[1] = 0
+            }),
+            ("feature_heads[2] = 3 does not divide 128", |c| {
+                c.feature_heads[2] = 3
+            }),
+            ("refine_heads[3] = 0 does not divide 256", |c| {
+                c.refine_heads[3] = 0
+            }),
+            ("refine_heads[2] = 3 does not divide 128", |c| {
+                c.refine_heads[2] = 3
+            }),
+            ("ffn_factor must be above 0", |c| c.ffn_factor = 0.0),
+            (
+                "ffn_factor 0.01 gives the GDFN of 32 channels no hidden",
+                |c| c.ffn_factor = 0.01,
+            ),
+            ("unknown wavelet `sym4`", |c| c.wavelet = "sym4".into()),
             ("max_disp", |c| c.max_disp = 100_000),
             ("max_disp", |c| c.max_disp = 0),
             ("feature_channels", |c| c.feature_channels = usize::MAX),
@@ -259,6 +277,17 @@ mod tests {
             set(&mut c);
             let e = c.validate().unwrap_err();
             assert!(e.starts_with(field), "{field}: {e}");
+        }
+        // at the limits: heads that divide their channels, one hidden GDFN channel
+        let good: [fn(&mut Config); 3] = [
+            |c| c.feature_heads = [1, 4, 8],
+            |c| c.refine_heads = [2, 4, 8, 16],
+            |c| c.ffn_factor = 1.0 / 32.0,
+        ];
+        for set in good {
+            let mut c = Config::default();
+            set(&mut c);
+            assert_eq!(c.validate(), Ok(()), "{c:?}");
         }
     }
 }

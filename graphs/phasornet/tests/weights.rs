@@ -15,15 +15,21 @@ fn options() -> ExportOptions {
     }
 }
 
-/// The seeded parameters by name: shape and float32 values.
+/// The seeded parameters by name: shape and float32 values (built once, copied per use).
 fn seeded() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
-    let mut w = Weights::seeded(3);
-    build(&options(), &mut w).unwrap();
-    w.finish()
-        .unwrap()
-        .into_iter()
-        .map(|(n, t)| (n, (t.shape.clone(), t.as_f32().unwrap().to_vec())))
-        .collect()
+    static SEEDED: std::sync::OnceLock<BTreeMap<String, (Vec<usize>, Vec<f32>)>> =
+        std::sync::OnceLock::new();
+    SEEDED
+        .get_or_init(|| {
+            let mut w = Weights::seeded(3);
+            build(&options(), &mut w).unwrap();
+            w.finish()
+                .unwrap()
+                .into_iter()
+                .map(|(n, t)| (n, (t.shape.clone(), t.as_f32().unwrap().to_vec())))
+                .collect()
+        })
+        .clone()
 }
 
 fn write(path: &Path, tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>, f64s: bool) {
@@ -155,6 +161,15 @@ fn a_foreign_prefix_is_named() {
         "{e}"
     );
     assert!(e.contains("--list-mismatches"), "{e}");
+    assert!(
+        e.contains("    ... and 375 more"),
+        "10 of the 385 names are shown: {e}"
+    );
+}
+
+/// How many of the model's names start with `prefix`.
+fn count(prefix: &str) -> usize {
+    seeded().keys().filter(|n| n.starts_with(prefix)).count()
 }
 
 #[test]
@@ -166,6 +181,11 @@ fn a_renamed_block_is_named() {
         cause(&e).starts_with("a renamed block: `enc` in the file is `encoder` in the model"),
         "{e}"
     );
+    let n = count("refine.encoder.");
+    assert!(
+        cause(&e).ends_with(&format!("({n} of {n} unexpected names)")),
+        "{e}"
+    );
 }
 
 #[test]
@@ -173,6 +193,19 @@ fn a_nesting_difference_is_named() {
     let e = mismatch(&renamed(|n| Some(n.replace("feature.", "feature.body."))));
     assert!(
         cause(&e).starts_with("a nesting difference: `body` is a level the model does not have"),
+        "{e}"
+    );
+    let n = count("feature.");
+    assert!(
+        cause(&e).ends_with(&format!("({n} of {n} unexpected names)")),
+        "{e}"
+    );
+    // a level dropped in the middle of the names
+    let e = mismatch(&renamed(|n| Some(n.replace("refine.encoder.", "refine."))));
+    let n = count("refine.encoder.");
+    assert_eq!(
+        cause(&e),
+        format!("a nesting difference: the model has a level `encoder` the file lacks ({n} of {n} unexpected names)"),
         "{e}"
     );
     let e = mismatch(&renamed(|n| Some(n.replace("c2f.cvr4.", "cvr4."))));
@@ -188,6 +221,11 @@ fn a_submodule_state_dict_is_named() {
     let e = mismatch(&renamed(|n| n.strip_prefix("refine.").map(String::from)));
     assert!(
         cause(&e).starts_with("the file's names lack the prefix `refine.`"),
+        "{e}"
+    );
+    let n = count("refine.");
+    assert!(
+        cause(&e).ends_with(&format!("{n} of {n} unexpected names fit with it)")),
         "{e}"
     );
     assert!(
@@ -212,5 +250,60 @@ fn pytorch_pickles_are_refused_with_the_conversion() {
             e.contains("safetensors.torch.save_file(model.state_dict(), path)"),
             "{e}"
         );
+    }
+}
+
+#[test]
+fn a_short_report_lists_each_non_empty_list_whole_and_ignores_pytorch_buffers() {
+    let mut t = seeded();
+    let names: Vec<String> = t.keys().cloned().collect();
+    // exactly SHOWN (10) missing: listed whole, with no pointer to the full listing
+    for n in &names[..10] {
+        t.remove(n);
+    }
+    for n in &names[20..22] {
+        let (s, v) = t.get_mut(n).unwrap();
+        s.push(1);
+        let _ = v;
+    }
+    t.insert(
+        "feature.stem.bn.num_batches_tracked".into(),
+        (vec![], vec![7.0]),
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    write(&path, &t, false);
+    let e = load(&path).0.unwrap_err().to_string();
+    assert!(e.contains("  missing (10):"), "{e}");
+    for n in &names[..10] {
+        assert!(e.contains(&format!("    {n} ")), "{n}: {e}");
+    }
+    assert!(e.contains("  wrong shape (2):"), "{e}");
+    assert!(e.contains(&format!("    {}: expected ", names[20])), "{e}");
+    for absent in [
+        "... and",
+        "--list-mismatches",
+        "unsupported dtype",
+        "unexpected",
+        "num_batches_tracked",
+    ] {
+        assert!(!e.contains(absent), "`{absent}` in:\n{e}");
+    }
+}
+
+#[test]
+fn a_broken_safetensors_file_is_not_taken_for_a_pickle() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, bytes) in [
+        ("cut.safetensors", b"\x10\0\0\0\0\0\0\0{\"a\":".to_vec()),
+        // 0x80 then a byte that is no pickle protocol (2 to 5)
+        ("noise.bin", vec![0x80, 0x09, 1, 2, 3]),
+        ("empty.safetensors", Vec::new()),
+    ] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let e = Weights::from_file(&path).err().unwrap().to_string();
+        assert!(!e.contains("pickle"), "{name}: {e}");
+        assert!(e.contains(name), "{name}: {e}");
     }
 }
