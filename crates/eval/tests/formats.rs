@@ -50,14 +50,20 @@ fn every_format_round_trips() {
         write_disparity(&p, &sample()).unwrap();
         assert_eq!(read_disparity(&p).unwrap(), sample(), "{ext}");
     }
+    // each format's own writer and reader, whatever the file is called
+    let p = tmp.path().join("rt.disp");
+    write_pfm(&p, &sample()).unwrap();
+    assert_eq!(read_pfm(&p).unwrap(), sample());
+    write_npy(&p, &sample()).unwrap();
+    assert_eq!(read_npy(&p).unwrap(), sample());
     // KITTI: 1/256 px steps; a valid 0 is written as 1/256, since 0 means unknown
+    let kitti = vec![1.5, 2.25, f32::INFINITY, 4.0, 1.0 / 256.0, 255.75];
+    write_kitti_png(&p, &sample()).unwrap();
+    assert_eq!(read_kitti_png(&p).unwrap().data, kitti);
     let p = tmp.path().join("rt.png");
     write_disparity(&p, &sample()).unwrap();
     let d = read_disparity(&p).unwrap();
-    assert_eq!(
-        d.data,
-        vec![1.5, 2.25, f32::INFINITY, 4.0, 1.0 / 256.0, 255.75]
-    );
+    assert_eq!(d.data, kitti);
 }
 
 #[test]
@@ -232,6 +238,12 @@ fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
             Disparity::new(2, 1, vec![1.5, -2.0]),
             "version {version}"
         );
+        // ten bytes: a version-1 header of length 0, which has no fields
+        if version == 2 {
+            std::fs::write(&p, b"\x93NUMPY\x01\x00\x00\x00").unwrap();
+            let e = read_npy(&p).unwrap_err().to_string();
+            assert!(e.contains("no descr"), "{e}");
+        }
         // cut inside the header length
         std::fs::write(&p, &bytes[..11]).unwrap();
         let e = read_npy(&p).unwrap_err().to_string();

@@ -127,7 +127,7 @@ fn patchy(w: usize, h: usize, seed: u64) -> Disparity {
             match next() % 50 {
                 0 => f32::NAN,
                 _ if x < 6 => 20.0 + 0.5 * y as f32, // a ramp: 0.5 px per row, no edge
-                _ if x < 9 => (y % 2) as f32,        // rows alternating by exactly 1 px, no edge
+                _ if x < 20 => (y % 2) as f32,       // rows alternating by exactly 1 px, no edge
                 _ => cells[(y / 5 % 8) * 8 + x / 7 % 8],
             }
         })
@@ -203,13 +203,14 @@ fn thresholds_are_strict() {
     assert!((m.d1 - pct(1.0)).abs() < 1e-9, "{}", m.d1);
 }
 
-/// `a` above `b`, separated by a row of invalid truth so that no edge crosses between them.
+/// `a` above `b`, separated by three rows of `gap` (invalid truth): no edge, nor its 3-px
+/// neighbourhood, crosses between them.
 fn stack(a: &Disparity, b: &Disparity, gap: f32) -> Disparity {
     assert_eq!(a.width, b.width);
     let mut data = a.data.clone();
-    data.extend(std::iter::repeat_n(gap, a.width));
+    data.extend(std::iter::repeat_n(gap, 3 * a.width));
     data.extend(&b.data);
-    Disparity::new(a.width, a.height + 1 + b.height, data)
+    Disparity::new(a.width, a.height + 3 + b.height, data)
 }
 
 #[test]
@@ -227,15 +228,27 @@ fn totals_equal_scoring_the_images_as_one() {
             Disparity::new(g.width, g.height, data.collect())
         })
         .collect();
-    let each: Vec<_> = gts
+    let mut each: Vec<_> = gts
         .iter()
         .zip(&preds)
         .map(|(g, p)| evaluate(p, g, None).unwrap())
         .collect();
+    // an image without edges has no D1-edge (NaN) and must not spoil the total's
+    let flat = constant(30, 4, 9.0);
+    each.push(evaluate(&flat, &flat, None).unwrap());
+    assert!(each[3].d1_edge.is_nan());
     let total = combine(&each).unwrap();
     let one = evaluate(
-        &stack(&stack(&preds[0], &preds[1], 0.0), &preds[2], 0.0),
-        &stack(&stack(&gts[0], &gts[1], f32::NAN), &gts[2], f32::NAN),
+        &stack(
+            &stack(&stack(&preds[0], &preds[1], 0.0), &preds[2], 0.0),
+            &flat,
+            0.0,
+        ),
+        &stack(
+            &stack(&stack(&gts[0], &gts[1], f32::NAN), &gts[2], f32::NAN),
+            &flat,
+            f32::NAN,
+        ),
         None,
     )
     .unwrap();

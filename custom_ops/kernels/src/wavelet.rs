@@ -127,12 +127,10 @@ impl Wavelet {
         }
     }
 
+    /// The filters' length, 2 to 8 (a wavelet is never empty, hence no `is_empty`).
+    #[allow(clippy::len_without_is_empty)]
     pub fn len(&self) -> usize {
         self.rec_lo().len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        false
     }
 
     /// (dec_lo, dec_hi, rec_lo, rec_hi) as float32, PyWavelets' definitions.
