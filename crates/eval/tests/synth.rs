@@ -135,3 +135,21 @@ fn pixels_whose_match_falls_off_the_right_view_are_occluded() {
         assert!(visible > d.data.len() / 2, "scene {s}: {visible} visible");
     }
 }
+
+#[test]
+fn a_failed_run_leaves_the_output_folder_as_it_found_it() {
+    let scratch = tempfile::tempdir().unwrap();
+    // zero rows cannot be encoded: the run fails after it made its staging folder
+    let fresh = scratch.path().join("fresh");
+    assert!(phasor_eval::synth::generate(&fresh, 1, 0, 16, 8.0, 1).is_err());
+    assert!(!fresh.exists(), "a folder the run made is removed");
+    let kept = scratch.path().join("kept");
+    std::fs::create_dir(&kept).unwrap();
+    assert!(phasor_eval::synth::generate(&kept, 1, 0, 16, 8.0, 1).is_err());
+    assert!(kept.is_dir(), "a folder that was there stays");
+    assert_eq!(std::fs::read_dir(&kept).unwrap().count(), 0, "and holds nothing new");
+    // no scenes asked: the folder is made, empty
+    let none = scratch.path().join("none");
+    phasor_eval::synth::generate(&none, 0, 16, 16, 8.0, 1).unwrap();
+    assert!(none.is_dir());
+}

@@ -476,6 +476,8 @@ mod tests {
             .message
             .contains("epsilon"));
         assert_eq!(PhaseOnly::from_attrs(&Eps(0.5)).unwrap().epsilon, 0.5);
+        // zero is allowed: the pure phase, for inputs without empty bins
+        assert_eq!(PhaseOnly::from_attrs(&Eps(0.0)).unwrap().epsilon, 0.0);
     }
 
     #[test]

@@ -46,3 +46,19 @@ fn stem_and_first_downsampling_flops_match_a_hand_derivation_at_a_padded_size() 
     let down0 = 2.0 * (2.0 * 64.0 * (hp / 2.0) * (wp / 2.0) * 32.0 * 9.0);
     assert_eq!(sum_in(&nodes, "feature.down.1"), down0);
 }
+
+#[test]
+fn sides_are_padded_to_the_next_multiple_of_32() {
+    for (side, padded) in [
+        (1, 32),
+        (31, 32),
+        (32, 32),
+        (33, 64),
+        (67, 96),
+        (375, 384),
+        (1242, 1248),
+    ] {
+        assert_eq!(phasornet::padded_size(side), padded, "{side}");
+    }
+    assert_eq!(phasornet::PAD_MULTIPLE, 32);
+}
