@@ -940,11 +940,14 @@ mod tests {
             e.message,
             "subband HL has shape [1, 2, 5, 6], LL has [1, 2, 5, 5]; all four must match"
         );
-        let tiny: &[usize] = &[1, 1, 1, 1];
-        assert!(i
-            .output_shapes(&[tiny; 4])
-            .unwrap_err()
-            .message
-            .contains("too small"));
+        // too small along H, along W, or both: 2n - 6 + 2 < 1
+        for tiny in [[1usize, 1, 1, 1], [1, 1, 1, 5], [1, 1, 5, 1], [1, 1, 2, 7]] {
+            let e = i.output_shapes(&[&tiny[..]; 4]).unwrap_err().message;
+            assert!(e.contains("too small"), "{tiny:?}: {e}");
+        }
+        assert_eq!(
+            i.output_shapes(&[&[1, 1, 3, 3][..]; 4]).unwrap(),
+            vec![vec![1, 1, 2, 2]]
+        );
     }
 }
