@@ -524,3 +524,45 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(),
     phasor_graph::write_atomic(path, &data)
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeded_values_are_uniform_in_the_init_bound_and_differ_by_name_and_seed() {
+        let (n, fan_in) = (40_000, 25);
+        let bound = 0.2f32; // 1/sqrt(25)
+        let v = seeded_values(3, "feature.stem.weight", n, Init::Uniform { fan_in });
+        assert!(v.iter().all(|x| x.abs() <= bound), "outside +-{bound}");
+        let u: Vec<f64> = v.iter().map(|&x| ((x / bound) as f64 + 1.0) / 2.0).collect();
+        let mean = u.iter().sum::<f64>() / n as f64;
+        let var = u.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        let lag1 = u
+            .windows(2)
+            .map(|p| (p[0] - mean) * (p[1] - mean))
+            .sum::<f64>()
+            / (n as f64 * var);
+        let mut buckets = [0usize; 16];
+        u.iter()
+            .for_each(|x| buckets[((x * 16.0) as usize).min(15)] += 1);
+        // about four standard errors of 40,000 uniform draws each (mean 0.0014, variance 0.0004,
+        // a bucket's share 0.0012, correlation 0.005)
+        assert!((mean - 0.5).abs() < 0.006, "mean {mean}");
+        assert!((var - 1.0 / 12.0).abs() < 0.0017, "variance {var}");
+        assert!(lag1.abs() < 0.02, "lag-1 correlation {lag1}");
+        for b in buckets {
+            assert!(
+                (b as f64 / n as f64 - 1.0 / 16.0).abs() < 0.005,
+                "{buckets:?}"
+            );
+        }
+        // a parameter's stream depends on its name and the seed, and only on them
+        let first = |seed, name| seeded_values(seed, name, 8, Init::Uniform { fan_in });
+        assert_eq!(first(3, "feature.stem.weight"), v[..8]);
+        assert_ne!(first(3, "feature.stem.bias"), v[..8]);
+        assert_ne!(first(3, "feature.stem.weigh"), v[..8]);
+        assert_ne!(first(4, "feature.stem.weight"), v[..8]);
+        assert_eq!(seeded_values(3, "x", 3, Init::Const(0.5)), [0.5; 3]);
+    }
+}

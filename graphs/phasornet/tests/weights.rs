@@ -307,3 +307,31 @@ fn a_broken_safetensors_file_is_not_taken_for_a_pickle() {
         assert!(e.contains(name), "{name}: {e}");
     }
 }
+
+#[test]
+fn one_wrong_shape_alone_is_an_error_and_a_partial_module_prefix_is_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    let mut t = seeded();
+    let name = t.keys().nth(5).unwrap().clone();
+    t.get_mut(&name).unwrap().0.push(1);
+    write(&path, &t, false);
+    let e = load(&path).0.unwrap_err().to_string();
+    assert!(
+        e.contains("  wrong shape (1):") && !e.contains("missing ("),
+        "{e}"
+    );
+
+    // `module.` on some names only is not a DataParallel file: nothing is stripped
+    let mut t = seeded();
+    let (s, v) = t.remove(&name).unwrap();
+    t.insert(format!("module.{name}"), (s, v));
+    write(&path, &t, false);
+    let (used, notes) = load(&path);
+    let e = used.unwrap_err().to_string();
+    assert!(notes.is_empty(), "{notes:?}");
+    assert!(
+        e.contains("  missing (1):") && e.contains(&format!("module.{name}")),
+        "{e}"
+    );
+}
