@@ -216,13 +216,6 @@ fn a_wrong_layout_split_or_missing_file_is_named() {
     );
     let e = err(Dataset::SceneFlow, None);
     assert!(e.contains("frames_finalpass/TEST is missing"), "{e}");
-    std::fs::create_dir_all(root.join("frames_finalpass/TEST/A/0000/left")).unwrap();
-    std::fs::create_dir_all(root.join("disparity/TEST")).unwrap();
-    let e = err(Dataset::SceneFlow, None);
-    assert!(
-        e.contains("no sceneflow samples found (no frames_finalpass/TEST/*/*/left/*.png)"),
-        "{e}"
-    );
 
     // folders present, no samples in them
     let e = err(Dataset::Middlebury, None);
@@ -239,6 +232,13 @@ fn a_wrong_layout_split_or_missing_file_is_named() {
         "{e}"
     );
     assert!(err(Dataset::Kitti2015, Some("noc")).contains("training/disp_noc_0 is missing"));
+    std::fs::create_dir_all(root.join("frames_finalpass/TEST/A/0000/left")).unwrap();
+    std::fs::create_dir_all(root.join("disparity/TEST")).unwrap();
+    let e = err(Dataset::SceneFlow, None);
+    assert!(
+        e.contains("no sceneflow samples found (no frames_finalpass/TEST/*/*/left/*.png)"),
+        "{e}"
+    );
 
     // a sample whose right view, ground truth or mask is absent
     touch(

@@ -10,6 +10,16 @@ fn scratch() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// Writes `bytes` to `path` and returns `read`'s error for them.
+fn refusal(
+    path: &std::path::Path,
+    bytes: &[u8],
+    read: fn(&std::path::Path) -> Result<Disparity, FormatError>,
+) -> String {
+    std::fs::write(path, bytes).unwrap();
+    read(path).unwrap_err().to_string()
+}
+
 fn sample() -> Disparity {
     Disparity::new(3, 2, vec![1.5, 2.25, f32::INFINITY, 4.0, 0.0, 255.75])
 }
@@ -148,11 +158,7 @@ fn at_indexes_row_major_from_the_top_left() {
 #[test]
 fn pfm_headers_are_checked_token_by_token() {
     let tmp = scratch();
-    let err = |name: &str, bytes: &[u8]| {
-        let p = tmp.path().join(name);
-        std::fs::write(&p, bytes).unwrap();
-        read_pfm(&p).unwrap_err().to_string()
-    };
+    let err = |name: &str, bytes: &[u8]| refusal(&tmp.path().join(name), bytes, read_pfm);
     assert!(err("e.pfm", b"").contains("not a PFM file: empty"));
     assert!(err("w.pfm", b"Pf\n").contains("no width"));
     assert!(err("h.pfm", b"Pf\n2").contains("no height"));
@@ -182,8 +188,7 @@ fn three_channel_pfm_reads_the_first_channel_of_each_pixel_and_needs_all_three()
     assert_eq!(read_pfm(&p).unwrap().data, vec![0.0, 1.0, 10.0, 11.0]);
     // one float per pixel is a third of the data a PF file needs
     let p = tmp.path().join("short-rgb.pfm");
-    std::fs::write(&p, &bytes[..bytes.len() - 16]).unwrap();
-    let e = read_pfm(&p).unwrap_err().to_string();
+    let e = refusal(&p, &bytes[..bytes.len() - 16], read_pfm);
     assert!(
         e.contains("2x2 PFM needs 48 data bytes, the file has 32"),
         "{e}"
@@ -205,9 +210,11 @@ fn sizes_up_to_the_pixel_limit_are_read_and_larger_headers_refused() {
         assert_eq!(read_disparity(&p).unwrap().width, 400, "{ext}");
     }
     assert_eq!(MAX_PIXELS, 1 << 28);
-    let p = tmp.path().join("forged.pfm");
-    std::fs::write(&p, b"Pf\n16384 16385\n-1\n").unwrap();
-    let e = read_pfm(&p).unwrap_err().to_string();
+    let e = refusal(
+        &tmp.path().join("forged.pfm"),
+        b"Pf\n16384 16385\n-1\n",
+        read_pfm,
+    );
     assert!(
         e.contains("16384x16385 is more than the 268435456 pixels"),
         "{e}"
@@ -240,13 +247,11 @@ fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
         );
         // ten bytes: a version-1 header of length 0, which has no fields
         if version == 2 {
-            std::fs::write(&p, b"\x93NUMPY\x01\x00\x00\x00").unwrap();
-            let e = read_npy(&p).unwrap_err().to_string();
+            let e = refusal(&p, b"\x93NUMPY\x01\x00\x00\x00", read_npy);
             assert!(e.contains("no descr"), "{e}");
         }
         // cut inside the header length
-        std::fs::write(&p, &bytes[..11]).unwrap();
-        let e = read_npy(&p).unwrap_err().to_string();
+        let e = refusal(&p, &bytes[..11], read_npy);
         assert!(e.contains(&format!("format version {version}")), "{e}");
     }
 }

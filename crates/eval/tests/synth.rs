@@ -147,7 +147,11 @@ fn a_failed_run_leaves_the_output_folder_as_it_found_it() {
     std::fs::create_dir(&kept).unwrap();
     assert!(phasor_eval::synth::generate(&kept, 1, 0, 16, 8.0, 1).is_err());
     assert!(kept.is_dir(), "a folder that was there stays");
-    assert_eq!(std::fs::read_dir(&kept).unwrap().count(), 0, "and holds nothing new");
+    assert_eq!(
+        std::fs::read_dir(&kept).unwrap().count(),
+        0,
+        "and holds nothing new"
+    );
     // no scenes asked: the folder is made, empty
     let none = scratch.path().join("none");
     phasor_eval::synth::generate(&none, 0, 16, 16, 8.0, 1).unwrap();

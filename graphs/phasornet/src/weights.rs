@@ -535,7 +535,10 @@ mod tests {
         let bound = 0.2f32; // 1/sqrt(25)
         let v = seeded_values(3, "feature.stem.weight", n, Init::Uniform { fan_in });
         assert!(v.iter().all(|x| x.abs() <= bound), "outside +-{bound}");
-        let u: Vec<f64> = v.iter().map(|&x| ((x / bound) as f64 + 1.0) / 2.0).collect();
+        let u: Vec<f64> = v
+            .iter()
+            .map(|&x| ((x / bound) as f64 + 1.0) / 2.0)
+            .collect();
         let mean = u.iter().sum::<f64>() / n as f64;
         let var = u.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
         let lag1 = u

@@ -74,6 +74,19 @@ fn load(
     (w.finish(), notes)
 }
 
+/// Writes `tensors` as float32 safetensors in a scratch folder and loads them into the network.
+fn load_tensors(
+    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+) -> (
+    Result<Vec<(String, phasor_graph::Tensor)>, WeightsError>,
+    Vec<String>,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    write(&path, tensors, false);
+    load(&path)
+}
+
 fn renamed(f: impl Fn(&str) -> Option<String>) -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
     seeded()
         .into_iter()
@@ -118,10 +131,7 @@ fn float64_tensors_are_cast_and_said() {
 }
 
 fn mismatch(tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("w.safetensors");
-    write(&path, tensors, false);
-    let e = load(&path).0.unwrap_err();
+    let e = load_tensors(tensors).0.unwrap_err();
     let short = e.to_string();
     let full = format!("{e:#}");
     assert!(
@@ -270,10 +280,7 @@ fn a_short_report_lists_each_non_empty_list_whole_and_ignores_pytorch_buffers() 
         "feature.stem.bn.num_batches_tracked".into(),
         (vec![], vec![7.0]),
     );
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("w.safetensors");
-    write(&path, &t, false);
-    let e = load(&path).0.unwrap_err().to_string();
+    let e = load_tensors(&t).0.unwrap_err().to_string();
     assert!(e.contains("  missing (10):"), "{e}");
     for n in &names[..10] {
         assert!(e.contains(&format!("    {n} ")), "{n}: {e}");
@@ -310,13 +317,10 @@ fn a_broken_safetensors_file_is_not_taken_for_a_pickle() {
 
 #[test]
 fn one_wrong_shape_alone_is_an_error_and_a_partial_module_prefix_is_kept() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("w.safetensors");
     let mut t = seeded();
     let name = t.keys().nth(5).unwrap().clone();
     t.get_mut(&name).unwrap().0.push(1);
-    write(&path, &t, false);
-    let e = load(&path).0.unwrap_err().to_string();
+    let e = load_tensors(&t).0.unwrap_err().to_string();
     assert!(
         e.contains("  wrong shape (1):") && !e.contains("missing ("),
         "{e}"
@@ -326,8 +330,7 @@ fn one_wrong_shape_alone_is_an_error_and_a_partial_module_prefix_is_kept() {
     let mut t = seeded();
     let (s, v) = t.remove(&name).unwrap();
     t.insert(format!("module.{name}"), (s, v));
-    write(&path, &t, false);
-    let (used, notes) = load(&path);
+    let (used, notes) = load_tensors(&t);
     let e = used.unwrap_err().to_string();
     assert!(notes.is_empty(), "{notes:?}");
     assert!(
