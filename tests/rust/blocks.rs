@@ -325,15 +325,19 @@ fn odconv_with_batchnorm_folded_equals_the_unfolded_definition() {
     let mut rng = Rng::new(9);
     let mut params = std::collections::HashMap::new();
     for (name, t) in seeded.finish().unwrap() {
-        let t = match name.rsplit('.').next().unwrap() {
-            _ if !name.contains(".bn.") => t,
-            "running_var" => Tensor::f32(
-                &t.shape,
-                rng.vec(t.len(), 0.5).iter().map(|v| 1.0 + v).collect(),
-            ),
-            _ => Tensor::f32(&t.shape, rng.vec(t.len(), 0.8)),
+        let mut v = match name.rsplit('.').next().unwrap() {
+            _ if !name.contains(".bn.") => t.as_f32().unwrap().to_vec(),
+            "running_var" => rng.vec(t.len(), 0.5).iter().map(|v| 1.0 + v).collect(),
+            _ => rng.vec(t.len(), 0.8),
         };
-        params.insert(name, t);
+        // Two nearly dead channels, variance 1e-5 and 1e-4, where BatchNorm's eps of 1e-5 is
+        // not negligible; small gammas keep their normalised values O(1).
+        match name.rsplit('.').next().unwrap() {
+            "running_var" if name.contains(".bn.") => (v[0], v[1]) = (1e-5, 1e-4),
+            "weight" if name.contains(".bn.") => (v[0], v[1]) = (0.005, 0.01),
+            _ => {}
+        }
+        params.insert(name, Tensor::f32(&t.shape, v));
     }
     let list: Vec<(String, Tensor)> = params.iter().map(|(n, t)| (n.clone(), t.clone())).collect();
     let file = tempfile::Builder::new()
@@ -352,5 +356,56 @@ fn odconv_with_batchnorm_folded_equals_the_unfolded_definition() {
         let e = scaled_error(&outs[0], &want);
         // float32 sums of 9 * 16 products and a folded affine map: about 1e-6 of the scale
         assert!(e < 1e-5, "{b}: {e:e}");
+    }
+}
+
+#[test]
+fn upsample_volume_doubles_the_hypotheses_linearly_then_the_pixels_bilinearly() {
+    // Hypothesis 2i is hypothesis i, 2i+1 the mean of i and i+1 (the last one repeated). Then
+    // PyTorch's bilinear x2 with align_corners=False: a source coordinate of (o + 0.5) / 2 - 0.5,
+    // clamped at 0, its upper neighbour clamped at the last row or column.
+    let (nb, d, h, w) = (2, 5, 3, 4);
+    let mut g = Graph::new("upsample_volume");
+    let cv = input(&mut g, "cv", &[nb, d, h, w]);
+    let mut weights = Weights::seeded(0);
+    let mut net = Net::new(g, &mut weights, &Config::default(), OpForm::Custom).unwrap();
+    let up = net.upsample_volume(cv).unwrap();
+    net.g.output(up, "up").unwrap();
+    let g = net.g;
+    let volume = Rng::new(12).array(&[nb, d, h, w], 1.0);
+    let x = T4::of(&volume);
+    let hypothesis = |n: usize, k: usize, i: usize, j: usize| {
+        let (lo, hi) = (k / 2, (k / 2 + 1).min(d - 1));
+        if k % 2 == 0 {
+            x.at(n, lo, i, j)
+        } else {
+            (x.at(n, lo, i, j) + x.at(n, hi, i, j)) / 2.0
+        }
+    };
+    let source = |o: usize, len: usize| {
+        let s = ((o as f64 + 0.5) / 2.0 - 0.5).max(0.0);
+        let i0 = s.floor() as usize;
+        (i0, (i0 + 1).min(len - 1), s - i0 as f64)
+    };
+    let mut want = T4::zeros([nb, 2 * d, 2 * h, 2 * w]);
+    for n in 0..nb {
+        for k in 0..2 * d {
+            for oy in 0..2 * h {
+                let (y0, y1, fy) = source(oy, h);
+                for ox in 0..2 * w {
+                    let (x0, x1, fx) = source(ox, w);
+                    let top = hypothesis(n, k, y0, x0) * (1.0 - fx) + hypothesis(n, k, y0, x1) * fx;
+                    let bottom =
+                        hypothesis(n, k, y1, x0) * (1.0 - fx) + hypothesis(n, k, y1, x1) * fx;
+                    let id = want.idx(n, k, oy, ox);
+                    want.d[id] = top * (1.0 - fy) + bottom * fy;
+                }
+            }
+        }
+    }
+    for (b, outs) in run_both(&g, &[volume.clone()]) {
+        // a 1x1 conv with weights of 1 and 0.5 and a 4-tap interpolation: a few ulps
+        let e = scaled_error(&outs[0], &want);
+        assert!(e < 1e-6, "{b}: {e:e}");
     }
 }

@@ -133,6 +133,64 @@ fn custom_and_standard_forms_agree_in_tract_and_onnxruntime() {
     );
 }
 
+#[test]
+fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
+    // The graph pads 35x69 to 64x96 at the bottom and right by repeating the last row and
+    // column. The pair padded so outside must give the same maps, cropped to ceil(size/scale).
+    // The trained lite checkpoint, not seeded weights: its output follows the input, so a pad on
+    // the wrong side or a crop of the wrong size moves it.
+    let shipped = &phasornet::shipped::CHECKPOINTS[1];
+    let opts = ExportOptions {
+        config: shipped.config().unwrap(),
+        ops: OpForm::Custom,
+        size: None,
+        probes: false,
+    };
+    let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
+    let path = save_temp(&g, "phasornet_lite");
+    let (h, w) = (35, 69);
+    let (l, r) = pair(&[1, 3, h, w], 4);
+    let edge_padded = |a: &ArrayD<f32>| {
+        ArrayD::from_shape_fn(vec![1, 3, 64, 96], |i| {
+            a[[0, i[1], i[2].min(h - 1), i[3].min(w - 1)]]
+        })
+    };
+    let (lp, rp) = (edge_padded(&l), edge_padded(&r));
+    let mut s = Session::load(&path, Backend::Ort, &Options::default()).unwrap();
+    let odd = s.run(&[l.view(), r.view()]).unwrap();
+    let padded = s.run(&[lp.view(), rp.view()]).unwrap();
+    for (((name, a), (_, b)), scale) in odd.iter().zip(&padded).zip([1usize, 1, 2, 4]) {
+        let (hs, ws) = (h.div_ceil(scale), w.div_ceil(scale));
+        assert_eq!(a.shape(), &[1, 1, hs, ws], "{name}");
+        let crop = b
+            .slice(ndarray::s![.., .., ..hs, ..ws])
+            .to_owned()
+            .into_dyn();
+        let err = relative_to_scale(a, &crop);
+        assert!(
+            err < TOL,
+            "{name}: the odd run is {err:e} off the padded run's crop"
+        );
+    }
+    // The right view is the left one moved 3 px: a stereo model finds about 3 px where both
+    // views see the same texture (away from the borders and the 3-column band on the right).
+    let d = &odd[0].1;
+    let mut inner: Vec<f32> = (4..h - 4)
+        .flat_map(|i| (8..w - 8).map(move |j| (i, j)))
+        .map(|(i, j)| d[[0, 0, i, j]])
+        .collect();
+    inner.sort_by(f32::total_cmp);
+    let median = inner[inner.len() / 2];
+    let within_1px =
+        inner.iter().filter(|v| (*v - 3.0).abs() < 1.0).count() as f64 / inner.len() as f64;
+    // measured (2026-12-15): median 3.02 px, 96.8% of 1431 pixels within 1 px. The bounds are
+    // loose enough for another checkpoint that matches, and fail a flat or shifted map.
+    assert!(
+        (median - 3.0).abs() < 0.25 && within_1px > 0.9,
+        "median {median} px, {within_1px:.3} within 1 px of the 3 px shift"
+    );
+}
+
 fn write_safetensors(
     path: &std::path::Path,
     tensors: &BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)>,

@@ -434,16 +434,53 @@ pub fn ref_conv_stack(g: &Graph, x: &T4) -> T4 {
 
 pub fn ref_channel_attention(g: &Graph, x: &T4) -> T4 {
     let w = weights(g);
+    let c = x.s[1];
+    let n = ref_layer_norm(x, &f64s(&w["norm.weight"]), &f64s(&w["norm.bias"]));
+    let qkv = ref_conv(&n, &w["qkv.weight"], None, 1, 0, 1);
+    let qkv = ref_conv(&qkv, &w["qkv_dwconv.weight"], None, 1, 1, 3 * c);
+    let out = ref_transposed_attention(
+        &channels(&qkv, 0, c),
+        &channels(&qkv, c, c),
+        &channels(&qkv, 2 * c, c),
+        &f64s(&w["temperature"]),
+        ATTN_HEADS,
+    );
+    let proj = ref_conv(&out, &w["project_out.weight"], None, 1, 0, 1);
+    ref_add(x, &proj)
+}
+
+/// A tensor's values in f64.
+pub fn f64s(t: &Tensor) -> Vec<f64> {
+    t.as_f32().unwrap().iter().map(|&v| v as f64).collect()
+}
+
+/// Channels `[start, start + len)`.
+pub fn channels(x: &T4, start: usize, len: usize) -> T4 {
+    let [nb, _, h, w] = x.s;
+    let mut y = T4::zeros([nb, len, h, w]);
+    for n in 0..nb {
+        for c in 0..len {
+            for i in 0..h * w {
+                let id = y.idx(n, c, i / w, i % w);
+                y.d[id] = x.at(n, start + c, i / w, i % w);
+            }
+        }
+    }
+    y
+}
+
+pub fn ref_add(a: &T4, b: &T4) -> T4 {
+    assert_eq!(a.s, b.s, "shapes differ");
+    T4 {
+        s: a.s,
+        d: a.d.iter().zip(&b.d).map(|(x, y)| x + y).collect(),
+    }
+}
+
+/// Restormer's WithBias LayerNorm: over the channels at each pixel, biased variance, eps 1e-5.
+pub fn ref_layer_norm(x: &T4, weight: &[f64], bias: &[f64]) -> T4 {
     let [nb, c, h, wd] = x.s;
-    let f = |k: &str| {
-        w[k].as_f32()
-            .unwrap()
-            .iter()
-            .map(|&v| v as f64)
-            .collect::<Vec<f64>>()
-    };
-    let (lw, lb) = (f("norm.weight"), f("norm.bias"));
-    let mut n = x.clone();
+    let mut y = x.clone();
     for b in 0..nb {
         for i in 0..h {
             for j in 0..wd {
@@ -451,52 +488,55 @@ pub fn ref_channel_attention(g: &Graph, x: &T4) -> T4 {
                 let mean = vals.iter().sum::<f64>() / c as f64;
                 let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / c as f64;
                 for ch in 0..c {
-                    let id = n.idx(b, ch, i, j);
-                    n.d[id] = (vals[ch] - mean) / (var + 1e-5).sqrt() * lw[ch] + lb[ch];
+                    let id = y.idx(b, ch, i, j);
+                    y.d[id] = (vals[ch] - mean) / (var + 1e-5).sqrt() * weight[ch] + bias[ch];
                 }
             }
         }
     }
-    let qkv = ref_conv(&n, &w["qkv.weight"], None, 1, 0, 1);
-    let qkv = ref_conv(&qkv, &w["qkv_dwconv.weight"], None, 1, 1, 3 * c);
-    let heads = ATTN_HEADS;
+    y
+}
+
+/// Restormer's transposed attention: per head, the (C/h x C/h) map
+/// `softmax_rows(temperature[head] * q' k'^T)` with q and k L2-normalised along H*W (norms
+/// floored at 1e-12), applied to v.
+pub fn ref_transposed_attention(q: &T4, k: &T4, v: &T4, temperature: &[f64], heads: usize) -> T4 {
+    let [nb, c, h, wd] = q.s;
     let ch = c / heads;
-    let temp = f("temperature");
     let hw = h * wd;
-    let mut out = T4::zeros([nb, c, h, wd]);
+    let mut out = T4::zeros(v.s);
     for b in 0..nb {
         for hd in 0..heads {
-            let row = |part: usize, r: usize| -> Vec<f64> {
-                let chan = part * c + hd * ch + r;
-                (0..hw).map(|p| qkv.at(b, chan, p / wd, p % wd)).collect()
+            let row = |t: &T4, r: usize| -> Vec<f64> {
+                (0..hw)
+                    .map(|p| t.at(b, hd * ch + r, p / wd, p % wd))
+                    .collect()
             };
             let unit = |v: Vec<f64>| {
                 let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt().max(1e-12);
                 v.into_iter().map(|a| a / norm).collect::<Vec<f64>>()
             };
-            let q: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(0, r))).collect();
-            let k: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(1, r))).collect();
-            let v: Vec<Vec<f64>> = (0..ch).map(|r| row(2, r)).collect();
+            let qs: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(q, r))).collect();
+            let ks: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(k, r))).collect();
+            let vs: Vec<Vec<f64>> = (0..ch).map(|r| row(v, r)).collect();
             for r in 0..ch {
                 let logits: Vec<f64> = (0..ch)
-                    .map(|s| q[r].iter().zip(&k[s]).map(|(a, b)| a * b).sum::<f64>() * temp[hd])
+                    .map(|s| {
+                        qs[r].iter().zip(&ks[s]).map(|(a, b)| a * b).sum::<f64>() * temperature[hd]
+                    })
                     .collect();
                 let m = logits.iter().cloned().fold(f64::MIN, f64::max);
                 let e: Vec<f64> = logits.iter().map(|l| (l - m).exp()).collect();
                 let z: f64 = e.iter().sum();
                 for p in 0..hw {
-                    let val: f64 = (0..ch).map(|s| e[s] / z * v[s][p]).sum();
+                    let val: f64 = (0..ch).map(|s| e[s] / z * vs[s][p]).sum();
                     let id = out.idx(b, hd * ch + r, p / wd, p % wd);
                     out.d[id] = val;
                 }
             }
         }
     }
-    let proj = ref_conv(&out, &w["project_out.weight"], None, 1, 0, 1);
-    T4 {
-        s: x.s,
-        d: x.d.iter().zip(&proj.d).map(|(a, b)| a + b).collect(),
-    }
+    out
 }
 
 /// Max |a - b| over max(1, max |b|): the error relative to the output's scale.

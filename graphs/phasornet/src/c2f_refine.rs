@@ -8,7 +8,7 @@ impl Net<'_> {
     /// Upsamples a volume by two along disparity (linear, a fixed 1x1 conv: hypothesis 2i is i,
     /// 2i+1 the mean of i and i+1), then in space (bilinear). The two maps commute; this order
     /// runs the conv at a quarter of the pixels.
-    pub(crate) fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
+    pub fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
         let d = c_of(&self.g, cv);
         let mut m = vec![0f32; 2 * d * d];
         for i in 0..d {

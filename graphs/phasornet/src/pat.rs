@@ -8,12 +8,7 @@ use crate::{c_of, Net};
 impl Net<'_> {
     /// One PAC block: phase-augmented cross-attention between the views, then the GDFN; the
     /// same weights serve both views.
-    pub(crate) fn pac_block(
-        &mut self,
-        xl: Value,
-        xr: Value,
-        heads: usize,
-    ) -> Result<(Value, Value)> {
+    pub fn pac_block(&mut self, xl: Value, xr: Value, heads: usize) -> Result<(Value, Value)> {
         let c = c_of(&self.g, xl);
         let (ol, or) = self.scoped("attn", |n| {
             let nl = n.norm("norm", xl)?;

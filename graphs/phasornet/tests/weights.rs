@@ -338,3 +338,36 @@ fn one_wrong_shape_alone_is_an_error_and_a_partial_module_prefix_is_kept() {
         "{e}"
     );
 }
+
+#[test]
+fn seeded_weights_take_pytorchs_default_bound_from_each_layers_shape() {
+    // nn.Conv2d and nn.ConvTranspose2d draw weight and bias from U(+-1/sqrt(fan_in)), with
+    // fan_in = shape[1] * kh * kw of the weight. ODConv's bank [K, Cout, Cin, 3, 3] takes Cin * 9.
+    let all = seeded();
+    let mut filled = 0;
+    for (name, (shape, values)) in &all {
+        let Some(stem) = name.strip_suffix(".weight") else {
+            continue;
+        };
+        let fan_in: usize = match shape.len() {
+            4 => shape[1..].iter().product(),
+            5 => shape[2..].iter().product(),
+            _ => continue,
+        };
+        let bound = 1.0 / (fan_in as f32).sqrt();
+        let mut tensors = vec![(name.clone(), values)];
+        if let Some((_, bias)) = all.get(&format!("{stem}.bias")) {
+            tensors.push((format!("{stem}.bias"), bias));
+        }
+        for (n, v) in tensors {
+            let top = v.iter().fold(0f32, |m, x| m.max(x.abs()));
+            assert!(top <= bound, "{n}: {top} above 1/sqrt({fan_in})");
+            // n draws all under 0.8 of the bound: probability 0.8^n, below 1e-9 from n = 93
+            if v.len() >= 93 {
+                assert!(top >= 0.8 * bound, "{n}: {top} far under 1/sqrt({fan_in})");
+                filled += 1;
+            }
+        }
+    }
+    assert!(filled > 100, "only {filled} tensors checked");
+}
