@@ -144,7 +144,7 @@ fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
         config: shipped.config().unwrap(),
         ops: OpForm::Custom,
         size: None,
-        probes: false,
+        probes: true,
     };
     let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
     let path = save_temp(&g, "phasornet_lite");
@@ -170,6 +170,28 @@ fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
         assert!(
             err < TOL,
             "{name}: the odd run is {err:e} off the padded run's crop"
+        );
+    }
+    // the probes follow, each of PROBES once, at the padded size over 1, 2, 4 or 8; inside the
+    // graph both runs see the same padded pair
+    let mut probes: Vec<&str> = odd[4..].iter().map(|(n, _)| n.as_str()).collect();
+    let mut want: Vec<String> = phasornet::PROBES
+        .iter()
+        .map(|p| format!("probe.{p}"))
+        .collect();
+    probes.sort();
+    want.sort();
+    assert_eq!(probes, want);
+    for ((name, a), (_, b)) in odd[4..].iter().zip(&padded[4..]) {
+        let s = a.shape();
+        assert!(
+            (0..4).any(|l| s[2] == 64 >> l && s[3] == 96 >> l),
+            "{name}: {s:?} is not 64x96 over 1, 2, 4 or 8"
+        );
+        let err = relative_to_scale(a, b);
+        assert!(
+            err < TOL,
+            "{name}: {err:e} between the odd and the padded run"
         );
     }
     // The right view is the left one moved 3 px: a stereo model finds about 3 px where both

@@ -3,7 +3,12 @@
 //!
 //! A scene is a textured background plane at disparity `d_bg` and a few fronto-parallel
 //! rectangles and discs at larger disparities (closer). Each object carries a continuous texture
-//! (smooth value noise over stripes). The left image samples it at (x, y). The right image, at
+//! (smooth value noise over stripes). For a maximum disparity D, `d_bg` is uniform in [2, D/4);
+//! 2 to 4 objects follow, rectangle and disc in turn, each at a disparity uniform in
+//! [d_bg + 2, 0.9 D). A rectangle's corner lies in the top-left 70% of the image and its sides are
+//! 15-40% of the width and height; a disc's centre lies anywhere, its radius 10-30% of the height.
+//! A texture has lattice cells of 3-9 px, a colour of 0.4-1 per channel and stripes of 0.2-0.9
+//! rad/px. The left image samples it at (x, y). The right image, at
 //! pixel (x', y), shows the closest object that covers (x' + d, y) in the left view, sampled
 //! there. The left disparity is exact at every pixel. A left pixel is non-occluded (255 in the
 //! mask) when the right view at x - d shows the same object, and occluded (128) otherwise,
@@ -466,5 +471,94 @@ mod tests {
             (lo, hi) = (lo.min(b), hi.max(b));
         }
         assert!(lo < 0.25 && hi > 0.75, "brightness spans only {lo}..{hi}");
+    }
+
+    #[test]
+    fn the_texture_is_lattice_noise_of_its_cell_over_its_stripes() {
+        // brightness 0.65 n + 0.35 s: n the bilinear lattice noise, equal to the hash at the
+        // lattice points (u, v) = (i, j) * cell; s = 0.5 + 0.5 sin(stripe * (u + 0.37 v))
+        let t = texture();
+        let flat = Texture {
+            stripe: 0.0,
+            ..texture()
+        };
+        for i in -5..5 {
+            for j in -5..5 {
+                let (u, v) = (i as f64 * t.cell, j as f64 * t.cell);
+                let n = flat.sample(u, v)[0] / (t.colour[0] * 255.0);
+                let want = 0.65 * hash(t.seed, i, j) + 0.35 * 0.5;
+                assert!((n - want).abs() < 1e-12, "({i}, {j}): {n} != {want}");
+                let b = t.sample(u, v)[0] / (t.colour[0] * 255.0);
+                let s = 0.5 + 0.5 * (t.stripe * (u + 0.37 * v)).sin();
+                assert!((b - (0.65 * hash(t.seed, i, j) + 0.35 * s)).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn scenes_draw_every_parameter_across_its_documented_range() {
+        // the module's description: a background in [2, D/4), 2-4 objects alternating
+        // rectangle and disc, each in [background + 2, 0.9 D); rectangles from the top-left
+        // 70% with sides of 15-40%, discs anywhere with radii of 10-30% of the height; textures
+        // of cells 3-9 px, colours 0.4-1 and stripes of 0.2-0.9 rad/px
+        let (w, h, max_disp) = (320.0, 200.0, 128.0);
+        let mut rng = Rng(0x5CE7E5);
+        let mut seen: std::collections::BTreeMap<&str, (f64, f64, Vec<f64>)> = Default::default();
+        let mut note = |name: &'static str, lo: f64, hi: f64, v: f64| {
+            seen.entry(name).or_insert((lo, hi, Vec::new())).2.push(v)
+        };
+        let mut counts = [0usize; 6];
+        for _ in 0..3000 {
+            let scene = Scene::random(&mut rng, w, h, max_disp);
+            assert!(matches!(scene.objects[0].shape, Shape::Everywhere));
+            let bg = scene.objects[0].disparity;
+            note("background disparity", 2.0, max_disp / 4.0, bg);
+            counts[(scene.objects.len() - 1).min(5)] += 1;
+            for (k, o) in scene.objects.iter().enumerate().skip(1) {
+                let span = 0.9 * max_disp - bg - 2.0;
+                note(
+                    "object disparity over its range",
+                    0.0,
+                    1.0,
+                    (o.disparity - bg - 2.0) / span,
+                );
+                match (&o.shape, k % 2) {
+                    (Shape::Rect { x0, y0, x1, y1 }, 1) => {
+                        note("rectangle x0 / w", 0.0, 0.7, x0 / w);
+                        note("rectangle y0 / h", 0.0, 0.7, y0 / h);
+                        note("rectangle width / w", 0.15, 0.4, (x1 - x0) / w);
+                        note("rectangle height / h", 0.15, 0.4, (y1 - y0) / h);
+                    }
+                    (Shape::Disc { cx, cy, r }, 0) => {
+                        note("disc cx / w", 0.0, 1.0, cx / w);
+                        note("disc cy / h", 0.0, 1.0, cy / h);
+                        note("disc r / h", 0.1, 0.3, r / h);
+                    }
+                    _ => panic!("object {k} is not a {}", ["disc", "rectangle"][k % 2]),
+                }
+            }
+            for o in &scene.objects {
+                let t = &o.texture;
+                note("texture cell", 3.0, 9.0, t.cell);
+                note("texture stripe", 0.2, 0.9, t.stripe);
+                for c in t.colour {
+                    note("texture colour", 0.4, 1.0, c);
+                }
+            }
+        }
+        // 3000 scenes: each count about 1000 times, and each range's ends within 2% of it
+        // (missed with probability 0.98^n for n >= 3000 draws, below 1e-26)
+        assert_eq!(counts[0] + counts[1] + counts[5], 0, "{counts:?}");
+        assert!(counts[2..5].iter().all(|&c| c > 850), "{counts:?}");
+        for (name, (lo, hi, vs)) in &seen {
+            let (min, max) = vs
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+            let margin = 0.02 * (hi - lo);
+            assert!(
+                min >= *lo && max < *hi && min < lo + margin && max > hi - margin,
+                "{name}: drawn in {min}..{max}, documented {lo}..{hi}"
+            );
+        }
     }
 }

@@ -69,11 +69,17 @@ fn ground_truth_aligns_the_views() {
 #[test]
 fn scenes_differ_by_seed_and_index_and_keep_their_disparity_range() {
     let scratch = tempfile::tempdir().unwrap();
-    let (a, b) = (scratch.path().join("a"), scratch.path().join("b"));
+    let (a, b, c) = (
+        scratch.path().join("a"),
+        scratch.path().join("b"),
+        scratch.path().join("c"),
+    );
     let max_disp = 64.0;
-    // seeds 0 and 1: a seed mix that dropped the low bit would give both the same scenes
+    // seeds 0, 1 and 2: a seed mix that dropped a low bit, or or-ed the seed into a constant
+    // whose low bits are set, would repeat scenes
     phasor_eval::synth::generate(&a, 3, 48, 80, max_disp, 0).unwrap();
     phasor_eval::synth::generate(&b, 1, 48, 80, max_disp, 1).unwrap();
+    phasor_eval::synth::generate(&c, 1, 48, 80, max_disp, 2).unwrap();
     let read = |dir: &std::path::Path, s: usize| {
         let d = dir.join(format!("scene_{s:03}"));
         (
@@ -81,7 +87,10 @@ fn scenes_differ_by_seed_and_index_and_keep_their_disparity_range() {
             read_pfm(&d.join("disp0GT.pfm")).unwrap(),
         )
     };
-    let scenes: Vec<_> = (0..3).map(|s| read(&a, s)).chain([read(&b, 0)]).collect();
+    let scenes: Vec<_> = (0..3)
+        .map(|s| read(&a, s))
+        .chain([read(&b, 0), read(&c, 0)])
+        .collect();
     for i in 0..scenes.len() {
         for j in i + 1..scenes.len() {
             assert_ne!(

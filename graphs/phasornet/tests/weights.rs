@@ -199,6 +199,26 @@ fn a_renamed_block_is_named() {
 }
 
 #[test]
+fn two_renamed_blocks_are_each_named() {
+    // Each file name is matched to the model name it differs from in one component only: a
+    // name of the other renamed block, which sorts first, differs in several.
+    let e = mismatch(&renamed(|n| {
+        Some(
+            n.replace("refine.encoder.", "refine.enc.")
+                .replace("c2f.cvr4.", "c2f.cvr_quarter."),
+        )
+    }));
+    let (enc, cvr4) = (count("refine.encoder."), count("c2f.cvr4."));
+    let total = enc + cvr4;
+    for want in [
+        format!("a renamed block: `enc` in the file is `encoder` in the model ({enc} of {total} unexpected names)"),
+        format!("a renamed block: `cvr_quarter` in the file is `cvr4` in the model ({cvr4} of {total} unexpected names)"),
+    ] {
+        assert!(e.contains(&want), "no `{want}` in:\n{e}");
+    }
+}
+
+#[test]
 fn a_nesting_difference_is_named() {
     let e = mismatch(&renamed(|n| Some(n.replace("feature.", "feature.body."))));
     assert!(
