@@ -508,6 +508,7 @@ mod tests {
             seen.entry(name).or_insert((lo, hi, Vec::new())).2.push(v)
         };
         let mut counts = [0usize; 6];
+        let mut seeds = std::collections::BTreeSet::new();
         for _ in 0..3000 {
             let scene = Scene::random(&mut rng, w, h, max_disp);
             assert!(matches!(scene.objects[0].shape, Shape::Everywhere));
@@ -539,6 +540,7 @@ mod tests {
             }
             for o in &scene.objects {
                 let t = &o.texture;
+                seeds.insert(t.seed);
                 note("texture cell", 3.0, 9.0, t.cell);
                 note("texture stripe", 0.2, 0.9, t.stripe);
                 for c in t.colour {
@@ -546,19 +548,32 @@ mod tests {
                 }
             }
         }
-        // 3000 scenes: each count about 1000 times, and each range's ends within 2% of it
-        // (missed with probability 0.98^n for n >= 3000 draws, below 1e-26)
+        // 3000 scenes: each count about 1000 times; each range's ends within 2% of it (missed
+        // with probability 0.98^n for n >= 3000 draws, below 1e-26), and the mean of a uniform
+        // draw within 3% of the range of its middle (5.7 standard deviations at n = 3000)
         assert_eq!(counts[0] + counts[1] + counts[5], 0, "{counts:?}");
         assert!(counts[2..5].iter().all(|&c| c > 850), "{counts:?}");
         for (name, (lo, hi, vs)) in &seen {
             let (min, max) = vs
                 .iter()
                 .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+            let mean = vs.iter().sum::<f64>() / vs.len() as f64;
             let margin = 0.02 * (hi - lo);
             assert!(
                 min >= *lo && max < *hi && min < lo + margin && max > hi - margin,
                 "{name}: drawn in {min}..{max}, documented {lo}..{hi}"
             );
+            assert!(
+                (mean - (lo + hi) / 2.0).abs() < 0.03 * (hi - lo),
+                "{name}: mean {mean} of a uniform draw in {lo}..{hi}"
+            );
         }
+        // every texture its own noise
+        let textures: usize = counts.iter().enumerate().map(|(n, c)| (n + 1) * c).sum();
+        assert!(
+            seeds.len() > textures * 99 / 100,
+            "{} seeds for {textures} textures",
+            seeds.len()
+        );
     }
 }
