@@ -81,10 +81,7 @@ fn the_cost_volume_correlates_left_with_the_right_view_shifted_left() {
         let (cv, d) = (&outs[0], &outs[1]);
         assert_eq!(cv.shape(), &[1, D, H, W], "{b}");
         let scale = want.iter().fold(0f64, |m, v| m.max(v.abs()));
-        let err = cv
-            .iter()
-            .zip(&want)
-            .fold(0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+        let err = max_abs_error(cv.iter().zip(&want).map(|(a, b)| (*a as f64, *b)));
         assert!(err < 1e-5 * scale, "{b}: cost volume off by {err:e}");
         // where every hypothesis is valid, the disparity is the shift
         for h in 0..H {
@@ -208,9 +205,7 @@ fn square_conv_and_conv_transpose_weights_keep_their_roles() {
 }
 
 fn max_diff(a: &T4, b: &T4) -> f64 {
-    a.d.iter()
-        .zip(&b.d)
-        .fold(0f64, |m, (x, y)| m.max((x - y).abs()))
+    max_abs_error(a.d.iter().copied().zip(b.d.iter().copied()))
 }
 
 /// ODConv as the paper and the ODConv authors define it, with the BatchNorm of its attention

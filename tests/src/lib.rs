@@ -539,22 +539,30 @@ pub fn ref_transposed_attention(q: &T4, k: &T4, v: &T4, temperature: &[f64], hea
     out
 }
 
+/// The largest |a - b|, infinite where either is NaN: `f64::max` skips a NaN, so an output of
+/// NaNs would otherwise pass.
+pub fn max_abs_error(pairs: impl Iterator<Item = (f64, f64)>) -> f64 {
+    pairs.fold(0.0, |m, (a, b)| {
+        let d = (a - b).abs();
+        if d.is_nan() {
+            f64::INFINITY
+        } else {
+            m.max(d)
+        }
+    })
+}
+
 /// Max |a - b| over max(1, max |b|): the error relative to the output's scale.
 pub fn scaled_error(a: &ArrayD<f32>, b: &T4) -> f64 {
     let a = a.as_standard_layout();
     assert_eq!(a.shape(), &b.s[..], "shapes differ");
     let scale = b.d.iter().fold(1.0f64, |m, v| m.max(v.abs()));
-    a.iter()
-        .zip(&b.d)
-        .fold(0.0f64, |m, (x, y)| m.max((*x as f64 - y).abs()))
-        / scale
+    max_abs_error(a.iter().zip(&b.d).map(|(x, y)| (*x as f64, *y))) / scale
 }
 
 fn max_abs_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
     assert_eq!(a.shape(), b.shape(), "shapes differ");
-    a.iter()
-        .zip(b.iter())
-        .fold(0.0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()))
+    max_abs_error(a.iter().zip(b.iter()).map(|(x, y)| (*x as f64, *y as f64)))
 }
 
 fn max_abs(b: &ArrayD<f32>) -> f64 {

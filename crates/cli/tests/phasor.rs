@@ -727,11 +727,15 @@ fn openvino_runs_the_standard_export_and_refuses_the_custom_one() {
     );
     // float32 in both: the Rust cross-runtime tolerance, 1e-5 of the disparity's scale
     let scale = b.data.iter().fold(0f32, |m, v| m.max(v.abs()));
-    let worst = a
-        .data
-        .iter()
-        .zip(&b.data)
-        .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+    let worst = a.data.iter().zip(&b.data).fold(0f32, |m, (x, y)| {
+        // a NaN is an infinite error, not one that max() skips
+        let d = (x - y).abs();
+        if d.is_nan() {
+            f32::INFINITY
+        } else {
+            m.max(d)
+        }
+    });
     assert!(
         worst <= 1e-5 * scale,
         "openvino vs onnxruntime: {worst} px of {scale}"

@@ -435,10 +435,15 @@ mod tests {
                 let r = reference(&x[p * h * w..(p + 1) * h * w], h, w, 1e-5);
                 let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 let got = &out[0].1[p * h * w..(p + 1) * h * w];
-                let err = got
-                    .iter()
-                    .zip(&r)
-                    .fold(0.0f64, |m, (a, b)| m.max((*a as f64 - b).abs()));
+                let err = got.iter().zip(&r).fold(0.0f64, |m, (a, b)| {
+                    // a NaN is an infinite error, not one that max() skips
+                    let d = (*a as f64 - b).abs();
+                    if d.is_nan() {
+                        f64::INFINITY
+                    } else {
+                        m.max(d)
+                    }
+                });
                 // float32 FFT rounding is ~1e-7 per butterfly stage: 1e-5 of the output's scale
                 assert!(
                     err <= 1e-5 * scale,

@@ -895,11 +895,15 @@ mod tests {
                 .collect();
             let y = Idwt2 { wavelet: w.clone() }.evaluate(&views).unwrap();
             assert_eq!(y[0].0, shape.to_vec());
-            let err = y[0]
-                .1
-                .iter()
-                .zip(&x)
-                .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+            let err = y[0].1.iter().zip(&x).fold(0f32, |m, (a, b)| {
+                // a NaN is an infinite error, not one that max() skips
+                let d = (a - b).abs();
+                if d.is_nan() {
+                    f32::INFINITY
+                } else {
+                    m.max(d)
+                }
+            });
             // float32 filtering of O(1) data, two passes of at most 8 taps each
             assert!(err < 1e-5, "{name}: {err}");
         }

@@ -204,14 +204,14 @@ fn two_renamed_blocks_are_each_named() {
     // name of the other renamed block, which sorts first, differs in several.
     let e = mismatch(&renamed(|n| {
         Some(
-            n.replace("refine.encoder.", "refine.enc.")
+            n.replace("feature.down.", "feature.downsample.")
                 .replace("c2f.cvr4.", "c2f.cvr_quarter."),
         )
     }));
-    let (enc, cvr4) = (count("refine.encoder."), count("c2f.cvr4."));
-    let total = enc + cvr4;
+    let (down, cvr4) = (count("feature.down."), count("c2f.cvr4."));
+    let total = down + cvr4;
     for want in [
-        format!("a renamed block: `enc` in the file is `encoder` in the model ({enc} of {total} unexpected names)"),
+        format!("a renamed block: `downsample` in the file is `down` in the model ({down} of {total} unexpected names)"),
         format!("a renamed block: `cvr_quarter` in the file is `cvr4` in the model ({cvr4} of {total} unexpected names)"),
     ] {
         assert!(e.contains(&want), "no `{want}` in:\n{e}");
