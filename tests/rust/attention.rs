@@ -18,10 +18,8 @@
 
 use std::collections::HashMap;
 
-use ndarray::ArrayD;
 use phasor_graph::{DType, Dim, Graph, Tensor, Value};
 use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly, TensorView};
-use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 use phasornet::{config::WqaForm, Config, Net, Weights};
 
@@ -72,29 +70,10 @@ fn block(
             }
         })
         .collect();
-    let file = tempfile::Builder::new()
-        .suffix(".safetensors")
-        .tempfile()
-        .unwrap()
-        .into_temp_path();
-    phasornet::weights::save_safetensors(&file, &params).unwrap();
-    let mut loaded = Weights::from_file(&file).unwrap();
+    let mut loaded = loaded_from_safetensors(&params);
     let g = make(&mut loaded);
     loaded.finish().unwrap();
     (g, params.into_iter().collect())
-}
-
-fn run_both(g: &Graph, inputs: &[ArrayD<f32>]) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
-    let path = save_temp(g, "attention");
-    [Backend::Tract, Backend::Ort]
-        .into_iter()
-        .map(|b| {
-            let mut s = Session::load(&path, b, &Options::default()).unwrap();
-            let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
-            let outs = s.run(&views).unwrap().into_iter().map(|(_, a)| a).collect();
-            (b, outs)
-        })
-        .collect()
 }
 
 /// A kernel evaluated directly, on float64 arrays rounded to float32.

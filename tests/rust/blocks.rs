@@ -8,22 +8,8 @@
 use ndarray::ArrayD;
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor};
 use phasor_ops::OpForm;
-use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 use phasornet::{Config, Net, Weights};
-
-fn run_both(g: &Graph, inputs: &[ArrayD<f32>]) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
-    let path = save_temp(g, "block");
-    [Backend::Tract, Backend::Ort]
-        .into_iter()
-        .map(|b| {
-            let mut s = Session::load(&path, b, &Options::default()).unwrap();
-            let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
-            let outs = s.run(&views).unwrap().into_iter().map(|(_, a)| a).collect();
-            (b, outs)
-        })
-        .collect()
-}
 
 fn input(g: &mut Graph, name: &str, shape: &[usize]) -> phasor_graph::Value {
     let dims: Vec<Dim> = shape.iter().map(|&d| Dim::from(d)).collect();
@@ -335,13 +321,7 @@ fn odconv_with_batchnorm_folded_equals_the_unfolded_definition() {
         params.insert(name, Tensor::f32(&t.shape, v));
     }
     let list: Vec<(String, Tensor)> = params.iter().map(|(n, t)| (n.clone(), t.clone())).collect();
-    let file = tempfile::Builder::new()
-        .suffix(".safetensors")
-        .tempfile()
-        .unwrap()
-        .into_temp_path();
-    phasornet::weights::save_safetensors(&file, &list).unwrap();
-    let mut loaded = Weights::from_file(&file).unwrap();
+    let mut loaded = loaded_from_safetensors(&list);
     let g = odconv_graph(&mut loaded);
     loaded.finish().unwrap();
 

@@ -6,6 +6,7 @@ pub mod npy;
 use ndarray::{ArrayD, IxDyn};
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value};
 use phasor_ops::{wavelet::Wavelet, OpForm};
+use phasor_runtime::{Backend, Options, Session};
 
 /// A xorshift stream: the same numbers on every machine.
 pub struct Rng(u64);
@@ -589,4 +590,35 @@ pub fn save_temp(g: &Graph, name: &str) -> tempfile::TempPath {
         .into_temp_path();
     g.save(&path).unwrap();
     path
+}
+
+/// Runs `g`, saved to a temporary file, in tract and in onnxruntime.
+pub fn run_both(g: &Graph, inputs: &[ArrayD<f32>]) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
+    let path = save_temp(g, "graph");
+    [Backend::Tract, Backend::Ort]
+        .into_iter()
+        .map(|b| {
+            let mut s =
+                Session::load(&path, b, &Options::default()).unwrap_or_else(|e| panic!("{b}: {e}"));
+            let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
+            let outs = s
+                .run(&views)
+                .unwrap_or_else(|e| panic!("{b}: {e}"))
+                .into_iter()
+                .map(|(_, a)| a)
+                .collect();
+            (b, outs)
+        })
+        .collect()
+}
+
+/// `params` saved as a safetensors file and loaded back, as a user's checkpoint would be.
+pub fn loaded_from_safetensors(params: &[(String, Tensor)]) -> phasornet::Weights {
+    let file = tempfile::Builder::new()
+        .suffix(".safetensors")
+        .tempfile()
+        .unwrap()
+        .into_temp_path();
+    phasornet::weights::save_safetensors(&file, params).unwrap();
+    phasornet::Weights::from_file(&file).unwrap()
 }
