@@ -62,7 +62,7 @@ fn block(
         .map(|(name, t)| {
             let v = t.as_f32().unwrap();
             if v.iter().all(|&x| x == v[0]) {
-                // LayerNorm's 1 and 0, a temperature's 1: c + U(-0.5, 0.5) keeps them positive
+                // LayerNorm's 1 and 0, a temperature's 1: c + U(-0.5, 0.5) keeps the 1s positive
                 let moved = v.iter().map(|x| x + 0.5 * rng.next()).collect();
                 (name, Tensor::f32(&t.shape, moved))
             } else {
