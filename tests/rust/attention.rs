@@ -18,8 +18,9 @@
 
 use std::collections::HashMap;
 
+use ndarray::ArrayD;
 use phasor_graph::{DType, Dim, Graph, Tensor, Value};
-use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly, TensorView};
+use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly};
 use phasor_tests::*;
 use phasornet::{config::WqaForm, Config, Net, Weights};
 
@@ -78,23 +79,9 @@ fn block(
 
 /// A kernel evaluated directly, on float64 arrays rounded to float32.
 fn kernel(k: &impl Kernel, xs: &[&T4]) -> Vec<T4> {
-    let data: Vec<Vec<f32>> = xs
-        .iter()
-        .map(|x| x.d.iter().map(|&v| v as f32).collect())
-        .collect();
-    let views: Vec<TensorView> = xs
-        .iter()
-        .zip(&data)
-        .map(|(x, d)| TensorView {
-            shape: &x.s,
-            data: d,
-        })
-        .collect();
-    k.evaluate(&views)
-        .unwrap()
-        .into_iter()
-        .map(|(s, d)| T4::from_f32(&s, &d))
-        .collect()
+    let arrays: Vec<ArrayD<f32>> = xs.iter().map(|x| x.to_f32()).collect();
+    let refs: Vec<&ArrayD<f32>> = arrays.iter().collect();
+    evaluate_directly(k, &refs).iter().map(T4::of).collect()
 }
 
 fn conv1x1(x: &T4, p: &Params, name: &str) -> T4 {
@@ -186,17 +173,14 @@ fn wavelet_branch(x: &T4, p: &Params, prefix: &str) -> T4 {
         .collect();
     let refs: Vec<&T4> = processed.iter().collect();
     let y = kernel(&Idwt2 { wavelet: db3 }, &refs).remove(0);
-    let [nb, c, h, w] = x.s;
-    let mut out = T4::zeros(x.s);
-    for n in 0..nb {
-        for ch in 0..c {
-            for i in 0..h * w {
-                let id = out.idx(n, ch, i / w, i % w);
-                out.d[id] = y.at(n, ch, i / w, i % w);
-            }
-        }
-    }
-    out
+    // the kernel's float32 output: converting back is exact
+    let (h, w) = (x.s[2], x.s[3]);
+    T4::of(
+        &y.to_f32()
+            .slice(ndarray::s![.., .., ..h, ..w])
+            .to_owned()
+            .into_dyn(),
+    )
 }
 
 /// eqs. 8-10: Q from the wavelet branch, K and V from the projection `kv`; or Q, K and V all

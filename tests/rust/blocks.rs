@@ -306,17 +306,20 @@ fn odconv_with_batchnorm_folded_equals_the_unfolded_definition() {
     let mut rng = Rng::new(9);
     let mut params = std::collections::HashMap::new();
     for (name, t) in seeded.finish().unwrap() {
-        let mut v = match name.rsplit('.').next().unwrap() {
+        let leaf = name.rsplit('.').next().unwrap();
+        let mut v = match leaf {
             _ if !name.contains(".bn.") => t.as_f32().unwrap().to_vec(),
             "running_var" => rng.vec(t.len(), 0.5).iter().map(|v| 1.0 + v).collect(),
             _ => rng.vec(t.len(), 0.8),
         };
         // Two nearly dead channels, variance 1e-5 and 1e-4, where BatchNorm's eps of 1e-5 is
         // not negligible; small gammas keep their normalised values O(1).
-        match name.rsplit('.').next().unwrap() {
-            "running_var" if name.contains(".bn.") => (v[0], v[1]) = (1e-5, 1e-4),
-            "weight" if name.contains(".bn.") => (v[0], v[1]) = (0.005, 0.01),
-            _ => {}
+        if name.contains(".bn.") {
+            match leaf {
+                "running_var" => (v[0], v[1]) = (1e-5, 1e-4),
+                "weight" => (v[0], v[1]) = (0.005, 0.01),
+                _ => {}
+            }
         }
         params.insert(name, Tensor::f32(&t.shape, v));
     }

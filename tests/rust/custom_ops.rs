@@ -8,27 +8,12 @@
 //! OpenVINO.
 
 use ndarray::ArrayD;
-use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly, TensorView};
+use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, OpForm, PhaseOnly};
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 
 const TOL: f64 = 1e-5;
 const SHAPES: [[usize; 4]; 3] = [[1, 3, 96, 312], [2, 3, 37, 53], [1, 3, 16, 16]];
-
-fn direct<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
-    let views: Vec<TensorView> = inputs
-        .iter()
-        .map(|a| TensorView {
-            shape: a.shape(),
-            data: a.as_slice().unwrap(),
-        })
-        .collect();
-    k.evaluate(&views)
-        .unwrap()
-        .into_iter()
-        .map(|(s, d)| ArrayD::from_shape_vec(s, d).unwrap())
-        .collect()
-}
 
 /// tract and onnxruntime, and OpenVINO too for a standard-op graph (it cannot load the plugin).
 fn run_all(
@@ -66,7 +51,7 @@ fn phase_only_custom_and_standard_agree_in_every_runtime() {
     let mut rng = Rng::new(11);
     for shape in SHAPES {
         let x = rng.array(&shape, 1.0);
-        let want = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        let want = evaluate_directly(&PhaseOnly::default(), &[&x]).remove(0);
         for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
             for (b, outs) in run_all(path, form, &x) {
                 let err = relative_to_scale(&outs[0], &want);
@@ -88,7 +73,7 @@ fn phase_only_of_rank_2_and_rank_5_inputs_in_every_runtime_and_form() {
     let mut rng = Rng::new(13);
     for shape in [vec![37usize, 53], vec![2, 1, 3, 16, 24]] {
         let x = rng.array(&shape, 1.0);
-        let want = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        let want = evaluate_directly(&PhaseOnly::default(), &[&x]).remove(0);
         for form in [OpForm::Custom, OpForm::Standard] {
             let mut g = Graph::new("phase_only_rank");
             let dims: Vec<Dim> = (0..shape.len())
@@ -124,8 +109,8 @@ fn phase_only_epsilon_reaches_the_kernel_in_every_runtime_and_form() {
     // holds the kernel (through the plugin) to numpy at these epsilons. Tolerances as above.
     let x = Rng::new(5).array(&[2, 3, 37, 53], 1.0);
     for eps in [1f32, 10.0] {
-        let want = direct(&PhaseOnly { epsilon: eps }, &[&x]).remove(0);
-        let default = direct(&PhaseOnly::default(), &[&x]).remove(0);
+        let want = evaluate_directly(&PhaseOnly { epsilon: eps }, &[&x]).remove(0);
+        let default = evaluate_directly(&PhaseOnly::default(), &[&x]).remove(0);
         assert!(
             relative_to_scale(&default, &want) > 0.1,
             "epsilon {eps} changes little"
@@ -158,9 +143,9 @@ fn wavelet_pair_custom_and_standard_agree_in_every_runtime() {
         );
         for shape in SHAPES {
             let x = rng.array(&shape, 1.0);
-            let mut want = direct(&Dwt2 { wavelet: w.clone() }, &[&x]);
+            let mut want = evaluate_directly(&Dwt2 { wavelet: w.clone() }, &[&x]);
             let refs: Vec<&ArrayD<f32>> = want.iter().collect();
-            let y = direct(&Idwt2 { wavelet: w.clone() }, &refs).remove(0);
+            let y = evaluate_directly(&Idwt2 { wavelet: w.clone() }, &refs).remove(0);
             want.push(y);
             let l = w.len();
             assert_eq!(

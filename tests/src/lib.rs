@@ -5,7 +5,7 @@ pub mod npy;
 
 use ndarray::{ArrayD, IxDyn};
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value};
-use phasor_ops::{wavelet::Wavelet, OpForm};
+use phasor_ops::{wavelet::Wavelet, Kernel, OpForm, TensorView};
 use phasor_runtime::{Backend, Options, Session};
 
 /// A xorshift stream: the same numbers on every machine.
@@ -307,6 +307,10 @@ impl T4 {
     }
     pub fn at(&self, n: usize, c: usize, h: usize, w: usize) -> f64 {
         self.d[self.idx(n, c, h, w)]
+    }
+    /// The values rounded to float32, as an array.
+    pub fn to_f32(&self) -> ArrayD<f32> {
+        ArrayD::from_shape_vec(IxDyn(&self.s), self.d.iter().map(|&v| v as f32).collect()).unwrap()
     }
     pub fn map(mut self, f: impl Fn(f64) -> f64) -> T4 {
         self.d.iter_mut().for_each(|v| *v = f(*v));
@@ -621,4 +625,20 @@ pub fn loaded_from_safetensors(params: &[(String, Tensor)]) -> phasornet::Weight
         .into_temp_path();
     phasornet::weights::save_safetensors(&file, params).unwrap();
     phasornet::Weights::from_file(&file).unwrap()
+}
+
+/// A kernel evaluated directly, outside any runtime.
+pub fn evaluate_directly<K: Kernel>(k: &K, inputs: &[&ArrayD<f32>]) -> Vec<ArrayD<f32>> {
+    let views: Vec<TensorView> = inputs
+        .iter()
+        .map(|a| TensorView {
+            shape: a.shape(),
+            data: a.as_slice().unwrap(),
+        })
+        .collect();
+    k.evaluate(&views)
+        .unwrap()
+        .into_iter()
+        .map(|(s, d)| ArrayD::from_shape_vec(s, d).unwrap())
+        .collect()
 }

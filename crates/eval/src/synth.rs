@@ -508,7 +508,7 @@ mod tests {
             seen.entry(name).or_insert((lo, hi, Vec::new())).2.push(v)
         };
         let mut counts = [0usize; 6];
-        let mut seeds = std::collections::BTreeSet::new();
+        let (mut seeds, mut textures) = (std::collections::BTreeSet::new(), 0);
         for _ in 0..3000 {
             let scene = Scene::random(&mut rng, w, h, max_disp);
             assert!(matches!(scene.objects[0].shape, Shape::Everywhere));
@@ -541,6 +541,7 @@ mod tests {
             for o in &scene.objects {
                 let t = &o.texture;
                 seeds.insert(t.seed);
+                textures += 1;
                 note("texture cell", 3.0, 9.0, t.cell);
                 note("texture stripe", 0.2, 0.9, t.stripe);
                 for c in t.colour {
@@ -569,7 +570,6 @@ mod tests {
             );
         }
         // every texture its own noise
-        let textures: usize = counts.iter().enumerate().map(|(n, c)| (n + 1) * c).sum();
         assert!(
             seeds.len() > textures * 99 / 100,
             "{} seeds for {textures} textures",
