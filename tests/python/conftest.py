@@ -1,8 +1,10 @@
-"""Fixtures: the Rust-built test graphs and the plugin library, from the release build."""
+"""Fixtures: the Rust-built test graphs and the plugin library, from the release build; and the
+tests' own reader of the PFM files the tools write."""
 import os
 import pathlib
 import subprocess
 
+import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -44,3 +46,14 @@ def record(suite, case, returncode, seconds, ok):
         with open(log, "a") as f:
             f.write(json.dumps({"suite": suite, "case": case, "returncode": returncode,
                                 "seconds": round(seconds, 3), "output": ok}) + "\n")
+
+
+def read_pfm(path):
+    """A one-channel PFM as [H, W], top row first, written here from the format's definition
+    (not the package's reader, which some tests check)."""
+    with open(path, "rb") as f:
+        assert f.readline().strip() == b"Pf"
+        w, h = map(int, f.readline().split())
+        scale = float(f.readline())
+        data = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
+    return np.flipud(data.reshape(h, w))

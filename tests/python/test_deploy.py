@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import RELEASE, ROOT
+from conftest import RELEASE, ROOT, read_pfm
 
 EXAMPLE = ROOT / "examples" / "python" / "infer.py"
 # Cross-runtime agreement as in the Rust PhasorNet tests: kernels that sum in another order differ
@@ -27,15 +27,6 @@ def setup(tmp_path_factory):
     o = run([RELEASE / "phasor", "synth", d / "pairs", "--count", "1", "--size", "67x131"])
     assert o.returncode == 0, o.stderr
     return d, d / "pairs" / "scene_000"
-
-
-def read_pfm(path):
-    with open(path, "rb") as f:
-        assert f.readline().strip() == b"Pf"
-        w, h = map(int, f.readline().split())
-        scale = float(f.readline())
-        data = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
-    return np.flipud(data.reshape(h, w))
 
 
 def test_the_example_matches_phasor_infer_in_both_backends(setup, plugin):

@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import RELEASE
+from conftest import RELEASE, read_pfm
 
 
 def numpy_metrics(pred, gt):
@@ -38,15 +38,6 @@ def test_metrics_match_numpy(tmp_path, seed):
         assert got[k] == pytest.approx(want[k], rel=1e-9), k
     for t in ["0.5", "1", "2", "3", "4"]:
         assert got["bad"][t] == pytest.approx(want[f"bad{float(t)}"], rel=1e-9), t
-
-
-def read_pfm(path):
-    with open(path, "rb") as f:
-        assert f.readline().strip() == b"Pf"
-        w, h = map(int, f.readline().split())
-        scale = float(f.readline())
-        data = np.fromfile(f, dtype="<f4" if scale < 0 else ">f4").reshape(h, w)
-    return np.flipud(data)
 
 
 def test_synth_pfm_reads_in_numpy(tmp_path):

@@ -1,4 +1,4 @@
-"""The paper's losses (graphs/phasornet/python/phasornet/losses.py) on constructed cases whose
+"""The paper's losses (graphs/phasornet/python/phasornet/training/losses.py) on constructed cases whose
 values are known by hand: an edge map, a top-k set, the per-scale sums. Losses are float32 on
 small sums: 1e-5 relative covers their rounding."""
 import math
@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from phasornet import losses as L
+from phasornet.training import losses as L
 
 MAX_DISP = 192.0
 

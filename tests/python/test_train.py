@@ -10,7 +10,8 @@ from safetensors.torch import load_file
 
 from conftest import RELEASE, ROOT
 
-from phasornet import Config, PhasorNet, losses, procedural
+from phasornet import Config, PhasorNet
+from phasornet.training import datasets, losses, procedural
 
 TINY = {"max_disp": 32, "feature_channels": 8, "feature_blocks": [1, 1, 1], "feature_heads": [1, 1, 1],
         "cvr_channels": 8, "cvr_full_channels": 8, "refine_channels": 8, "refine_heads": [1, 1, 1, 1],
@@ -158,7 +159,6 @@ def layouts(tmp_path_factory):
     import numpy as np
     from PIL import Image
 
-    from phasornet import datasets
 
     d = tmp_path_factory.mktemp("layouts")
     mb = d / "middlebury"
@@ -192,7 +192,6 @@ def layouts(tmp_path_factory):
 def test_every_layout_reads_the_same_scenes(layouts, name):
     import numpy as np
 
-    from phasornet import datasets
 
     d, scenes = layouts
     root = d / ("middlebury" if name == "eth3d" else name)

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from phasornet.datasets import write_pfm
+from phasornet.training.datasets import write_pfm
 
 BLOCK = 5
 

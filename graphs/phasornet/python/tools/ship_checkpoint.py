@@ -17,18 +17,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save
 
-
-def atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+from phasornet.training import datasets
+from phasornet.training.files import atomic_write_bytes
 
 
 def totals(path: Path) -> dict:
@@ -77,8 +73,6 @@ def main() -> int:
         "training": {"wall_hours": a.hours, "machine": a.machine},
         "heldout": {"set": a.heldout, "model": model, "sgbm": sgbm},
     }
-    from phasornet import datasets
-
     flat_error, flat_pixels = 0.0, 0
     for sample in datasets.samples("middlebury", a.subset_root):
         gt = datasets.load(sample)[2]
@@ -89,8 +83,8 @@ def main() -> int:
     label["heldout"]["first_8"] = {"synth": a.subset_synth, "epe": round(subset["epe"], 4),
                                    "d1": round(subset["d1"], 4), "flat_epe": round(flat_error / flat_pixels, 3)}
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(a.out.with_suffix(".safetensors"), save(halved))
-    atomic_write(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
+    atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved))
+    atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
     size = a.out.with_suffix(".safetensors").stat().st_size
     print(f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; float16 changes any tensor by "
           f"at most {worst:.2e} of its largest value")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -28,9 +27,10 @@ from pathlib import Path
 import torch
 
 from . import augment, datasets, losses, procedural
-from .config import VARIANTS, Config
-from .cost_volume import cost_volume, soft_argmin
-from .model import PhasorNet, normalise
+from ..config import VARIANTS, Config
+from ..cost_volume import cost_volume, soft_argmin
+from ..model import PhasorNet, normalise
+from .files import atomic_write_bytes
 
 CHECKPOINT = "checkpoint.pt"
 
@@ -84,15 +84,6 @@ def parser() -> argparse.ArgumentParser:
 def fail(message: str) -> "NoReturn":  # noqa: F821
     print(f"phasor-train: {message}", file=sys.stderr)
     raise SystemExit(2)
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def atomic_save(obj, path: Path) -> None:

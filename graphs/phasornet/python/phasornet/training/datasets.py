@@ -5,13 +5,14 @@ ETH3D scene folders. `--data NAME:ROOT` in phasor-train; several sources may be 
 uniformly."""
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
+
+from .files import atomic_write_bytes
 
 NAMES = ("sceneflow", "kitti2015", "kitti2012", "middlebury", "eth3d")
 
@@ -45,10 +46,7 @@ def read_pfm(path: Path) -> np.ndarray:
 def write_pfm(path: Path, d: np.ndarray) -> None:
     """[H, W] float32 as a little-endian PFM (rows bottom to top), atomically."""
     h, w = d.shape
-    data = b"Pf\n%d %d\n-1.0\n" % (w, h) + np.flipud(d).astype("<f4").tobytes()
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, b"Pf\n%d %d\n-1.0\n" % (w, h) + np.flipud(d).astype("<f4").tobytes())
 
 
 def read_kitti_png(path: Path) -> np.ndarray:
