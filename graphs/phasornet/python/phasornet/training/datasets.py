@@ -15,6 +15,8 @@ from PIL import Image
 from .files import atomic_write_bytes
 
 NAMES = ("sceneflow", "kitti2015", "kitti2012", "middlebury", "eth3d")
+# scenes made on the fly from a photo folder (photo_scenes.py), not read from a layout
+PHOTO_SOURCES = ("photo-layered", "photo-warp")
 
 
 class LayoutError(ValueError):
@@ -121,9 +123,10 @@ def parse_sources(text: str) -> list[tuple[str, Path | None]]:
         if part == "procedural":
             out.append(("procedural", None))
             continue
-        m = re.fullmatch(r"([a-z0-9]+):(.+)", part)
-        if not m:
-            raise LayoutError(f"--data {part!r}: procedural or NAME:ROOT with NAME one of {', '.join(NAMES)}")
+        m = re.fullmatch(r"([a-z0-9-]+):(.+)", part)
+        if not m or m.group(1) not in NAMES + PHOTO_SOURCES:
+            raise LayoutError(f"--data {part!r}: procedural or NAME:ROOT with NAME one of "
+                              f"{', '.join(NAMES + PHOTO_SOURCES)}")
         out.append((m.group(1), Path(m.group(2))))
     if not out:
         raise LayoutError("--data: no source given")

@@ -26,7 +26,9 @@ from pathlib import Path
 
 import torch
 
-from . import augment, datasets, losses, procedural
+import numpy as np
+
+from . import augment, camera, datasets, losses, photo_scenes, photos, procedural
 from ..config import VARIANTS, Config
 from ..cost_volume import cost_volume, soft_argmin
 from ..model import PhasorNet, normalise
@@ -58,10 +60,19 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=4, help="pairs per step, at least 2 (BatchNorm in ODConv)")
     p.add_argument("--crop", type=parse_size, default=(64, 128), help="training crop HxW, multiples of 32")
     p.add_argument("--data", default="procedural",
-                   help="procedural, or NAME:ROOT with NAME one of " + ", ".join(datasets.NAMES)
+                   help="procedural; photo-layered:PHOTOS or photo-warp:PHOTOS (scenes made from the training "
+                   "photos of a scripts/fetch_data.sh folder); or NAME:ROOT with NAME one of " + ", ".join(datasets.NAMES)
                    + " (layouts as in docs/eval.md, their training parts); several comma-separated")
     p.add_argument("--data-max-disp", type=float, default=48.0,
                    help="largest disparity of the procedural scenes in pixels (default 48)")
+    p.add_argument("--photo-max-disp", type=float, default=160.0,
+                   help="the photo scenes' largest disparity in pixels (each scene's top is log-uniform up to "
+                        "it); below the crop width and the model's max_disp (default 160)")
+    p.add_argument("--camera-effects", type=float, default=0.0, metavar="P",
+                   help="probability that a photo scene's right view gets another camera's effects "
+                        "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification; default 0)")
+    p.add_argument("--bf16", action="store_true",
+                   help="bfloat16 autocast for the forward pass (CPUs with AMX or AVX512-BF16, and GPUs)")
     p.add_argument("--lr", type=float, default=2e-4, help="OneCycle's peak learning rate")
     p.add_argument("--warmup", type=float, default=0.05, help="fraction of the steps spent warming up")
     p.add_argument("--weight-decay", type=float, default=1e-4)
@@ -130,8 +141,16 @@ class Trainer:
             anneal_strategy="cos", cycle_momentum=False)
         self.data_rng = torch.Generator(device=self.device).manual_seed(args.seed + 1)
         self.sample_rng = torch.Generator().manual_seed(args.seed + 2)  # dataset picks and crops, on CPU
-        self.sources = [(name, datasets.samples(name, root) if root else None)
-                        for name, root in datasets.parse_sources(args.data)]
+        self.scene_rng = np.random.default_rng(args.seed + 3)  # the photo scenes and camera effects
+        self.sources = []
+        pools = {}
+        for name, root in datasets.parse_sources(args.data):
+            if name in datasets.PHOTO_SOURCES:
+                if root not in pools:
+                    pools[root] = photos.load(root, "train")
+                self.sources.append((name, pools[root]))
+            else:
+                self.sources.append((name, datasets.samples(name, root) if root else None))
         self.step = 0
 
     def state(self) -> dict:
@@ -142,6 +161,7 @@ class Trainer:
             "schedule": self.schedule.state_dict(),
             "data_rng": self.data_rng.get_state(),
             "sample_rng": self.sample_rng.get_state(),
+            "scene_rng": json.dumps(self.scene_rng.bit_generator.state),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None,
             "args": {k: str(v) for k, v in vars(self.args).items()},
@@ -155,6 +175,8 @@ class Trainer:
         self.schedule.load_state_dict(state["schedule"])
         self.data_rng.set_state(state["data_rng"])
         self.sample_rng.set_state(state["sample_rng"])
+        if "scene_rng" in state:  # checkpoints from before the photo scenes have none
+            self.scene_rng.bit_generator.state = json.loads(state["scene_rng"])
         torch.set_rng_state(state["torch_rng"])
         if state.get("cuda_rng") is not None and self.device.type == "cuda":
             torch.cuda.set_rng_state_all(state["cuda_rng"])
@@ -172,6 +194,9 @@ class Trainer:
             name, samples = self.sources[i]
             if name == "procedural":
                 continue
+            if name in datasets.PHOTO_SOURCES:
+                items.append(self.photo_scene(name, samples, h, w))
+                continue
             sample = samples[int(torch.randint(0, len(samples), (), generator=self.sample_rng))]
             try:
                 left, right, gt = (torch.from_numpy(x)[None] for x in datasets.load(sample))
@@ -182,6 +207,15 @@ class Trainer:
         left, right = augment.photometric(left, right, self.data_rng)
         right = augment.eraser(right, self.data_rng)
         return left, right, disp
+
+    def photo_scene(self, name, pool, h, w):
+        kind = name.removeprefix("photo-")
+        v = photo_scenes.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp, kind)
+        right = v.right
+        if self.scene_rng.random() < self.args.camera_effects:
+            right = camera.effects(self.scene_rng, right)
+        to = lambda a: torch.from_numpy(np.ascontiguousarray(a)).permute(2, 0, 1)[None].float().to(self.device)  # noqa: E731
+        return to(v.left), to(right), torch.from_numpy(v.disparity)[None, None].to(self.device)
 
     def cost_volume_step(self, left, right, gt):
         """Stage 0: the features and the raw 1/4 volume only. The disparity reported is the
@@ -199,6 +233,23 @@ class Trainer:
         t0 = time.perf_counter()
         left, right, gt = self.batch()
         t_data = time.perf_counter() - t0
+        autocast = torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.args.bf16)
+        with autocast:
+            loss, outputs, parts = self.forward_and_loss(left, right, gt)
+        if not torch.isfinite(loss):
+            fail(f"step {self.step + 1}: the loss is {float(loss)}; lower --lr or check --init")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        lr = self.schedule.get_last_lr()[0]
+        self.schedule.step()
+        self.step += 1
+        valid = losses.valid_mask(gt, float(self.cfg.max_disp))
+        epe = float((outputs["disparity"].detach().float() - gt).abs()[valid].mean())
+        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, **parts,
+                "seconds": time.perf_counter() - t0, "data_seconds": t_data}
+
+    def forward_and_loss(self, left, right, gt):
         if self.args.stage == 0:
             loss, outputs = self.cost_volume_step(left, right, gt)
             parts = {"cost_volume.ce": loss.item()}
@@ -210,18 +261,7 @@ class Trainer:
                 ce = losses.cost_volume_loss(outputs["probe.cost_volume"], gt)
                 loss = loss + self.args.cost_volume_loss * ce
                 parts["cost_volume.ce"] = ce.item()
-        if not torch.isfinite(loss):
-            fail(f"step {self.step + 1}: the loss is {float(loss)}; lower --lr or check --init")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.optimizer.step()
-        lr = self.schedule.get_last_lr()[0]
-        self.schedule.step()
-        self.step += 1
-        valid = losses.valid_mask(gt, float(self.cfg.max_disp))
-        epe = float((outputs["disparity"].detach() - gt).abs()[valid].mean())
-        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, **parts,
-                "seconds": time.perf_counter() - t0, "data_seconds": t_data}
+        return loss.float(), outputs, parts
 
 
 def main(argv=None) -> int:
@@ -248,6 +288,15 @@ def main(argv=None) -> int:
         cfg = Config.load(args.config, args.variant) if args.config else Config.variant(args.variant or "default")
     except ValueError as e:
         fail(str(e))
+    try:
+        uses_photos = any(name in datasets.PHOTO_SOURCES for name, _ in datasets.parse_sources(args.data))
+    except datasets.LayoutError as e:
+        fail(str(e))
+    if uses_photos and not 0 < args.photo_max_disp < min(args.crop[1], cfg.max_disp):
+        fail(f"--photo-max-disp {args.photo_max_disp}: must be above 0 and below both the crop width "
+             f"{args.crop[1]} and the model's max_disp {cfg.max_disp}")
+    if not 0 <= args.camera_effects <= 1:
+        fail(f"--camera-effects {args.camera_effects}: a probability, 0 to 1")
     if args.data_max_disp >= cfg.max_disp:
         fail(f"--data-max-disp {args.data_max_disp}: must be below the model's max_disp {cfg.max_disp}")
     if args.out.exists() and not args.out.is_dir():
@@ -257,7 +306,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     try:
         trainer = Trainer(args, cfg)
-    except datasets.LayoutError as e:
+    except (datasets.LayoutError, photos.PhotoError) as e:
         fail(str(e))
     ckpt = args.out / CHECKPOINT
     if ckpt.exists():
@@ -266,9 +315,12 @@ def main(argv=None) -> int:
         except Exception as e:
             fail(f"{ckpt}: cannot read the checkpoint: {e}")
         saved = state["args"]
-        for key in ("stage", "cost_volume_loss", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp"):
-            if saved.get(key) != str(getattr(args, key)):
-                fail(f"{ckpt} was written with --{key.replace('_', '-')} {saved.get(key)}, not "
+        for key in ("stage", "cost_volume_loss", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp",
+                    "photo_max_disp", "camera_effects"):
+            # a key the checkpoint predates must be at its default
+            was = saved.get(key, str(parser().get_default(key)))
+            if was != str(getattr(args, key)):
+                fail(f"{ckpt} was written with --{key.replace('_', '-')} {was}, not "
                      f"{getattr(args, key)}; use another folder or the same arguments")
         trainer.restore(state)
         if not args.export_checkpoint:
@@ -318,6 +370,9 @@ def write_weights(trainer: Trainer, args) -> None:
         "batch": args.batch,
         "crop": list(args.crop),
         "data": args.data.replace("procedural", f"procedural scenes (disparities 0..{args.data_max_disp:g} px)"),
+        "photo_max_disp": args.photo_max_disp,
+        "camera_effects": args.camera_effects,
+        "bf16": args.bf16,
         "init": str(args.init) if args.init else None,
         "config": trainer.cfg.to_dict(),
         "device": str(trainer.device),
