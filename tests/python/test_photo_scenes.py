@@ -227,16 +227,17 @@ def test_training_on_photo_scenes_resumes_exactly(tmp_path):
     config.write_text(json.dumps(TINY))
     root = fake_photos(tmp_path / "photos")
     whole, split = tmp_path / "whole", tmp_path / "split"
-    r = photo_train(whole, config, root, "--steps", "3")
+    fast = ("--channels-last",)  # a memory layout: the same steps, resumed as exactly
+    r = photo_train(whole, config, root, "--steps", "3", *fast)
     assert r.returncode == 0, r.stderr
-    assert photo_train(split, config, root, "--steps", "3", "--until", "1").returncode == 0
-    r = photo_train(split, config, root, "--steps", "3")
+    assert photo_train(split, config, root, "--steps", "3", "--until", "1", *fast).returncode == 0
+    r = photo_train(split, config, root, "--steps", "3", *fast)
     assert r.returncode == 0 and "resuming" in r.stderr, r.stderr
     a, b = load_file(whole / "weights.safetensors"), load_file(split / "weights.safetensors")
     for k in a:
         assert torch.equal(a[k], b[k]), k  # the scene generator's state is in the checkpoint
     label = json.loads((whole / "weights.json").read_text())
-    assert label["photo_max_disp"] == 24 and label["camera_effects"] == 1
+    assert label["photo_max_disp"] == 24 and label["camera_effects"] == 1 and label["channels_last"]
 
 
 @pytest.mark.parametrize("args,message", [

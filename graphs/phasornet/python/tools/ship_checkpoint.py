@@ -44,7 +44,12 @@ def main() -> int:
     p.add_argument("--subset-eval", type=Path, required=True)
     p.add_argument("--subset-root", type=Path, required=True)
     p.add_argument("--subset-synth", required=True, help="phasor synth's arguments for the subset")
-    p.add_argument("--data-note", required=True, help="what the training data was, for the summary")
+    p.add_argument("--data-note", required=True,
+                   help="what the training data was, for the summary (e.g. 'procedural scenes only (...)')")
+    p.add_argument("--validation", type=Path, help="phasor eval --json of the float16 export on the held-out-photo scenes")
+    p.add_argument("--validation-sgbm", type=Path, help="the same for the SGBM baseline")
+    p.add_argument("--validation-set", help="the command that made the held-out-photo scenes")
+    p.add_argument("--real", type=Path, help="tools/real_pairs.py score --json of the float16 export (test data)")
     p.add_argument("--out", type=Path, required=True, help="path without extension")
     a = p.parse_args()
     state = load_file(a.runs[-1] / "weights.safetensors")
@@ -63,9 +68,9 @@ def main() -> int:
     steps = sum(s["steps"] for s in stages)
     label = {
         "name": a.out.name,
-        "summary": (f"trained by phasor-train on procedural scenes only ({a.data_note}), {steps} steps on a CPU; "
+        "summary": (f"trained by phasor-train on {a.data_note}, {steps} steps on a CPU; "
                     f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
-                    f"{sgbm['d1']}%); not trained on any real dataset"),
+                    f"{sgbm['d1']}%); not trained on any real dataset of stereo pairs"),
         "dtype": "float16",
         "float16_largest_relative_change": worst,
         "config": stages[-1]["config"],
@@ -82,6 +87,19 @@ def main() -> int:
     subset = json.loads(a.subset_eval.read_text())["total"]
     label["heldout"]["first_8"] = {"synth": a.subset_synth, "epe": round(subset["epe"], 4),
                                    "d1": round(subset["d1"], 4), "flat_epe": round(flat_error / flat_pixels, 3)}
+    if a.validation:
+        if not (a.validation_sgbm and a.validation_set):
+            p.error("--validation needs --validation-sgbm and --validation-set")
+        label["validation"] = {"set": a.validation_set, "model": totals(a.validation), "sgbm": totals(a.validation_sgbm)}
+    if a.real:
+        table = json.loads(a.real.read_text())
+        r4 = lambda d: {pair: {k: round(v, 4) for k, v in m.items()} for pair, m in d.items()}  # noqa: E731
+        label["real_pairs"] = {
+            "about": "phasor eval (onnxruntime) on the real test pairs of scripts/fetch_data.sh (tools/real_pairs.py); "
+                     "test data only, never used to train or choose",
+            "model": {size: r4(t["phasornet"]) for size, t in table.items()},
+            "sgbm": {size: r4(t["sgbm"]) for size, t in table.items()},
+        }
     a.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved))
     atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())

@@ -73,6 +73,8 @@ def parser() -> argparse.ArgumentParser:
                         "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification; default 0)")
     p.add_argument("--bf16", action="store_true",
                    help="bfloat16 autocast for the forward pass (CPUs with AMX or AVX512-BF16, and GPUs)")
+    p.add_argument("--channels-last", action="store_true",
+                   help="channels-last memory for the 4-D convs and the inputs (faster with --bf16 on CPUs)")
     p.add_argument("--lr", type=float, default=2e-4, help="OneCycle's peak learning rate")
     p.add_argument("--warmup", type=float, default=0.05, help="fraction of the steps spent warming up")
     p.add_argument("--weight-decay", type=float, default=1e-4)
@@ -134,6 +136,10 @@ class Trainer:
         self.model = PhasorNet(cfg).to(self.device)
         if args.init:
             load_weights(self.model, args.init)
+        if args.channels_last:  # the 4-D conv weights only: ODConv's weight bank is 5-D
+            for m in self.model.modules():
+                if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
+                    m.to(memory_format=torch.channels_last)
         params = trainable(self.model, args.stage)
         self.optimizer = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.999), weight_decay=args.weight_decay)
         self.schedule = torch.optim.lr_scheduler.OneCycleLR(
@@ -206,6 +212,8 @@ class Trainer:
         left, right, disp = (torch.cat(parts) for parts in zip(*items))
         left, right = augment.photometric(left, right, self.data_rng)
         right = augment.eraser(right, self.data_rng)
+        if self.args.channels_last:
+            left, right = (t.contiguous(memory_format=torch.channels_last) for t in (left, right))
         return left, right, disp
 
     def photo_scene(self, name, pool, h, w):
@@ -373,6 +381,7 @@ def write_weights(trainer: Trainer, args) -> None:
         "photo_max_disp": args.photo_max_disp,
         "camera_effects": args.camera_effects,
         "bf16": args.bf16,
+        "channels_last": args.channels_last,
         "init": str(args.init) if args.init else None,
         "config": trainer.cfg.to_dict(),
         "device": str(trainer.device),
