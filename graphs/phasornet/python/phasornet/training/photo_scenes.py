@@ -128,6 +128,16 @@ def _thin_mask(rng, h, cw, w) -> np.ndarray:
     return mask
 
 
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """The mask and its 4-neighbours."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    out[:, 1:] |= mask[:, :-1]
+    out[:, :-1] |= mask[:, 1:]
+    return out
+
+
 def _segment_mask(rng, seg: np.ndarray, w: int) -> np.ndarray:
     """A photo region along the photo's own segments: one segment that lies in the view, grown
     by up to three that touch it."""
@@ -139,12 +149,7 @@ def _segment_mask(rng, seg: np.ndarray, w: int) -> np.ndarray:
     chosen = {int(rng.choice(fit))}
     for _ in range(int(rng.integers(0, 4))):
         region = np.isin(seg, list(chosen))
-        ring = np.zeros_like(region)
-        ring[1:] |= region[:-1]
-        ring[:-1] |= region[1:]
-        ring[:, 1:] |= region[:, :-1]
-        ring[:, :-1] |= region[:, 1:]
-        touching = np.unique(seg[ring & ~region])
+        touching = np.unique(seg[_grow(region) & ~region])
         if touching.size == 0:
             break
         chosen.add(int(rng.choice(touching)))
@@ -236,14 +241,9 @@ def fill_holes(rng, views: Views, pool: list[photos.Photo]) -> None:
         return
     h, w = hole.shape
     other, _ = photo_crop(rng, pool[int(rng.integers(len(pool)))], h, w)
-    near = hole.copy()
+    near = hole
     for _ in range(8):
-        grown = near.copy()
-        grown[1:] |= near[:-1]
-        grown[:-1] |= near[1:]
-        grown[:, 1:] |= near[:, :-1]
-        grown[:, :-1] |= near[:, 1:]
-        near = grown
+        near = _grow(near)
     ring = near & ~hole
     if ring.sum() < 16:
         ring = ~hole
