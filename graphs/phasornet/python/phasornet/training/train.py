@@ -14,12 +14,18 @@ OUT/ receives `checkpoint.pt` (model, optimiser, schedule, every RNG; written at
 the learning rate, seconds), and at the end `weights.safetensors` plus `weights.json` (how the
 weights were trained). Running the same command again resumes from the checkpoint and continues
 exactly as an uninterrupted run would.
+
+Under torchrun (`torchrun --nproc-per-node N phasor-train ...`, gloo on CPUs, NCCL with --device
+cuda) the same command trains with DistributedDataParallel: --batch is the global batch, split
+evenly across the ranks, and each step equals one process's on that batch (distributed.py). Only
+rank 0 writes.
 """
 from __future__ import annotations
 
 import argparse
 import io
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -28,10 +34,10 @@ import torch
 
 import numpy as np
 
-from . import augment, camera, datasets, losses, photo_scenes, photos, procedural
+from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
 from ..config import VARIANTS, Config
 from ..cost_volume import cost_volume, soft_argmin
-from ..model import PhasorNet, normalise
+from ..model import OUTPUTS, PhasorNet, normalise
 from .files import atomic_write_bytes
 
 CHECKPOINT = "checkpoint.pt"
@@ -129,8 +135,9 @@ def trainable(model: PhasorNet, stage: int):
 
 
 class Trainer:
-    def __init__(self, args, cfg: Config):
+    def __init__(self, args, cfg: Config, rank: int = 0, world_size: int = 1):
         self.args, self.cfg = args, cfg
+        self.rank, self.world_size = rank, world_size
         self.device = torch.device(args.device)
         torch.manual_seed(args.seed)
         self.model = PhasorNet(cfg).to(self.device)
@@ -141,6 +148,18 @@ class Trainer:
                 if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
                     m.to(memory_format=torch.channels_last)
         params = trainable(self.model, args.stage)
+        self.params = params
+        # what the step runs: the model itself, or its DDP wrapper (stage 0 trains `feature` alone)
+        self.net, self.feature_net = self.model, self.model.feature
+        if world_size > 1:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            distributed.gather_batch_norms(self.model)
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            if args.stage == 0:
+                self.feature_net = DDP(self.model.feature, device_ids=ids)
+            else:
+                self.net = DDP(self.model, device_ids=ids)
         self.optimizer = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.999), weight_decay=args.weight_decay)
         self.schedule = torch.optim.lr_scheduler.OneCycleLR(
             self.optimizer, max_lr=args.lr, total_steps=args.steps, pct_start=args.warmup,
@@ -225,11 +244,14 @@ class Trainer:
         to = lambda a: torch.from_numpy(np.ascontiguousarray(a)).permute(2, 0, 1)[None].float().to(self.device)  # noqa: E731
         return to(v.left), to(right), torch.from_numpy(v.disparity)[None, None].to(self.device)
 
+    def gathered(self, t):
+        return distributed.gather(t) if self.world_size > 1 else t
+
     def cost_volume_step(self, left, right, gt):
         """Stage 0: the features and the raw 1/4 volume only. The disparity reported is the
         volume's soft-argmin, upsampled."""
-        feats = self.model.feature(normalise(left), normalise(right))
-        cv = cost_volume(feats[2][0], feats[2][1], self.cfg.max_disp // 4)
+        feats = self.feature_net(normalise(left), normalise(right))
+        cv = self.gathered(cost_volume(feats[2][0], feats[2][1], self.cfg.max_disp // 4))
         d = losses.to_full_size(soft_argmin(cv, 4.0), gt)
         return losses.cost_volume_loss(cv, gt), {"disparity": d}
 
@@ -240,6 +262,8 @@ class Trainer:
             self.model.c2f.eval()
         t0 = time.perf_counter()
         left, right, gt = self.batch()
+        if self.world_size > 1:  # every rank drew the global batch; each trains on its slice
+            left, right = (distributed.local(t, self.rank, self.world_size) for t in (left, right))
         t_data = time.perf_counter() - t0
         autocast = torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.args.bf16)
         with autocast:
@@ -248,13 +272,14 @@ class Trainer:
             fail(f"step {self.step + 1}: the loss is {float(loss)}; lower --lr or check --init")
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        grad_norm = torch.sqrt(sum(p.grad.double().pow(2).sum() for p in self.params if p.grad is not None))
         self.optimizer.step()
         lr = self.schedule.get_last_lr()[0]
         self.schedule.step()
         self.step += 1
         valid = losses.valid_mask(gt, float(self.cfg.max_disp))
         epe = float((outputs["disparity"].detach().float() - gt).abs()[valid].mean())
-        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, **parts,
+        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, "grad_norm": float(grad_norm), **parts,
                 "seconds": time.perf_counter() - t0, "data_seconds": t_data}
 
     def forward_and_loss(self, left, right, gt):
@@ -262,7 +287,9 @@ class Trainer:
             loss, outputs = self.cost_volume_step(left, right, gt)
             parts = {"cost_volume.ce": loss.item()}
         else:
-            outputs = self.model(left, right, probes=self.args.cost_volume_loss > 0)
+            outputs = self.net(left, right, probes=self.args.cost_volume_loss > 0)
+            # the losses read the outputs and the cost volume: on the global batch under DDP
+            outputs = {k: self.gathered(v) for k, v in outputs.items() if k in OUTPUTS or k == "probe.cost_volume"}
             loss_fn = losses.stage1_loss if self.args.stage == 1 else losses.stage2_loss
             loss, parts = loss_fn(outputs, gt, float(self.cfg.max_disp))
             if self.args.cost_volume_loss > 0:
@@ -290,6 +317,12 @@ def main(argv=None) -> int:
             fail(f"--device {args.device}: PyTorch sees {count} CUDA device(s) here")
     elif device.type != "cpu":
         fail(f"--device {args.device}: cpu or cuda[:N]")
+    rank, world_size, local_rank = distributed.world()
+    if world_size > 1:
+        if args.batch % world_size:
+            fail(f"--batch {args.batch}: the global batch must split evenly over the {world_size} ranks")
+        if device.type == "cuda" and device.index is None:
+            args.device = f"cuda:{local_rank}"  # one GPU per rank
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
@@ -312,8 +345,11 @@ def main(argv=None) -> int:
     if args.export_checkpoint and not (args.out / CHECKPOINT).is_file():
         fail(f"--export-checkpoint: {args.out / CHECKPOINT} does not exist")
     args.out.mkdir(parents=True, exist_ok=True)
+    if world_size > 1:
+        distributed.start(args.device)
+    writer = rank == 0  # every rank holds the same state; one writes it
     try:
-        trainer = Trainer(args, cfg)
+        trainer = Trainer(args, cfg, rank, world_size)
     except (datasets.LayoutError, photos.PhotoError) as e:
         fail(str(e))
     ckpt = args.out / CHECKPOINT
@@ -331,22 +367,24 @@ def main(argv=None) -> int:
                 fail(f"{ckpt} was written with --{key.replace('_', '-')} {was}, not "
                      f"{getattr(args, key)}; use another folder or the same arguments")
         trainer.restore(state)
-        if not args.export_checkpoint:
+        if not args.export_checkpoint and writer:
             print(f"phasor-train: resuming {ckpt} at step {trainer.step} of {args.steps}", file=sys.stderr)
     if args.export_checkpoint:
-        write_weights(trainer, args)
+        if writer:
+            write_weights(trainer, args)
         print(f"phasor-train: wrote {args.out / 'weights.safetensors'} from step {trainer.step} of "
               f"{args.steps}", file=sys.stderr)
         return 0
     log_path = args.out / "log.jsonl"
     # a run killed between checkpoints logged steps the resumed run will take again
-    if log_path.exists():
+    if writer and log_path.exists():
         kept = [l for l in log_path.read_text().splitlines() if l and json.loads(l)["step"] <= trainer.step]
         atomic_write_bytes(log_path, "".join(l + "\n" for l in kept).encode())
     from tqdm import tqdm
 
-    bar = tqdm(total=args.steps, initial=trainer.step, disable=args.no_progress, unit="step", dynamic_ncols=True)
-    with open(log_path, "a") as log:
+    bar = tqdm(total=args.steps, initial=trainer.step, disable=args.no_progress or not writer, unit="step",
+               dynamic_ncols=True)
+    with open(log_path, "a") if writer else open(os.devnull, "w") as log:
         stop = min(args.steps, args.until) if args.until else args.steps
         while trainer.step < stop:
             record = trainer.train_step()
@@ -354,13 +392,15 @@ def main(argv=None) -> int:
             log.flush()
             bar.set_postfix(loss=f"{record['loss']:.2f}", epe=f"{record['epe']:.2f}", lr=f"{record['lr']:.1e}")
             bar.update(1)
-            if trainer.step % args.checkpoint_every == 0 or trainer.step == stop:
+            if writer and (trainer.step % args.checkpoint_every == 0 or trainer.step == stop):
                 atomic_save(trainer.state(), ckpt)
     bar.close()
     if trainer.step < args.steps:
-        print(f"phasor-train: stopped at step {trainer.step} of {args.steps}; run again to go on", file=sys.stderr)
+        if writer:
+            print(f"phasor-train: stopped at step {trainer.step} of {args.steps}; run again to go on", file=sys.stderr)
         return 0
-    write_weights(trainer, args)
+    if writer:
+        write_weights(trainer, args)
     return 0
 
 
