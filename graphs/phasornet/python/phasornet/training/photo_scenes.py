@@ -19,15 +19,20 @@ Disparities have a long tail: each scene's largest disparity is log-uniform in
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 from . import camera, photos
+from .datasets import write_pfm
+from .files import atomic_write_bytes
 from .render import Layer, Views, render
 
 MIN_SCENE_DISP = 4.0
@@ -261,12 +266,6 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, m
           seed: int, effects: bool) -> None:
     """count scenes in `phasor eval --dataset middlebury`'s layout: scene_NNN/{im0,im1}.png and
     disp0GT.pfm, half of each kind, with camera effects on the right view when asked."""
-    from .datasets import write_pfm
-    from .files import atomic_write_bytes
-
-    import shutil
-    import tempfile
-
     pool = photos.load(photo_root, split)
     rng = np.random.default_rng(seed)
     final = Path(out)
@@ -279,8 +278,6 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, m
         d = out / f"scene_{i:03d}"
         d.mkdir(exist_ok=True)
         for name, img in (("im0.png", v.left), ("im1.png", right)):
-            import io
-
             buf = io.BytesIO()
             Image.fromarray(np.clip(np.rint(img), 0, 255).astype(np.uint8)).save(buf, "PNG")
             atomic_write_bytes(d / name, buf.getvalue())

@@ -30,9 +30,8 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 import numpy as np
+import torch
 
 from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
 from ..config import VARIANTS, Config
