@@ -256,3 +256,27 @@ def test_a_photo_folder_without_a_manifest_is_a_clear_error(tmp_path):
     config.write_text(json.dumps(TINY))
     r = photo_train(tmp_path / "out", config, tmp_path / "nowhere", "--steps", "1", "--photo-max-disp", "20")
     assert r.returncode == 2 and "no manifest.json" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_writer_makes_a_middlebury_folder_or_nothing(tmp_path):
+    import sys
+
+    from conftest import RELEASE
+
+    root = fake_photos(tmp_path / "photos")
+    cmd = [sys.executable, "-m", "phasornet.training.photo_scenes", "write"]
+    out = tmp_path / "val"
+    r = subprocess.run([*cmd, str(out), "--photos", str(root), "--split", "train", "--count", "2",
+                        "--size", "64x128", "--max-disp", "40"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "scenes.json").read_text())["count"] == 2
+    r = subprocess.run([str(RELEASE / "phasor"), "eval", "--pred-dir", str(tmp_path), "--dataset", "middlebury",
+                        "--root", str(out)], capture_output=True, text=True)
+    assert "scene_000" in r.stderr + r.stdout  # the layout is read: the predictions are what is missing
+    # a folder without photos: a one-line error naming it, and no output folder at all
+    bad = tmp_path / "bad"
+    r = subprocess.run([*cmd, str(bad), "--photos", str(tmp_path / "none")], capture_output=True, text=True)
+    assert r.returncode == 1 and "no manifest.json" in r.stderr and "Traceback" not in r.stderr
+    assert not bad.exists()
+    r = subprocess.run([*cmd, str(bad), "--photos", str(root), "--count", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--count 0" in r.stderr

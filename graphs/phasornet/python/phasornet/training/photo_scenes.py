@@ -271,23 +271,27 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, m
     final = Path(out)
     final.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
-    out = staging
-    for i in range(count):
-        v = scene(rng, pool, h, w, max_disp, KINDS[i % len(KINDS)])
-        right = camera.effects(rng, v.right) if effects else v.right
-        d = out / f"scene_{i:03d}"
-        d.mkdir(exist_ok=True)
-        for name, img in (("im0.png", v.left), ("im1.png", right)):
-            buf = io.BytesIO()
-            Image.fromarray(np.clip(np.rint(img), 0, 255).astype(np.uint8)).save(buf, "PNG")
-            atomic_write_bytes(d / name, buf.getvalue())
-        write_pfm(d / "disp0GT.pfm", v.disparity)
-    label = {"made_by": "phasornet.training.photo_scenes write", "photos": split, "count": count,
-             "size": [h, w], "max_disp": max_disp, "seed": seed, "camera_effects": effects}
-    atomic_write_bytes(out / "scenes.json", (json.dumps(label, indent=1) + "\n").encode())
-    if final.exists():  # all or nothing: the finished set replaces the old one
-        shutil.rmtree(final)
-    staging.rename(final)
+    try:
+        out = staging
+        for i in range(count):
+            v = scene(rng, pool, h, w, max_disp, KINDS[i % len(KINDS)])
+            right = camera.effects(rng, v.right) if effects else v.right
+            d = out / f"scene_{i:03d}"
+            d.mkdir(exist_ok=True)
+            for name, img in (("im0.png", v.left), ("im1.png", right)):
+                buf = io.BytesIO()
+                Image.fromarray(np.clip(np.rint(img), 0, 255).astype(np.uint8)).save(buf, "PNG")
+                atomic_write_bytes(d / name, buf.getvalue())
+            write_pfm(d / "disp0GT.pfm", v.disparity)
+        label = {"made_by": "phasornet.training.photo_scenes write", "photos": split, "count": count,
+                 "size": [h, w], "max_disp": max_disp, "seed": seed, "camera_effects": effects}
+        atomic_write_bytes(out / "scenes.json", (json.dumps(label, indent=1) + "\n").encode())
+        if final.exists():  # all or nothing: the finished set replaces the old one
+            shutil.rmtree(final)
+        staging.rename(final)
+    except BaseException:  # a failed or interrupted run leaves nothing behind
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
 
 
 def main(argv=None) -> int:
