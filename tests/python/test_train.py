@@ -131,11 +131,25 @@ def test_the_weights_export_as_they_are(tiny, tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--batch", "1"], "--batch 1: ODConv's BatchNorm needs at least 2"),
+    (["--batch", "1"], "argument --batch: 1: must be at least 2"),
     (["--crop", "60x64"], "multiples of 32"),
     (["--data-max-disp", "40"], "below the model's max_disp 32"),
     (["--device", "cuda:99"], "CUDA device(s) here"),
     (["--device", "tpu"], "--device tpu"),
+    # each rule is checked as the arguments are parsed, with the rule in the message
+    (["--lr", "-1"], "argument --lr: -1: must be above 0 and at most 1"),
+    (["--lr", "nan"], "argument --lr: nan: must be finite"),
+    (["--warmup", "2"], "argument --warmup: 2: must be above 0 and below 1"),
+    (["--weight-decay", "-1"], "argument --weight-decay: -1: must be at least 0"),
+    (["--threads", "-1"], "argument --threads: -1: must be at least 0"),
+    (["--threads", "100000"], "argument --threads: 100000: must be at least 0 and at most"),
+    (["--checkpoint-every", "0"], "argument --checkpoint-every: 0: must be at least 1"),
+    (["--until", "0"], "argument --until: 0: must be at least 1"),
+    (["--until", "-1"], "argument --until: -1: must be at least 1"),
+    (["--until", "5"], "--until 5: at most --steps 1"),
+    (["--cost-volume-loss", "nan"], "argument --cost-volume-loss: nan: must be finite"),
+    (["--cost-volume-loss", "-1"], "argument --cost-volume-loss: -1: must be at least 0"),
+    (["--steps", "2.5"], "argument --steps: '2.5' is not a whole number"),
 ])
 def test_bad_arguments_are_clear_errors(tiny, tmp_path, args, message):
     r = train(tmp_path / "bad", tiny / "tiny.json", "--steps", "1", *args)
@@ -143,6 +157,30 @@ def test_bad_arguments_are_clear_errors(tiny, tmp_path, args, message):
     assert "Traceback" not in r.stderr
     if message:
         assert message in r.stderr
+
+
+@pytest.mark.parametrize("content", [[1, 2], {"step": 3}])
+def test_a_checkpoint_that_is_not_the_trainers_is_refused(tiny, tmp_path, content):
+    out = tmp_path / "foreign"
+    out.mkdir()
+    torch.save(content, out / "checkpoint.pt")
+    r = train(out, tiny / "tiny.json", "--steps", "2")
+    assert r.returncode == 2 and "not a phasor-train checkpoint" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert str(out / "checkpoint.pt") in r.stderr
+
+
+def test_init_from_another_architecture_names_the_tensor(tiny, tmp_path):
+    other = dict(TINY, feature_channels=16)
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    r = train(tmp_path / "o", tmp_path / "other.json", "--steps", "1", "--lr", "1e-12")
+    assert r.returncode == 0, r.stderr
+    r = train(tmp_path / "t", tiny / "tiny.json", "--steps", "1", "--init", str(tmp_path / "o" / "weights.safetensors"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    # the first tensor that does not fit, by name, with both shapes
+    import re
+
+    m = re.search(r"weights\.safetensors: (\S+) is (\[[0-9, ]+\]) in the file and (\[[0-9, ]+\]) in the model", r.stderr)
+    assert m and m.group(2) != m.group(3), r.stderr
 
 
 def test_a_checkpoint_from_other_arguments_is_refused(tiny):
