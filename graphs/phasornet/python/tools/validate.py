@@ -11,7 +11,8 @@
 
 Appends one JSON line per call to RUN_DIR/validation.jsonl: the step, and each set's EPE and D1
 (onnxruntime, 2 threads). The checkpoint's weights are exported through `phasor-export --weights`
-exactly as a user would.
+exactly as a user would, and kept as RUN_DIR/validated/step_N.safetensors, so that the step the
+validation set picks can be shipped after later checkpoints have replaced it.
 """
 from __future__ import annotations
 
@@ -55,9 +56,12 @@ def main() -> int:
     if not ckpt.is_file():
         p.error(f"{ckpt}: no checkpoint")
     state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    kept = a.run / "validated"
+    kept.mkdir(exist_ok=True)
+    weights = kept / f"step_{state['step']}.safetensors"
+    save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights))
     with tempfile.TemporaryDirectory() as tmp:
-        weights, model = Path(tmp) / "w.safetensors", Path(tmp) / "m.onnx"
-        save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights))
+        model = Path(tmp) / "m.onnx"
         run = subprocess.run([str(RELEASE / "phasor-export"), str(model), "--variant", a.variant, "--weights", str(weights)],
                              capture_output=True, text=True)
         if run.returncode != 0:
