@@ -242,7 +242,7 @@ def test_training_on_photo_scenes_resumes_exactly(tmp_path):
 
 @pytest.mark.parametrize("args,message", [
     (["--photo-max-disp", "100"], "below both the crop width 96 and the model's max_disp 32"),
-    (["--camera-effects", "1.5"], "a probability"),
+    (["--camera-effects", "1.5"], "argument --camera-effects: 1.5: must be at least 0 and at most 1"),
 ])
 def test_bad_photo_arguments_are_clear_errors(tmp_path, args, message):
     config = tmp_path / "tiny.json"
