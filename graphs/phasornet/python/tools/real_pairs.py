@@ -24,7 +24,6 @@ scored the same way.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import subprocess
@@ -36,7 +35,7 @@ import numpy as np
 from PIL import Image
 
 from phasornet.training.datasets import read_pfm, write_pfm
-from phasornet.training.files import atomic_write_bytes
+from phasornet.training.files import atomic_write_bytes, atomic_write_png
 from phasornet.training.photos import PhotoError, debian_package
 
 SIZES = {"full": 1, "half": 2, "third": 3}
@@ -79,12 +78,6 @@ def shrink_truth(d: np.ndarray, k: int) -> np.ndarray:
     return np.where(keep, safe.mean((1, 3)) / k, np.inf).astype(np.float32)
 
 
-def _png(path: Path, img: np.ndarray) -> None:
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, "PNG")
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def fetch(dest: Path) -> None:
     with tempfile.TemporaryDirectory(prefix=".real-") as tmp:
         pairs = read_pairs(Path(tmp))
@@ -93,8 +86,8 @@ def fetch(dest: Path) -> None:
             d = dest / size / name
             d.mkdir(parents=True, exist_ok=True)
             small = (left, right, truth) if k == 1 else (shrink_image(left, k), shrink_image(right, k), shrink_truth(truth, k))
-            _png(d / "im0.png", small[0])
-            _png(d / "im1.png", small[1])
+            atomic_write_png(d / "im0.png", small[0])
+            atomic_write_png(d / "im1.png", small[1])
             write_pfm(d / "disp0GT.pfm", small[2])
     note = {"sizes": SIZES, "pairs": sorted(pairs), "use": "test data only: never a texture, training data or a selection set"}
     atomic_write_bytes(dest / "pairs.json", (json.dumps(note, indent=1) + "\n").encode())

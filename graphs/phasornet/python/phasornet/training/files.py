@@ -2,6 +2,7 @@
 temporary file beside the target, flushed to disk, then renamed over it."""
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -18,3 +19,14 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_png(path: Path, image) -> None:
+    """A PIL image, or a uint8 array [H, W] or [H, W, 3], as a PNG, atomically."""
+    from PIL import Image
+
+    if not isinstance(image, Image.Image):
+        image = Image.fromarray(image)
+    buf = io.BytesIO()
+    image.save(buf, "PNG")
+    atomic_write_bytes(path, buf.getvalue())

@@ -19,7 +19,6 @@ Disparities have a long tail: each scene's largest disparity is log-uniform in
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import math
 import shutil
@@ -32,7 +31,7 @@ from PIL import Image
 
 from . import camera, photos
 from .datasets import write_pfm
-from .files import atomic_write_bytes
+from .files import atomic_write_bytes, atomic_write_png
 from .render import Layer, Views, render
 
 MIN_SCENE_DISP = 4.0
@@ -279,9 +278,7 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, m
             d = out / f"scene_{i:03d}"
             d.mkdir(exist_ok=True)
             for name, img in (("im0.png", v.left), ("im1.png", right)):
-                buf = io.BytesIO()
-                Image.fromarray(np.clip(np.rint(img), 0, 255).astype(np.uint8)).save(buf, "PNG")
-                atomic_write_bytes(d / name, buf.getvalue())
+                atomic_write_png(d / name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
             write_pfm(d / "disp0GT.pfm", v.disparity)
         label = {"made_by": "phasornet.training.photo_scenes write", "photos": split, "count": count,
                  "size": [h, w], "max_disp": max_disp, "seed": seed, "camera_effects": effects}

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import json
 import shutil
 import subprocess
@@ -33,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .files import atomic_write_bytes
+from .files import atomic_write_bytes, atomic_write_png
 
 LIST = Path(__file__).with_name("photos.json")
 SPLITS = ("train", "heldout")
@@ -93,12 +92,6 @@ def _as_rgb(path: Path) -> Image.Image:
     return img.convert("RGB")
 
 
-def _save_png(path: Path, img: Image.Image) -> None:
-    buf = io.BytesIO()
-    img.save(buf, "PNG")
-    atomic_write_bytes(path, buf.getvalue())
-
-
 def fetch(dest: Path) -> list[dict]:
     """Writes every listed photo under DEST/<split>/ and DEST/manifest.json; all or nothing:
     the folder is built beside DEST and renamed into place."""
@@ -123,9 +116,9 @@ def fetch(dest: Path) -> list[dict]:
                 s = MAX_SIDE / max(img.size)
                 img = img.resize((round(img.width * s), round(img.height * s)), Image.Resampling.LANCZOS)
             (out / entry["split"]).mkdir(parents=True, exist_ok=True)
-            _save_png(out / entry["split"] / f"{entry['name']}.png", img)
+            atomic_write_png(out / entry["split"] / f"{entry['name']}.png", img)
             labels, _ = segment(np.asarray(img, dtype=np.float32))
-            _save_png(out / entry["split"] / f"{entry['name']}.segments.png", Image.fromarray(labels.astype(np.uint16)))
+            atomic_write_png(out / entry["split"] / f"{entry['name']}.segments.png", Image.fromarray(labels.astype(np.uint16)))
             written.append({**entry, "size": [img.height, img.width]})
         atomic_write_bytes(out / "manifest.json", (json.dumps({"photos": written}, indent=1) + "\n").encode())
         if dest.exists():
