@@ -33,6 +33,8 @@ venv .venv onnx==1.23.2 onnxruntime==1.32.0 numpy==2.4.6 PyWavelets==1.9.0 pytes
   -e graphs/phasornet/python
 # The oldest onnxruntime the plugin is claimed to support, for its test.
 venv .venv-ort120 onnxruntime==1.20.1 numpy==2.1.3 PyWavelets==1.8.0
+# The Python lint gate of scripts/test.sh, apart so that a ruff upgrade never rebuilds .venv.
+venv .venv-lint ruff==0.17.5
 
 if ! ls .venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* >/dev/null 2>&1; then
   echo "setup: the onnxruntime wheel in .venv has no libonnxruntime.so; remove .venv and run scripts/setup.sh again" >&2

@@ -8,6 +8,7 @@ Images: 8-bit gray, RGB or RGBA, or 16-bit gray PNG/JPEG, as `phasor infer` read
 written as an [H, W] float32 .npy, or as a .pfm (bottom-to-top rows, little-endian scale -1).
 A standard-op export (`phasor-export --ops standard`) needs no --plugin.
 """
+
 import argparse
 import os
 import sys
@@ -47,8 +48,11 @@ def main():
     p.add_argument("--model", required=True)
     p.add_argument("--plugin", help="libphasornet_ops.so (needed by custom-op exports)")
     p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: default)")
-    p.add_argument("--mem-pattern", action="store_true",
-                   help="keep onnxruntime's memory patterns (about twice the peak memory; for comparison)")
+    p.add_argument(
+        "--mem-pattern",
+        action="store_true",
+        help="keep onnxruntime's memory patterns (about twice the peak memory; for comparison)",
+    )
     p.add_argument("left")
     p.add_argument("right")
     p.add_argument("-o", "--output", required=True)
@@ -68,7 +72,7 @@ def main():
         session = ort.InferenceSession(a.model, opts, providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own exception types
         hint = "" if a.plugin else " (a custom-op export needs --plugin libphasornet_ops.so)"
-        raise SystemExit(f"error: cannot load {a.model}: {e}{hint}")
+        raise SystemExit(f"error: cannot load {a.model}: {e}{hint}") from None
     names = [i.name for i in session.get_inputs()]
     if names != ["left", "right"]:
         raise SystemExit(f"error: {a.model} is not a PhasorNet export (inputs {names})")
@@ -81,8 +85,11 @@ def main():
         )
     (disparity,) = session.run(["disparity"], {"left": left, "right": right})
     write_disparity(a.output, disparity[0, 0])
-    print(f"wrote {a.output}: {disparity.shape[3]}x{disparity.shape[2]}, "
-          f"disparity {disparity.min():.2f} to {disparity.max():.2f} px", file=sys.stderr)
+    print(
+        f"wrote {a.output}: {disparity.shape[3]}x{disparity.shape[2]}, "
+        f"disparity {disparity.min():.2f} to {disparity.max():.2f} px",
+        file=sys.stderr,
+    )
 
 
 if __name__ == "__main__":

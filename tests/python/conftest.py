@@ -1,5 +1,6 @@
 """Fixtures: the Rust-built test graphs and the plugin library, from the release build; and the
 tests' own reader of the PFM files the tools write."""
+
 import os
 import pathlib
 import subprocess
@@ -44,8 +45,12 @@ def record(suite, case, returncode, seconds, ok):
         import json
 
         with open(log, "a") as f:
-            f.write(json.dumps({"suite": suite, "case": case, "returncode": returncode,
-                                "seconds": round(seconds, 3), "output": ok}) + "\n")
+            f.write(
+                json.dumps(
+                    {"suite": suite, "case": case, "returncode": returncode, "seconds": round(seconds, 3), "output": ok}
+                )
+                + "\n"
+            )
 
 
 def read_pfm(path):

@@ -7,6 +7,7 @@ an input given as numpy arrays or a size that an Expand node fills inside onnxru
 big tensors are onnxruntime's, and only the kernel's own scratch can fail). `as_limit` caps the
 address space above what the process has mapped once the session exists.
 """
+
 import json
 import resource
 import sys
@@ -45,8 +46,11 @@ def build(case):
     outs = [f"y{j}" for j in range(n_out)]
     nodes.append(helper.make_node(op, names, outs, domain=case.get("domain", "ai.phasornet"), **attrs))
     graph = helper.make_graph(
-        nodes, "hostile", inputs,
-        [helper.make_tensor_value_info(o, TensorProto.FLOAT, None) for o in outs], initializer=inits,
+        nodes,
+        "hostile",
+        inputs,
+        [helper.make_tensor_value_info(o, TensorProto.FLOAT, None) for o in outs],
+        initializer=inits,
     )
     opsets = [helper.make_opsetid("", 20)]
     if case.get("version", 1) is not None:

@@ -3,11 +3,11 @@
 Tolerance 1e-5 of the output's scale: float32 graphs whose outputs sum at most a few hundred
 O(1) products, against float64 numpy.
 """
+
 import numpy as np
 import onnx
 import onnx.numpy_helper
 import pytest
-
 from conftest import session
 
 TOL = 1e-5
@@ -25,11 +25,11 @@ def conv(x, w, b=None, stride=1, pad=0, group=1):
     y = np.zeros((n, o, ho, wo))
     og = o // group
     for g in range(group):
-        xs = xp[:, g * cg:(g + 1) * cg]
+        xs = xp[:, g * cg : (g + 1) * cg]
         for a in range(kh):
             for e in range(kw):
-                patch = xs[:, :, a:a + stride * ho:stride, e:e + stride * wo:stride]
-                y[:, g * og:(g + 1) * og] += np.einsum("nchw,oc->nohw", patch, w[g * og:(g + 1) * og, :, a, e])
+                patch = xs[:, :, a : a + stride * ho : stride, e : e + stride * wo : stride]
+                y[:, g * og : (g + 1) * og] += np.einsum("nchw,oc->nohw", patch, w[g * og : (g + 1) * og, :, a, e])
     if b is not None:
         y += b[None, :, None, None]
     return y
@@ -41,8 +41,10 @@ def conv_transpose(x, w, b, stride, pad):
     full = np.zeros((n, o, (h - 1) * stride + kh, (wd - 1) * stride + kw))
     for a in range(kh):
         for e in range(kw):
-            full[:, :, a:a + stride * h:stride, e:e + stride * wd:stride] += np.einsum("nchw,co->nohw", x, w[:, :, a, e])
-    return full[:, :, pad:full.shape[2] - pad, pad:full.shape[3] - pad] + b[None, :, None, None]
+            full[:, :, a : a + stride * h : stride, e : e + stride * wd : stride] += np.einsum(
+                "nchw,co->nohw", x, w[:, :, a, e]
+            )
+    return full[:, :, pad : full.shape[2] - pad, pad : full.shape[3] - pad] + b[None, :, None, None]
 
 
 def sigmoid(v):
@@ -74,8 +76,17 @@ def attention_ref(w, x, heads=2):
     return x + conv(out, w["project_out.weight"])
 
 
-@pytest.mark.parametrize("name", ["conv_stack", "channel_attention", "phase_only_custom", "phase_only_standard",
-                                  "wavelet_db3_custom", "wavelet_db3_standard"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "conv_stack",
+        "channel_attention",
+        "phase_only_custom",
+        "phase_only_standard",
+        "wavelet_db3_custom",
+        "wavelet_db3_standard",
+    ],
+)
 def test_full_check_passes(zoo, name):
     model = onnx.load(zoo / f"{name}.onnx")
     onnx.checker.check_model(model, full_check=True)

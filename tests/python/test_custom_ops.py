@@ -5,6 +5,7 @@ Tolerance 1e-5 of the output's scale (max |reference|) for both forms: float32 F
 DFT-matrix products (the standard PhaseOnly form) and filters of at most 8 taps per axis round to
 about 1e-6 of it (tests/rust/custom_ops.rs has the measurements).
 """
+
 import os
 import subprocess
 import sys
@@ -14,9 +15,8 @@ import numpy as np
 import onnx
 import pytest
 import pywt
-from onnx import TensorProto, helper
-
 from conftest import PLUGIN, session
+from onnx import TensorProto, helper
 
 TOL = 1e-5
 SHAPES = [(1, 32, 96, 312), (2, 3, 37, 53), (1, 3, 16, 16), (3, 2, 64, 65)]
@@ -73,12 +73,16 @@ def test_wavelets_match_pywavelets(zoo, plugin, wavelet, shape, form):
 def run_isolated(code):
     """Runs code in a fresh interpreter: a crash would show as a signal, not as a test error."""
     env = dict(os.environ, PHASOR_PLUGIN=str(PLUGIN))
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, env=env, timeout=120
+    )
 
 
 def model_file(tmp_path, node, inputs, outputs, name):
     graph = helper.make_graph([node], name, inputs, outputs)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 20), helper.make_opsetid("ai.phasornet", 1)])
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", 20), helper.make_opsetid("ai.phasornet", 1)]
+    )
     path = tmp_path / f"{name}.onnx"
     onnx.save(model, path)
     return str(path)
@@ -109,16 +113,27 @@ def expect_error(path, feeds, text):
 
 
 def test_empty_input_is_an_error(zoo):
-    expect_error(zoo / "phase_only_custom.onnx", '{"x": np.zeros((1, 1, 0, 8), np.float32)}', "ai.phasornet.PhaseOnly: input of shape [1, 1, 0, 8] is empty")
+    expect_error(
+        zoo / "phase_only_custom.onnx",
+        '{"x": np.zeros((1, 1, 0, 8), np.float32)}',
+        "ai.phasornet.PhaseOnly: input of shape [1, 1, 0, 8] is empty",
+    )
 
 
 def test_mismatched_subbands_are_an_error(zoo):
-    feeds = '{"ll": np.zeros((1,2,8,8),np.float32), "lh": np.zeros((1,2,8,8),np.float32), "hl": np.zeros((1,2,8,9),np.float32), "hh": np.zeros((1,2,8,8),np.float32)}'
+    feeds = (
+        '{"ll": np.zeros((1,2,8,8),np.float32), "lh": np.zeros((1,2,8,8),np.float32), '
+        '"hl": np.zeros((1,2,8,9),np.float32), "hh": np.zeros((1,2,8,8),np.float32)}'
+    )
     expect_error(zoo / "idwt_only.onnx", feeds, "subband HL has shape [1, 2, 8, 9], LL has [1, 2, 8, 8]")
 
 
 def test_unknown_wavelet_is_an_error(zoo):
-    expect_error(zoo / "dwt_bad_wavelet.onnx", '{"x": np.zeros((1,1,8,8),np.float32)}', "ai.phasornet.Dwt2: unknown wavelet `sym9`")
+    expect_error(
+        zoo / "dwt_bad_wavelet.onnx",
+        '{"x": np.zeros((1,1,8,8),np.float32)}',
+        "ai.phasornet.Dwt2: unknown wavelet `sym9`",
+    )
 
 
 def test_unknown_mode_is_an_error(tmp_path):
@@ -137,4 +152,8 @@ def test_wrong_dtype_is_an_error(tmp_path):
     node = helper.make_node("PhaseOnly", ["x"], ["y"], domain="ai.phasornet")
     path = model_file(tmp_path, node, [vi("x", TensorProto.DOUBLE)], [vi("y", TensorProto.DOUBLE)], "bad_dtype")
     # onnxruntime checks the plugin's declared float32 inputs when it loads the model
-    expect_error(path, '{"x": np.zeros((1,1,8,8),np.float64)}', "Type 'tensor(double)' of input parameter (x) of operator (PhaseOnly)")
+    expect_error(
+        path,
+        '{"x": np.zeros((1,1,8,8),np.float64)}',
+        "Type 'tensor(double)' of input parameter (x) of operator (PhaseOnly)",
+    )

@@ -1,10 +1,10 @@
 """The Python deployment example (examples/python/infer.py) gets the Rust result."""
+
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-
 from conftest import RELEASE, ROOT, read_pfm
 
 EXAMPLE = ROOT / "examples" / "python" / "infer.py"
@@ -33,8 +33,20 @@ def test_the_example_matches_phasor_infer_in_both_backends(setup, plugin):
     d, scene = setup
     py_npy, py_pfm = d / "python.npy", d / "python.pfm"
     for out in (py_npy, py_pfm):
-        o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx", "--plugin", plugin,
-                 scene / "im0.png", scene / "im1.png", "-o", out])
+        o = run(
+            [
+                sys.executable,
+                EXAMPLE,
+                "--model",
+                d / "model.onnx",
+                "--plugin",
+                plugin,
+                scene / "im0.png",
+                scene / "im1.png",
+                "-o",
+                out,
+            ]
+        )
         assert o.returncode == 0, o.stderr
     python = np.load(py_npy)
     assert python.shape == (67, 131) and python.dtype == np.float32
@@ -42,8 +54,20 @@ def test_the_example_matches_phasor_infer_in_both_backends(setup, plugin):
     assert np.isfinite(python).all() and python.std() > 0
     for backend in ("ort", "tract"):
         out = d / f"rust-{backend}.npy"
-        o = run([RELEASE / "phasor", "infer", "--model", d / "model.onnx", "--backend", backend,
-                 scene / "im0.png", scene / "im1.png", "-o", out])
+        o = run(
+            [
+                RELEASE / "phasor",
+                "infer",
+                "--model",
+                d / "model.onnx",
+                "--backend",
+                backend,
+                scene / "im0.png",
+                scene / "im1.png",
+                "-o",
+                out,
+            ]
+        )
         assert o.returncode == 0, o.stderr
         rust = np.load(out)
         assert rust.shape == python.shape
@@ -55,8 +79,7 @@ def test_the_example_matches_phasor_infer_in_both_backends(setup, plugin):
 def test_a_custom_op_model_without_the_plugin_fails_clearly(setup):
     d, scene = setup
     out = d / "none.npy"
-    o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx",
-             scene / "im0.png", scene / "im1.png", "-o", out])
+    o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx", scene / "im0.png", scene / "im1.png", "-o", out])
     assert o.returncode != 0
     assert "needs --plugin" in o.stderr and "Traceback" not in o.stderr, o.stderr
     assert not out.exists()
@@ -64,12 +87,37 @@ def test_a_custom_op_model_without_the_plugin_fails_clearly(setup):
 
 def test_missing_and_mismatched_inputs_fail_clearly(setup, plugin, tmp_path):
     d, scene = setup
-    o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx", "--plugin", plugin,
-             scene / "im0.png", tmp_path / "nope.png", "-o", tmp_path / "x.npy"])
+    o = run(
+        [
+            sys.executable,
+            EXAMPLE,
+            "--model",
+            d / "model.onnx",
+            "--plugin",
+            plugin,
+            scene / "im0.png",
+            tmp_path / "nope.png",
+            "-o",
+            tmp_path / "x.npy",
+        ]
+    )
     assert o.returncode != 0 and "nope.png: no such file" in o.stderr, o.stderr
     from PIL import Image
+
     Image.new("RGB", (130, 67)).save(tmp_path / "small.png")
-    o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx", "--plugin", plugin,
-             scene / "im0.png", tmp_path / "small.png", "-o", tmp_path / "x.npy"])
+    o = run(
+        [
+            sys.executable,
+            EXAMPLE,
+            "--model",
+            d / "model.onnx",
+            "--plugin",
+            plugin,
+            scene / "im0.png",
+            tmp_path / "small.png",
+            "-o",
+            tmp_path / "x.npy",
+        ]
+    )
     assert o.returncode != 0 and "131x67" in o.stderr and "130x67" in o.stderr, o.stderr
     assert "Traceback" not in o.stderr and not (tmp_path / "x.npy").exists()

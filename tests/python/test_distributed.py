@@ -3,19 +3,36 @@ steps as one process on the same batch of 4, unchanged command line. The outputs
 for the loss and ODConv's BatchNorm normalises over the global batch (distributed.py), so the
 two runs differ only by float32 summation order: the gradients of the ranks are summed by an
 all-reduce instead of accumulated in one backward pass."""
+
 import json
 import subprocess
 import sys
 
 import pytest
 import torch
-from safetensors.torch import load_file
-
 from phasornet import Config, PhasorNet
-from test_train import TRAIN, TINY
+from safetensors.torch import load_file
+from test_train import TINY, TRAIN
 
-ARGS = ["--crop", "64x64", "--batch", "4", "--data-max-disp", "16", "--threads", "1", "--no-progress",
-        "--steps", "3", "--lr", "3e-3", "--warmup", "0.3", "--cost-volume-loss", "1"]
+ARGS = [
+    "--crop",
+    "64x64",
+    "--batch",
+    "4",
+    "--data-max-disp",
+    "16",
+    "--threads",
+    "1",
+    "--no-progress",
+    "--steps",
+    "3",
+    "--lr",
+    "3e-3",
+    "--warmup",
+    "0.3",
+    "--cost-volume-loss",
+    "1",
+]
 
 
 def run_single(out, config):
@@ -23,8 +40,20 @@ def run_single(out, config):
 
 
 def run_torchrun(out, config, ranks=2, extra=()):
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(ranks),
-           str(TRAIN), str(out), "--config", str(config), *ARGS, *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc-per-node",
+        str(ranks),
+        str(TRAIN),
+        str(out),
+        "--config",
+        str(config),
+        *ARGS,
+        *extra,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
 
 
@@ -47,7 +76,7 @@ def runs(tmp_path_factory):
 def test_each_step_equals_one_process_on_the_global_batch(runs):
     one, two = log(runs / "single"), log(runs / "ddp")
     assert [r["step"] for r in two] == [1, 2, 3]
-    for a, b in zip(one, two):
+    for a, b in zip(one, two, strict=True):
         # the same loss on the same global batch, to float32 summation order (measured: below
         # 1e-6 relative); a per-rank loss, or per-rank BatchNorm statistics, move it by percents
         assert b["loss"] == pytest.approx(a["loss"], rel=1e-5), (a["step"], a["loss"], b["loss"])

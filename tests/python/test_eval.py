@@ -1,11 +1,11 @@
 """`phasor eval` against metrics computed independently with numpy, on files numpy writes; and
 numpy reading the PFM files `phasor synth` writes."""
+
 import json
 import subprocess
 
 import numpy as np
 import pytest
-
 from conftest import RELEASE, read_pfm
 
 
@@ -13,7 +13,7 @@ def numpy_metrics(pred, gt):
     valid = np.isfinite(gt)
     e = np.abs(pred[valid].astype(np.float64) - gt[valid])
     e[~np.isfinite(e)] = np.inf
-    out = {"pixels": int(valid.sum()), "epe": e.mean(), "rms": np.sqrt((e ** 2).mean())}
+    out = {"pixels": int(valid.sum()), "epe": e.mean(), "rms": np.sqrt((e**2).mean())}
     for t in [0.5, 1.0, 2.0, 3.0, 4.0]:
         out[f"bad{t}"] = 100 * (e > t).mean()
     out["d1"] = 100 * ((e > 3) & (e > 0.05 * np.abs(gt[valid]))).mean()
@@ -28,8 +28,20 @@ def test_metrics_match_numpy(tmp_path, seed):
     pred = gt + rng.normal(0, 3, gt.shape).astype(np.float32)
     np.save(tmp_path / "pred.npy", pred)
     np.save(tmp_path / "gt.npy", gt.astype(np.float64))
-    out = subprocess.run([str(RELEASE / "phasor"), "eval", "--pred", str(tmp_path / "pred.npy"), "--gt", str(tmp_path / "gt.npy"), "--json"],
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [
+            str(RELEASE / "phasor"),
+            "eval",
+            "--pred",
+            str(tmp_path / "pred.npy"),
+            "--gt",
+            str(tmp_path / "gt.npy"),
+            "--json",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     got = json.loads(out)
     want = numpy_metrics(pred, gt)
     assert got["pixels"] == want["pixels"]
@@ -41,7 +53,10 @@ def test_metrics_match_numpy(tmp_path, seed):
 
 
 def test_synth_pfm_reads_in_numpy(tmp_path):
-    subprocess.run([str(RELEASE / "phasor"), "synth", str(tmp_path), "--count", "1", "--size", "40x60", "--max-disp", "20"], check=True)
+    subprocess.run(
+        [str(RELEASE / "phasor"), "synth", str(tmp_path), "--count", "1", "--size", "40x60", "--max-disp", "20"],
+        check=True,
+    )
     d = read_pfm(tmp_path / "scene_000" / "disp0GT.pfm")
     assert d.shape == (40, 60)
     assert np.isfinite(d).all() and (d > 0).all() and d.max() <= 20

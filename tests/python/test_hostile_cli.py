@@ -2,6 +2,7 @@
 address-space limit. Every case must end as a clear error: exit 1 with `<tool>: error: ...` (or
 clap's exit 2 for a bad argument), no panic, no signal, within its time, and nothing written that
 the command did not finish."""
+
 import os
 import resource
 import stat
@@ -11,10 +12,9 @@ import time
 import numpy as np
 import onnx
 import pytest
+from conftest import RELEASE, record
 from onnx import TensorProto, helper
 from PIL import Image
-
-from conftest import RELEASE, record
 
 PHASOR = RELEASE / "phasor"
 EXPORT = RELEASE / "phasor-export"
@@ -32,8 +32,9 @@ def run(args, timeout=TIME_LIMIT, env=None):
         resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
 
     start = time.monotonic()
-    p = subprocess.Popen([str(a) for a in args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         preexec_fn=limit, env=env)
+    p = subprocess.Popen(
+        [str(a) for a in args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=limit, env=env
+    )
     try:
         out, err = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -65,28 +66,70 @@ def files(tmp_path_factory):
     rgb = np.random.default_rng(0).integers(0, 255, (64, 64, 3), np.uint8)
     for name in ["left.png", "right.png"]:
         Image.fromarray(rgb).save(d / name)
-    for name, (h, w) in {"tall.png": (100000, 1), "wide.png": (1, 100000), "dot.png": (1, 1),
-                         "huge.png": (12000, 12000)}.items():
+    for name, (h, w) in {
+        "tall.png": (100000, 1),
+        "wide.png": (1, 100000),
+        "dot.png": (1, 1),
+        "huge.png": (12000, 12000),
+    }.items():
         Image.new("RGB", (w, h)).save(d / name)
     return d
 
 
 def test_huge_or_tiny_images_are_refused_before_decoding(files):
-    for name, message in [("tall.png", "is 100000x1 (HxW); the model needs at least 64"),
-                          ("wide.png", "is 1x100000 (HxW); the model needs at least 64"),
-                          ("dot.png", "is 1x1 (HxW); the model needs at least 64"),
-                          ("huge.png", "is 12000x12000 (HxW), 144000000 pixels; the limit here is")]:
+    for name, message in [
+        ("tall.png", "is 100000x1 (HxW); the model needs at least 64"),
+        ("wide.png", "is 1x100000 (HxW); the model needs at least 64"),
+        ("dot.png", "is 1x1 (HxW); the model needs at least 64"),
+        ("huge.png", "is 12000x12000 (HxW), 144000000 pixels; the limit here is"),
+    ]:
         for backend in ["ort", "tract"]:
-            err = refused([PHASOR, "infer", "--model", files / "model.onnx", "--backend", backend,
-                           files / name, files / name, "-o", files / "never.pfm"], message)
+            err = refused(
+                [
+                    PHASOR,
+                    "infer",
+                    "--model",
+                    files / "model.onnx",
+                    "--backend",
+                    backend,
+                    files / name,
+                    files / name,
+                    "-o",
+                    files / "never.pfm",
+                ],
+                message,
+            )
             assert name in err
     assert not (files / "never.pfm").exists()
-    err = refused([PHASOR, "infer", "--model", files / "model.onnx", files / "huge.png",
-                   files / "huge.png", "-o", files / "never.pfm"], "PHASOR_MAX_PIXELS")
+    err = refused(
+        [
+            PHASOR,
+            "infer",
+            "--model",
+            files / "model.onnx",
+            files / "huge.png",
+            files / "huge.png",
+            "-o",
+            files / "never.pfm",
+        ],
+        "PHASOR_MAX_PIXELS",
+    )
     # the limit can be raised, and then the size is the model's business: here it is lowered
     env = dict(os.environ, PHASOR_MAX_PIXELS="4000")
-    refused([PHASOR, "infer", "--model", files / "model.onnx", files / "left.png",
-             files / "right.png", "-o", files / "never.pfm"], "the limit here is 4000 pixels (set by PHASOR_MAX_PIXELS)", env=env)
+    refused(
+        [
+            PHASOR,
+            "infer",
+            "--model",
+            files / "model.onnx",
+            files / "left.png",
+            files / "right.png",
+            "-o",
+            files / "never.pfm",
+        ],
+        "the limit here is 4000 pixels (set by PHASOR_MAX_PIXELS)",
+        env=env,
+    )
 
 
 @pytest.mark.parametrize("command", [["check", "--model", "M"], ["bench", "--model", "M"], ["synth", "S"]])
@@ -97,35 +140,51 @@ def test_sizes_beyond_the_limits_are_usage_errors(files, command):
 
 
 def test_sizes_within_the_sides_but_over_the_pixels_or_under_the_minimum(files):
-    refused([PHASOR, "bench", "--model", files / "model.onnx", "--size", "16384x16384"],
-            "268435456 pixels; the limit here is")
-    refused([PHASOR, "check", "--model", files / "model.onnx", "--size", "30x30"],
-            "--size is 30x30 (HxW); the model needs at least 64")
-    refused([PHASOR, "synth", files / "scenes", "--size", "16384x16384"],
-            "a synthetic scene may have at most 67108864 pixels")
+    refused(
+        [PHASOR, "bench", "--model", files / "model.onnx", "--size", "16384x16384"],
+        "268435456 pixels; the limit here is",
+    )
+    refused(
+        [PHASOR, "check", "--model", files / "model.onnx", "--size", "30x30"],
+        "--size is 30x30 (HxW); the model needs at least 64",
+    )
+    refused(
+        [PHASOR, "synth", files / "scenes", "--size", "16384x16384"],
+        "a synthetic scene may have at most 67108864 pixels",
+    )
     refused([PHASOR, "synth", files / "scenes", "--max-disp", "nan"], "--max-disp NaN: it must be positive")
     refused([PHASOR, "synth", files / "scenes", "--max-disp", "1000"], "below the width 192")
     assert not (files / "scenes").exists()
 
 
-@pytest.mark.parametrize("command", [
-    ["infer", "--model", "M", "L", "R", "-o", "O"],
-    ["bench", "--model", "M", "--size", "64x64"],
-    ["eval", "--model", "M", "--dataset", "kitti2015", "--root", "D"],
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["infer", "--model", "M", "L", "R", "-o", "O"],
+        ["bench", "--model", "M", "--size", "64x64"],
+        ["eval", "--model", "M", "--dataset", "kitti2015", "--root", "D"],
+    ],
+)
 @pytest.mark.parametrize("backend", ["ort", "tract"])
 def test_too_many_threads_are_refused(files, command, backend):
-    sub = {"M": files / "model.onnx", "L": files / "left.png", "R": files / "right.png",
-           "O": files / "never.pfm", "D": files}
+    sub = {
+        "M": files / "model.onnx",
+        "L": files / "left.png",
+        "R": files / "right.png",
+        "O": files / "never.pfm",
+        "D": files,
+    }
     args = [sub.get(a, a) for a in command]
-    refused([PHASOR, *args, "--backend", backend, "--threads", "100000"],
-            "--threads 100000: this machine has")
+    refused([PHASOR, *args, "--backend", backend, "--threads", "100000"], "--threads 100000: this machine has")
 
 
 def test_tolerances_must_be_finite(files):
     for bad in ["nan", "inf", "-1e-5"]:
-        refused([PHASOR, "check", "--model", files / "model.onnx", f"--tolerance={bad}"],
-                "a tolerance must be finite and >= 0", code=2)
+        refused(
+            [PHASOR, "check", "--model", files / "model.onnx", f"--tolerance={bad}"],
+            "a tolerance must be finite and >= 0",
+            code=2,
+        )
 
 
 def write_pfm_header(path, w, h, data_bytes=64):
@@ -133,7 +192,7 @@ def write_pfm_header(path, w, h, data_bytes=64):
 
 
 def write_npy_header(path, shape):
-    header = "{'descr': '<f4', 'fortran_order': False, 'shape': %s, }" % (shape,)
+    header = f"{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}"
     header += " " * ((64 - (10 + len(header) + 1) % 64) % 64) + "\n"
     path.write_bytes(b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode() + b"\0" * 64)
 
@@ -160,8 +219,10 @@ def test_truncated_files_and_directories_are_errors(files):
     d.mkdir(exist_ok=True)
     refused([PHASOR, "eval", "--pred", d, "--gt", d], "is a directory")
     refused([PHASOR, "infer", "--model", files / "model.onnx", d, d, "-o", files / "never.pfm"], "is a directory")
-    refused([PHASOR, "infer", "--model", files, files / "left.png", files / "right.png", "-o", files / "never.pfm"],
-            "is a directory")
+    refused(
+        [PHASOR, "infer", "--model", files, files / "left.png", files / "right.png", "-o", files / "never.pfm"],
+        "is a directory",
+    )
 
 
 def fake_export(path, kind):
@@ -170,8 +231,10 @@ def fake_export(path, kind):
     if kind == "three_channels":
         nodes.append(helper.make_node("Add", ["left", "right"], ["disparity"]))
     elif kind in ("zero_channels", "int64"):
-        inits += [helper.make_tensor(n, TensorProto.INT64, [1], [v]) for n, v in
-                  [("s", 0), ("e", 0 if kind == "zero_channels" else 1), ("a", 1)]]
+        inits += [
+            helper.make_tensor(n, TensorProto.INT64, [1], [v])
+            for n, v in [("s", 0), ("e", 0 if kind == "zero_channels" else 1), ("a", 1)]
+        ]
         out = "disparity" if kind == "zero_channels" else "d32"
         nodes.append(helper.make_node("Slice", ["left", "s", "e", "a"], [out]))
         if kind == "int64":
@@ -183,7 +246,8 @@ def fake_export(path, kind):
         nodes.append(helper.make_node("ReduceMean", ["left"], ["disparity"], keepdims=0))
     dims = ["N", 3, "H", "W"]
     g = helper.make_graph(
-        nodes, kind,
+        nodes,
+        kind,
         [helper.make_tensor_value_info(n, TensorProto.FLOAT, dims) for n in ["left", "right"]],
         [helper.make_tensor_value_info("disparity", TensorProto.INT64 if kind == "int64" else TensorProto.FLOAT, None)],
         initializer=inits,
@@ -191,21 +255,37 @@ def fake_export(path, kind):
     onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 20)], ir_version=9), path)
 
 
-@pytest.mark.parametrize("kind,message", [
-    ("three_channels", "its `disparity` output has shape [1, 3, 64, 64] for inputs [1, 3, 64, 64]"),
-    ("zero_channels", "its `disparity` output has shape [1, 0, 64, 64]"),
-    ("rank2", "its `disparity` output has shape [64, 64]"),
-    ("rank0", "its `disparity` output has shape []"),
-    ("int64", "output `disparity` is"),
-])
+@pytest.mark.parametrize(
+    "kind,message",
+    [
+        ("three_channels", "its `disparity` output has shape [1, 3, 64, 64] for inputs [1, 3, 64, 64]"),
+        ("zero_channels", "its `disparity` output has shape [1, 0, 64, 64]"),
+        ("rank2", "its `disparity` output has shape [64, 64]"),
+        ("rank0", "its `disparity` output has shape []"),
+        ("int64", "output `disparity` is"),
+    ],
+)
 @pytest.mark.parametrize("command", ["infer", "check"])
 def test_models_whose_disparity_is_not_n1hw_are_errors(files, kind, message, command):
     model = files / f"fake_{kind}.onnx"
     fake_export(model, kind)
     if command == "infer":
         for backend in ["ort", "tract"]:
-            err = refused([PHASOR, "infer", "--model", model, "--backend", backend, files / "left.png",
-                           files / "right.png", "-o", files / "never.pfm"], message)
+            err = refused(
+                [
+                    PHASOR,
+                    "infer",
+                    "--model",
+                    model,
+                    "--backend",
+                    backend,
+                    files / "left.png",
+                    files / "right.png",
+                    "-o",
+                    files / "never.pfm",
+                ],
+                message,
+            )
             assert str(model) in err
         assert not (files / "never.pfm").exists()
     else:
@@ -213,31 +293,40 @@ def test_models_whose_disparity_is_not_n1hw_are_errors(files, kind, message, com
         assert str(model) in err
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--max-disp", "18446744073709551612"], "--max-disp 18446744073709551612: max_disp must be a multiple of 4 from 4 to 1024"),
-    (["--max-disp", "100000"], "--max-disp 100000: max_disp must be a multiple of 4 from 4 to 1024"),
-    (["--max-disp", "18446744073709551616"], "invalid value"),
-    (["--height", "100000", "--width", "64"], "both must be from 64 to 16384"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (
+            ["--max-disp", "18446744073709551612"],
+            "--max-disp 18446744073709551612: max_disp must be a multiple of 4 from 4 to 1024",
+        ),
+        (["--max-disp", "100000"], "--max-disp 100000: max_disp must be a multiple of 4 from 4 to 1024"),
+        (["--max-disp", "18446744073709551616"], "invalid value"),
+        (["--height", "100000", "--width", "64"], "both must be from 64 to 16384"),
+    ],
+)
 def test_export_arguments_out_of_range(files, args, message):
     out = files / "never.onnx"
     refused([EXPORT, out, *args], message, code=2 if message == "invalid value" else 1)
     assert not out.exists()
 
 
-@pytest.mark.parametrize("config,message", [
-    ('{"ffn_factor": 1e30}', "ffn_factor must be above 0 and at most 8"),
-    ('{"feature_channels": 18446744073709551615}', "feature_channels must be from 1 to 128"),
-    ('{"feature_channels": 1000000}', "feature_channels must be from 1 to 128"),
-    ('{"cvr_channels": 4e9}', "invalid type: floating point"),
-    ('{"cvr_channels": 4000000000}', "cvr_channels must be from 1 to 256"),
-    ('{"odconv_kernels": 100000000}', "odconv_kernels must be from 1 to 16"),
-    ('{"feature_blocks": [1000000, 1, 1]}', "feature_blocks[0] must be from 1 to 8"),
-    ('{"refine_heads": [1, 2, 4, 0]}', "refine_heads[3] = 0 does not divide"),
-    ('{"max_disp": 190}', "max_disp must be a multiple of 4"),
-    ('{"wavelet": "haar\\u0000"}', "unknown wavelet"),
-    ('{"max_disp": 192,', "EOF while parsing"),
-])
+@pytest.mark.parametrize(
+    "config,message",
+    [
+        ('{"ffn_factor": 1e30}', "ffn_factor must be above 0 and at most 8"),
+        ('{"feature_channels": 18446744073709551615}', "feature_channels must be from 1 to 128"),
+        ('{"feature_channels": 1000000}', "feature_channels must be from 1 to 128"),
+        ('{"cvr_channels": 4e9}', "invalid type: floating point"),
+        ('{"cvr_channels": 4000000000}', "cvr_channels must be from 1 to 256"),
+        ('{"odconv_kernels": 100000000}', "odconv_kernels must be from 1 to 16"),
+        ('{"feature_blocks": [1000000, 1, 1]}', "feature_blocks[0] must be from 1 to 8"),
+        ('{"refine_heads": [1, 2, 4, 0]}', "refine_heads[3] = 0 does not divide"),
+        ('{"max_disp": 190}', "max_disp must be a multiple of 4"),
+        ('{"wavelet": "haar\\u0000"}', "unknown wavelet"),
+        ('{"max_disp": 192,', "EOF while parsing"),
+    ],
+)
 def test_export_configurations_out_of_range_name_the_file(files, config, message):
     cfg = files / "config.json"
     cfg.write_text(config)
@@ -294,8 +383,21 @@ def test_synthetic_scenes_are_written_all_or_nothing(files, tmp_path):
 
 def test_disparity_and_colour_are_written_all_or_nothing(files, tmp_path):
     out = tmp_path / "out.pfm"
-    err = refused([PHASOR, "infer", "--model", files / "model.onnx", files / "left.png", files / "right.png",
-                   "-o", out, "--color", tmp_path / "missing" / "dir" / "c.png"], "missing/dir/c.png")
+    err = refused(
+        [
+            PHASOR,
+            "infer",
+            "--model",
+            files / "model.onnx",
+            files / "left.png",
+            files / "right.png",
+            "-o",
+            out,
+            "--color",
+            tmp_path / "missing" / "dir" / "c.png",
+        ],
+        "missing/dir/c.png",
+    )
     assert "nothing was written" in err
     assert not out.exists()
     assert sorted(os.listdir(tmp_path)) == []

@@ -1,14 +1,14 @@
 """Hostile inputs to the plugin, each in a child process (hostile_child.py): the host must see a
 clean onnxruntime exception, never a crash. A case passes when the child exits 0 having printed
 its result, and the result is the expected error (or output)."""
+
 import json
 import subprocess
 import sys
 import time
 
 import pytest
-
-from conftest import PLUGIN, ROOT, record
+from conftest import ROOT, record
 
 CHILD = ROOT / "tests" / "python" / "hostile_child.py"
 MIB = 1 << 20
@@ -18,7 +18,9 @@ def run_case(plugin, case, timeout=120):
     start = time.monotonic()
     p = subprocess.run(
         [sys.executable, str(CHILD), plugin, json.dumps(case)],
-        capture_output=True, text=True, timeout=timeout,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
     seconds = time.monotonic() - start
     if p.returncode != 0:
@@ -70,7 +72,11 @@ ATTRIBUTE_CASES = [
     # (op, attrs, expected message)
     ("PhaseOnly", {"epsilon": ["int", 1000]}, "attribute `epsilon`: has type INT; FLOAT is expected"),
     ("PhaseOnly", {"epsilon": ["str", "x"]}, "attribute `epsilon`: has type STRING; FLOAT is expected"),
-    ("PhaseOnly", {"epsilon": ["floats", [1.0, 2.0]]}, "attribute `epsilon`: has type INTS or FLOATS; FLOAT is expected"),
+    (
+        "PhaseOnly",
+        {"epsilon": ["floats", [1.0, 2.0]]},
+        "attribute `epsilon`: has type INTS or FLOATS; FLOAT is expected",
+    ),
     ("PhaseOnly", {"epsilon": ["tensor", [1.0]]}, "attribute `epsilon`: has type TENSOR; FLOAT is expected"),
     ("PhaseOnly", {"epsilon": ["float", -1.0]}, "attribute `epsilon` must be finite and >= 0, got -1"),
     ("PhaseOnly", {"epsilon": ["float", float("nan")]}, "attribute `epsilon` must be finite and >= 0, got NaN"),
@@ -87,8 +93,7 @@ ATTRIBUTE_CASES = [
 @pytest.mark.parametrize("op,attrs,message", ATTRIBUTE_CASES)
 def test_attribute_of_the_wrong_type_or_value_is_refused(plugin, op, attrs, message):
     n_in = 4 if op == "Idwt2" else 1
-    case = {"op": op, "attrs": {k: [t, v] for k, (t, v) in attrs.items()},
-            "inputs": [f32(1, 1, 8, 8)] * n_in}
+    case = {"op": op, "attrs": {k: [t, v] for k, (t, v) in attrs.items()}, "inputs": [f32(1, 1, 8, 8)] * n_in}
     r = run_case(plugin, case)
     assert not r["ok"]
     assert f"ai.phasornet.{op}: {message}" in r["error"], r["error"]

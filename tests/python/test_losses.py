@@ -1,11 +1,11 @@
 """The paper's losses (graphs/phasornet/python/phasornet/training/losses.py) on constructed cases whose
 values are known by hand: an edge map, a top-k set, the per-scale sums. Losses are float32 on
 small sums: 1e-5 relative covers their rounding."""
+
 import math
 
 import pytest
 import torch
-
 from phasornet.training import losses as L
 
 MAX_DISP = 192.0
@@ -32,7 +32,10 @@ def test_canny_drops_weak_edges_unless_connected_to_a_strong_one():
     # hysteresis keeps the weak rows because they connect to the strong ones
     x = torch.zeros(1, 1, 32, 16)
     x[..., 8:] = torch.linspace(30, 10, 32).view(32, 1)
-    rows = lambda e: int((e[0, 0].sum(1) > 0).sum())
+
+    def rows(edges):
+        return int((edges[0, 0].sum(1) > 0).sum())
+
     assert rows(L.canny(x / MAX_DISP)) == 32
     assert rows(L.canny(x / MAX_DISP, low=L.CANNY_HIGH)) < 24  # the strong rows alone
     # and a weak-only step with no strong pixel anywhere stays empty
@@ -89,7 +92,8 @@ def test_stage1_sums_l1_and_ehr_over_the_four_scales():
     c = 3.0
     full = gt + c
     outputs = {
-        "disparity": full, "disparity_init": full,
+        "disparity": full,
+        "disparity_init": full,
         # lower scales are upsampled to the ground truth: a constant stays a constant
         "disparity_half": torch.full((1, 1, 16, 16), 20.0 + c),
         "disparity_quarter": torch.full((1, 1, 8, 8), 20.0 + c),
@@ -118,8 +122,12 @@ def test_invalid_ground_truth_is_left_out():
 
 def test_stage2_is_smooth_l1_plus_discounted_scales():
     gt = torch.zeros(1, 1, 8, 8)
-    outputs = {"disparity": gt + 0.5, "disparity_init": gt + 1.0,
-               "disparity_half": torch.full((1, 1, 4, 4), 2.0), "disparity_quarter": torch.full((1, 1, 2, 2), 4.0)}
+    outputs = {
+        "disparity": gt + 0.5,
+        "disparity_init": gt + 1.0,
+        "disparity_half": torch.full((1, 1, 4, 4), 2.0),
+        "disparity_quarter": torch.full((1, 1, 2, 2), 4.0),
+    }
     total, parts = L.stage2_loss(outputs, gt, MAX_DISP)
     # SmoothL1(0.5) = 0.5 * 0.5^2 = 0.125; then 0.9^2 * 4 + 0.9 * 2 + 1 * 1
     assert total.item() == pytest.approx(0.125 + 0.81 * 4 + 0.9 * 2 + 1.0, rel=1e-6)

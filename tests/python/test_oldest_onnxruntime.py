@@ -1,8 +1,6 @@
 """The plugin in the oldest onnxruntime the README claims (1.20), in its own venv."""
-import pathlib
-import subprocess
 
-import pytest
+import subprocess
 
 from conftest import PLUGIN, ROOT
 

@@ -1,12 +1,12 @@
 """The project's ONNX messages decode a file written by the onnx package and re-encode it to the
 same bytes."""
+
 import subprocess
 
 import numpy as np
 import onnx
-from onnx import TensorProto, helper, numpy_helper
-
 from conftest import RELEASE
+from onnx import TensorProto, helper, numpy_helper
 
 
 def test_roundtrip_is_byte_identical(tmp_path, zoo):
@@ -18,10 +18,13 @@ def test_roundtrip_is_byte_identical(tmp_path, zoo):
         helper.make_node("LeakyRelu", ["y"], ["z"], alpha=0.25),
         helper.make_node("Transpose", ["z"], ["t"], perm=[1, 0]),
         helper.make_node("Resize", ["t", "", "s"], ["r"], mode="linear", coordinate_transformation_mode="half_pixel"),
-        helper.make_node("Custom", ["r"], ["o"], domain="my.domain", floats_attr=[0.5, 1.5], strings_attr=["a", "b"], zero=0),
+        helper.make_node(
+            "Custom", ["r"], ["o"], domain="my.domain", floats_attr=[0.5, 1.5], strings_attr=["a", "b"], zero=0
+        ),
     ]
     graph = helper.make_graph(
-        nodes, "g",
+        nodes,
+        "g",
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["N", 3])],
         [helper.make_tensor_value_info("o", TensorProto.FLOAT, [None, "M"])],
         initializer=[w, numpy_helper.from_array(np.array([1.0, 2.0], np.float32), "s")],
@@ -31,8 +34,13 @@ def test_roundtrip_is_byte_identical(tmp_path, zoo):
     ext = onnx.TensorProto(name="ext", data_type=TensorProto.FLOAT, dims=[2], data_location=TensorProto.EXTERNAL)
     ext.external_data.add(key="location", value="weights.bin")
     graph.initializer.append(ext)
-    model = helper.make_model(graph, producer_name="pytest", producer_version="1", doc_string="model doc",
-                              opset_imports=[helper.make_opsetid("", 20), helper.make_opsetid("my.domain", 3)])
+    model = helper.make_model(
+        graph,
+        producer_name="pytest",
+        producer_version="1",
+        doc_string="model doc",
+        opset_imports=[helper.make_opsetid("", 20), helper.make_opsetid("my.domain", 3)],
+    )
     helper.set_model_props(model, {"a": "1", "b": "2"})
     func = onnx.FunctionProto(name="f", domain="my.domain", input=["a"], output=["b"])
     func.node.append(helper.make_node("Relu", ["a"], ["b"]))

@@ -4,12 +4,12 @@ the plugin agreeing with the standard-op export.
 Tolerance 1e-5 of the disparity's scale: both files are float32 and differ only in how the FFT and
 wavelet ops are computed (measured about 5e-7 of the scale).
 """
+
 import subprocess
 
 import numpy as np
 import onnx
 import pytest
-
 from conftest import RELEASE, ROOT, session
 
 
@@ -20,8 +20,7 @@ def exports(tmp_path_factory):
     for form in ["custom", "standard"]:
         paths[form] = d / f"{form}.onnx"
         # seeded: these tests are about the graph, whichever checkpoint ships (test_shipped.py)
-        subprocess.run([str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form, "--seed", "0"],
-                       check=True)
+        subprocess.run([str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form, "--seed", "0"], check=True)
     return paths
 
 
@@ -41,8 +40,12 @@ def table_rows(text):
 
 
 def test_summary_is_the_documented_table(tmp_path):
-    o = subprocess.run([str(RELEASE / "phasor-export"), str(tmp_path / "m.onnx"), "--summary"],
-                       capture_output=True, text=True, check=True)
+    o = subprocess.run(
+        [str(RELEASE / "phasor-export"), str(tmp_path / "m.onnx"), "--summary"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     docs = (ROOT / "docs" / "architecture.md").read_text()
     section = docs.split("### Parameters and GFLOPs per module at 384x1248")[1].split("\n## ")[0]
     summary = table_rows(o.stdout)
@@ -65,7 +68,7 @@ def test_odd_sizes_equal_the_crop_of_the_edge_padded_input(exports, plugin):
     names = ["disparity", "disparity_init"]
     odd = s.run(names, {"left": left, "right": right})
     padded = s.run(names, {"left": np.pad(left, pad, mode="edge"), "right": np.pad(right, pad, mode="edge")})
-    for a, b in zip(odd, padded):
+    for a, b in zip(odd, padded, strict=True):
         b = b[..., :67, :131]
         assert a.shape == b.shape == (1, 1, 67, 131)
         assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
@@ -80,9 +83,9 @@ def test_plugin_and_standard_forms_agree(exports, plugin, shape):
     custom = session(exports["custom"], plugin).run(None, feeds)
     standard = session(exports["standard"]).run(None, feeds)
     h, w = shape[2:]
-    for out, s in zip(custom, [1, 1, 2, 4]):
+    for out, s in zip(custom, [1, 1, 2, 4], strict=True):
         assert out.shape == (shape[0], 1, -(-h // s), -(-w // s))
-    for a, b in zip(custom, standard):
+    for a, b in zip(custom, standard, strict=True):
         assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
 
 
@@ -95,13 +98,13 @@ def test_the_disparity_is_aligned_with_the_left_image(exports, plugin):
     left = rng.uniform(0, 255, (1, 3, 67, 131)).astype(np.float32)
     s = session(exports["custom"], plugin)
 
-    def disparity(l):
-        return s.run(["disparity"], {"left": l, "right": np.roll(l, -3, axis=3)})[0][0, 0]
+    def disparity(left):
+        return s.run(["disparity"], {"left": left, "right": np.roll(left, -3, axis=3)})[0][0, 0]
 
     base = disparity(left)
     for y0, x0 in [(20, 40), (45, 100), (10, 10), (60, 125)]:
         patched = left.copy()
-        patched[..., y0 - 2:y0 + 3, x0 - 2:x0 + 3] = 255.0
+        patched[..., y0 - 2 : y0 + 3, x0 - 2 : x0 + 3] = 255.0
         diff = np.abs(disparity(patched) - base)
         y, x = np.unravel_index(diff.argmax(), diff.shape)
         assert abs(y - y0) <= 4 and abs(x - x0) <= 4, ((y0, x0), (y, x))

@@ -2,18 +2,18 @@
 warp is exact where it is defined, occlusions and holes follow the z-order, the generators keep
 their stated ranges, the camera effects are what they say, the photo list keeps every stereo
 pair with ground truth out, and the trainer trains on them and resumes exactly."""
+
 import json
 import subprocess
 
 import numpy as np
 import pytest
 import torch
-from PIL import Image
-from safetensors.torch import load_file
-
 from phasornet.training import camera, photo_scenes, photos
 from phasornet.training.render import NEWTON_STEPS, Layer, render
-from test_train import TRAIN, TINY
+from PIL import Image
+from safetensors.torch import load_file
+from test_train import TINY, TRAIN
 
 H, W, CW = 24, 64, 100
 
@@ -23,8 +23,9 @@ def smooth_texture(rng, h=H, w=CW):
     xs = np.arange(w)[None, :, None]
     ys = np.arange(h)[:, None, None]
     phase = rng.uniform(0, 6, 3)
-    return (127 + 60 * np.sin(0.37 * xs + phase) + 40 * np.cos(0.11 * xs * (1 + ys / h) + phase)
-            + 0 * ys).astype(np.float32)
+    return (127 + 60 * np.sin(0.37 * xs + phase) + 40 * np.cos(0.11 * xs * (1 + ys / h) + phase) + 0 * ys).astype(
+        np.float32
+    )
 
 
 def interpolate_row(img, y, x):
@@ -62,7 +63,9 @@ def test_the_right_view_is_the_left_view_warped_where_both_see_a_surface():
     # the truth is the visible layer's analytic disparity at every left pixel
     for y, x in [(12, 35), (2, 2), (20, 60)]:
         layer = (back, front)[v.left_layer[y, x]]
-        assert v.disparity[y, x] == pytest.approx(float(layer.disparity(np.array(float(x)), np.array(float(y)))), abs=1e-4)
+        assert v.disparity[y, x] == pytest.approx(
+            float(layer.disparity(np.array(float(x)), np.array(float(y)))), abs=1e-4
+        )
     assert NEWTON_STEPS >= 3
 
 
@@ -182,8 +185,10 @@ def test_a_vertical_offset_and_a_rotation_are_what_they_say():
 
 def test_camera_effects_change_the_view_within_range():
     rng = np.random.default_rng(6)
-    img = np.asarray(Image.fromarray(np.random.default_rng(0).uniform(0, 255, (8, 12, 3)).astype(np.uint8))
-                     .resize((96, 64)), np.float32)
+    img = np.asarray(
+        Image.fromarray(np.random.default_rng(0).uniform(0, 255, (8, 12, 3)).astype(np.uint8)).resize((96, 64)),
+        np.float32,
+    )
     changed = 0
     for _ in range(20):
         out = camera.effects(rng, img)
@@ -215,10 +220,30 @@ def test_a_missing_photo_folder_is_named(tmp_path):
 
 
 def photo_train(out, config, photo_root, *extra):
-    args = [str(TRAIN), str(out), "--config", str(config), "--crop", "64x96", "--batch", "2",
-            "--data", f"photo-layered:{photo_root},photo-warp:{photo_root}", "--photo-max-disp", "24",
-            "--data-max-disp", "16",
-            "--camera-effects", "1", "--threads", "1", "--no-progress", "--checkpoint-every", "1", *extra]
+    args = [
+        str(TRAIN),
+        str(out),
+        "--config",
+        str(config),
+        "--crop",
+        "64x96",
+        "--batch",
+        "2",
+        "--data",
+        f"photo-layered:{photo_root},photo-warp:{photo_root}",
+        "--photo-max-disp",
+        "24",
+        "--data-max-disp",
+        "16",
+        "--camera-effects",
+        "1",
+        "--threads",
+        "1",
+        "--no-progress",
+        "--checkpoint-every",
+        "1",
+        *extra,
+    ]
     return subprocess.run(args, capture_output=True, text=True)
 
 
@@ -240,10 +265,13 @@ def test_training_on_photo_scenes_resumes_exactly(tmp_path):
     assert label["photo_max_disp"] == 24 and label["camera_effects"] == 1 and label["channels_last"]
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--photo-max-disp", "100"], "below both the crop width 96 and the model's max_disp 32"),
-    (["--camera-effects", "1.5"], "argument --camera-effects: 1.5: must be at least 0 and at most 1"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--photo-max-disp", "100"], "below both the crop width 96 and the model's max_disp 32"),
+        (["--camera-effects", "1.5"], "argument --camera-effects: 1.5: must be at least 0 and at most 1"),
+    ],
+)
 def test_bad_photo_arguments_are_clear_errors(tmp_path, args, message):
     config = tmp_path / "tiny.json"
     config.write_text(json.dumps(TINY))
@@ -266,12 +294,31 @@ def test_the_writer_makes_a_middlebury_folder_or_nothing(tmp_path):
     root = fake_photos(tmp_path / "photos")
     cmd = [sys.executable, "-m", "phasornet.training.photo_scenes", "write"]
     out = tmp_path / "val"
-    r = subprocess.run([*cmd, str(out), "--photos", str(root), "--split", "train", "--count", "2",
-                        "--size", "64x128", "--max-disp", "40"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            *cmd,
+            str(out),
+            "--photos",
+            str(root),
+            "--split",
+            "train",
+            "--count",
+            "2",
+            "--size",
+            "64x128",
+            "--max-disp",
+            "40",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "scenes.json").read_text())["count"] == 2
-    r = subprocess.run([str(RELEASE / "phasor"), "eval", "--pred-dir", str(tmp_path), "--dataset", "middlebury",
-                        "--root", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [str(RELEASE / "phasor"), "eval", "--pred-dir", str(tmp_path), "--dataset", "middlebury", "--root", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert "scene_000" in r.stderr + r.stdout  # the layout is read: the predictions are what is missing
     # a folder without photos: a one-line error naming it, and no output folder at all
     bad = tmp_path / "bad"

@@ -8,13 +8,13 @@ within that of the 3 px threshold, far below 0.05 percentage points (39 of Motor
 known pixels at half size, the smaller pair). Half and third size are re-scored; full size, which
 takes longer, is in the label too.
 """
+
 import importlib.util
 import json
 import subprocess
 
 import numpy as np
 import pytest
-
 from conftest import RELEASE, ROOT, read_pfm
 from test_shipped import CHECKPOINTS, WEIGHTS
 
@@ -34,7 +34,9 @@ def run(args):
 
 @pytest.fixture(scope="module")
 def pairs():
-    assert (REAL / "pairs.json").is_file(), f"{REAL} is missing: scripts/setup.sh fetches it (scripts/fetch_data.sh real)"
+    assert (REAL / "pairs.json").is_file(), (
+        f"{REAL} is missing: scripts/setup.sh fetches it (scripts/fetch_data.sh real)"
+    )
     return REAL
 
 
@@ -47,8 +49,22 @@ def scored(request, pairs, tmp_path_factory):
     assert o.returncode == 0, o.stderr
     results = {}
     for size in RESCORED:
-        o = run([RELEASE / "phasor", "eval", "--model", d / "model.onnx", "--dataset", "middlebury",
-                 "--root", pairs / size, "--json", d / f"{size}.json", "--threads", "2"])
+        o = run(
+            [
+                RELEASE / "phasor",
+                "eval",
+                "--model",
+                d / "model.onnx",
+                "--dataset",
+                "middlebury",
+                "--root",
+                pairs / size,
+                "--json",
+                d / f"{size}.json",
+                "--threads",
+                "2",
+            ]
+        )
         assert o.returncode == 0, o.stderr
         results[size] = {i["image"]: i for i in json.loads((d / f"{size}.json").read_text())["images"]}
     return label, results
@@ -78,7 +94,8 @@ def test_the_pairs_are_the_documented_sizes(pairs):
     full = read_pfm(pairs / "full" / "aloe" / "disp0GT.pfm")
     half = read_pfm(pairs / "half" / "aloe" / "disp0GT.pfm")
     assert np.nanmax(np.where(np.isfinite(half), half, np.nan)) == pytest.approx(
-        np.nanmax(np.where(np.isfinite(full), full, np.nan)) / 2, abs=1.0)
+        np.nanmax(np.where(np.isfinite(full), full, np.nan)) / 2, abs=1.0
+    )
 
 
 def test_a_smaller_truth_is_unknown_across_depth_edges():

@@ -8,12 +8,11 @@ about 1e-6 px per pixel: EPE may move by far less than 0.005 px, and D1 by the f
 error sits within that of the 3 px threshold, far below 0.02 percentage points (26 of 1,048,576
 pixels). A wrong weight, tap or padding moves both by much more.
 """
+
 import json
 import subprocess
 
-import numpy as np
 import pytest
-
 from conftest import RELEASE, ROOT
 
 WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
@@ -40,8 +39,22 @@ def scored(request, tmp_path_factory):
     assert o.returncode == 0, o.stderr
     assert "warning" not in o.stderr, o.stderr
     assert o.returncode == 0, o.stderr
-    o = run([RELEASE / "phasor", "eval", "--model", d / "model.onnx", "--dataset", "middlebury",
-             "--root", d / "scenes", "--json", d / "eval.json", "--threads", "2"])
+    o = run(
+        [
+            RELEASE / "phasor",
+            "eval",
+            "--model",
+            d / "model.onnx",
+            "--dataset",
+            "middlebury",
+            "--root",
+            d / "scenes",
+            "--json",
+            d / "eval.json",
+            "--threads",
+            "2",
+        ]
+    )
     assert o.returncode == 0, o.stderr
     return label, subset, json.loads((d / "eval.json").read_text())
 

@@ -1,21 +1,29 @@
 """phasor-train on a tiny configuration: a few steps lower the loss on held-back procedural
 scenes, a run split by --until and resumed takes exactly the steps of an uninterrupted one, the
 weights load into phasor-export as they are, and bad arguments are clear errors."""
+
 import json
 import subprocess
 
 import pytest
 import torch
-from safetensors.torch import load_file
-
 from conftest import RELEASE, ROOT
-
 from phasornet import Config, PhasorNet
 from phasornet.training import datasets, losses, procedural
+from safetensors.torch import load_file
 
-TINY = {"max_disp": 32, "feature_channels": 8, "feature_blocks": [1, 1, 1], "feature_heads": [1, 1, 1],
-        "cvr_channels": 8, "cvr_full_channels": 8, "refine_channels": 8, "refine_heads": [1, 1, 1, 1],
-        "stream1_channels": 4, "odconv_kernels": 2}
+TINY = {
+    "max_disp": 32,
+    "feature_channels": 8,
+    "feature_blocks": [1, 1, 1],
+    "feature_heads": [1, 1, 1],
+    "cvr_channels": 8,
+    "cvr_full_channels": 8,
+    "refine_channels": 8,
+    "refine_heads": [1, 1, 1, 1],
+    "stream1_channels": 4,
+    "odconv_kernels": 2,
+}
 TRAIN = ROOT / ".venv" / "bin" / "phasor-train"
 
 
@@ -27,8 +35,24 @@ def tiny(tmp_path_factory):
 
 
 def train(out, config, *extra):
-    args = [str(TRAIN), str(out), "--config", str(config), "--crop", "64x64", "--batch", "2",
-            "--data-max-disp", "16", "--threads", "1", "--no-progress", "--checkpoint-every", "2", *extra]
+    args = [
+        str(TRAIN),
+        str(out),
+        "--config",
+        str(config),
+        "--crop",
+        "64x64",
+        "--batch",
+        "2",
+        "--data-max-disp",
+        "16",
+        "--threads",
+        "1",
+        "--no-progress",
+        "--checkpoint-every",
+        "2",
+        *extra,
+    ]
     return subprocess.run(args, capture_output=True, text=True)
 
 
@@ -117,40 +141,46 @@ def test_a_resumed_run_takes_the_same_steps(tiny):
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k  # bit for bit: same data, same RNG, same optimiser state
-    log_a = [json.loads(l)["loss"] for l in (whole / "log.jsonl").read_text().splitlines()]
-    log_b = [json.loads(l)["loss"] for l in (split / "log.jsonl").read_text().splitlines()]
+    log_a = [json.loads(line)["loss"] for line in (whole / "log.jsonl").read_text().splitlines()]
+    log_b = [json.loads(line)["loss"] for line in (split / "log.jsonl").read_text().splitlines()]
     assert log_a == log_b
 
 
 def test_the_weights_export_as_they_are(tiny, tmp_path):
     weights = tiny / "whole" / "weights.safetensors"
     model = tmp_path / "m.onnx"
-    r = subprocess.run([str(RELEASE / "phasor-export"), str(model), "--config", str(tiny / "tiny.json"),
-                        "--weights", str(weights)], capture_output=True, text=True)
+    r = subprocess.run(
+        [str(RELEASE / "phasor-export"), str(model), "--config", str(tiny / "tiny.json"), "--weights", str(weights)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--batch", "1"], "argument --batch: 1: must be at least 2"),
-    (["--crop", "60x64"], "multiples of 32"),
-    (["--data-max-disp", "40"], "below the model's max_disp 32"),
-    (["--device", "cuda:99"], "CUDA device(s) here"),
-    (["--device", "tpu"], "--device tpu"),
-    # each rule is checked as the arguments are parsed, with the rule in the message
-    (["--lr", "-1"], "argument --lr: -1: must be above 0 and at most 1"),
-    (["--lr", "nan"], "argument --lr: nan: must be finite"),
-    (["--warmup", "2"], "argument --warmup: 2: must be above 0 and below 1"),
-    (["--weight-decay", "-1"], "argument --weight-decay: -1: must be at least 0"),
-    (["--threads", "-1"], "argument --threads: -1: must be at least 0"),
-    (["--threads", "100000"], "argument --threads: 100000: must be at least 0 and at most"),
-    (["--checkpoint-every", "0"], "argument --checkpoint-every: 0: must be at least 1"),
-    (["--until", "0"], "argument --until: 0: must be at least 1"),
-    (["--until", "-1"], "argument --until: -1: must be at least 1"),
-    (["--until", "5"], "--until 5: at most --steps 1"),
-    (["--cost-volume-loss", "nan"], "argument --cost-volume-loss: nan: must be finite"),
-    (["--cost-volume-loss", "-1"], "argument --cost-volume-loss: -1: must be at least 0"),
-    (["--steps", "2.5"], "argument --steps: '2.5' is not a whole number"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--batch", "1"], "argument --batch: 1: must be at least 2"),
+        (["--crop", "60x64"], "multiples of 32"),
+        (["--data-max-disp", "40"], "below the model's max_disp 32"),
+        (["--device", "cuda:99"], "CUDA device(s) here"),
+        (["--device", "tpu"], "--device tpu"),
+        # each rule is checked as the arguments are parsed, with the rule in the message
+        (["--lr", "-1"], "argument --lr: -1: must be above 0 and at most 1"),
+        (["--lr", "nan"], "argument --lr: nan: must be finite"),
+        (["--warmup", "2"], "argument --warmup: 2: must be above 0 and below 1"),
+        (["--weight-decay", "-1"], "argument --weight-decay: -1: must be at least 0"),
+        (["--threads", "-1"], "argument --threads: -1: must be at least 0"),
+        (["--threads", "100000"], "argument --threads: 100000: must be at least 0 and at most"),
+        (["--checkpoint-every", "0"], "argument --checkpoint-every: 0: must be at least 1"),
+        (["--until", "0"], "argument --until: 0: must be at least 1"),
+        (["--until", "-1"], "argument --until: -1: must be at least 1"),
+        (["--until", "5"], "--until 5: at most --steps 1"),
+        (["--cost-volume-loss", "nan"], "argument --cost-volume-loss: nan: must be finite"),
+        (["--cost-volume-loss", "-1"], "argument --cost-volume-loss: -1: must be at least 0"),
+        (["--steps", "2.5"], "argument --steps: '2.5' is not a whole number"),
+    ],
+)
 def test_bad_arguments_are_clear_errors(tiny, tmp_path, args, message):
     r = train(tmp_path / "bad", tiny / "tiny.json", "--steps", "1", *args)
     assert r.returncode == 2, r.stderr
@@ -179,7 +209,9 @@ def test_init_from_another_architecture_names_the_tensor(tiny, tmp_path):
     # the first tensor that does not fit, by name, with both shapes
     import re
 
-    m = re.search(r"weights\.safetensors: (\S+) is (\[[0-9, ]+\]) in the file and (\[[0-9, ]+\]) in the model", r.stderr)
+    m = re.search(
+        r"weights\.safetensors: (\S+) is (\[[0-9, ]+\]) in the file and (\[[0-9, ]+\]) in the model", r.stderr
+    )
     assert m and m.group(2) != m.group(3), r.stderr
 
 
@@ -197,22 +229,38 @@ def layouts(tmp_path_factory):
     import numpy as np
     from PIL import Image
 
-
     d = tmp_path_factory.mktemp("layouts")
     mb = d / "middlebury"
-    subprocess.run([str(RELEASE / "phasor"), "synth", str(mb), "--count", "2", "--size", "96x160",
-                    "--max-disp", "16", "--seed", "4"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            str(RELEASE / "phasor"),
+            "synth",
+            str(mb),
+            "--count",
+            "2",
+            "--size",
+            "96x160",
+            "--max-disp",
+            "16",
+            "--seed",
+            "4",
+        ],
+        check=True,
+        capture_output=True,
+    )
     scenes = sorted(mb.iterdir())
-    for name, (l, r, g) in {"kitti2015": ("image_2", "image_3", "disp_occ_0"),
-                            "kitti2012": ("colored_0", "colored_1", "disp_occ")}.items():
+    for name, (left, right, truth) in {
+        "kitti2015": ("image_2", "image_3", "disp_occ_0"),
+        "kitti2012": ("colored_0", "colored_1", "disp_occ"),
+    }.items():
         t = d / name / "training"
-        for sub in (l, r, g):
+        for sub in (left, right, truth):
             (t / sub).mkdir(parents=True)
         for i, s in enumerate(scenes):
-            shutil.copy(s / "im0.png", t / l / f"{i:06d}_10.png")
-            shutil.copy(s / "im1.png", t / r / f"{i:06d}_10.png")
+            shutil.copy(s / "im0.png", t / left / f"{i:06d}_10.png")
+            shutil.copy(s / "im1.png", t / right / f"{i:06d}_10.png")
             gt = datasets.read_pfm(s / "disp0GT.pfm")
-            Image.fromarray(np.round(gt * 256).astype(np.uint16)).save(t / g / f"{i:06d}_10.png")
+            Image.fromarray(np.round(gt * 256).astype(np.uint16)).save(t / truth / f"{i:06d}_10.png")
     sf = d / "sceneflow"
     for i, s in enumerate(scenes):
         seq = sf / "frames_finalpass" / "TRAIN" / "A" / f"{i:04d}"
@@ -230,12 +278,11 @@ def layouts(tmp_path_factory):
 def test_every_layout_reads_the_same_scenes(layouts, name):
     import numpy as np
 
-
     d, scenes = layouts
     root = d / ("middlebury" if name == "eth3d" else name)
     samples = datasets.samples(name, root)
     assert len(samples) == len(scenes)
-    for sample, scene in zip(samples, scenes):
+    for sample, scene in zip(samples, scenes, strict=True):
         left, right, gt = datasets.load(sample)
         want = datasets.read_pfm(scene / "disp0GT.pfm")
         assert left.shape == (3, 96, 160) and gt.shape == (1, 96, 160)
@@ -247,8 +294,7 @@ def test_every_layout_reads_the_same_scenes(layouts, name):
 
 def test_training_reads_a_dataset(layouts, tiny, tmp_path):
     d, _ = layouts
-    r = train(tmp_path / "ds", tiny / "tiny.json", "--steps", "2",
-              "--data", f"kitti2015:{d / 'kitti2015'},procedural")
+    r = train(tmp_path / "ds", tiny / "tiny.json", "--steps", "2", "--data", f"kitti2015:{d / 'kitti2015'},procedural")
     assert r.returncode == 0, r.stderr
     assert "kitti2015" in json.loads((tmp_path / "ds" / "weights.json").read_text())["data"]
 

@@ -8,9 +8,10 @@ standard-op export, symbolic shapes, float32 precision hint), at 1x3x64x128,
 1x3x67x131 (padded inside to 96x160) and 2x3x64x128.
 
 Weights: seeded, then sharpened so the disparity is a real function of the images (std >= 20 px
-for the disparity, >= 5 px for every per-scale output; 23-48 px on the default model): the three CVR output convs are scaled by 300, which turns the near-uniform
-softmax of seeded weights into a peaked one, and GCFRM's input conv reads the volume divided by
-300 again so Stream-2 sees its usual range. A flat map would hide errors in the volumes.
+for the disparity, >= 5 px for every per-scale output; 23-48 px on the default model): the three
+CVR output convs are scaled by 300, which turns the near-uniform softmax of seeded weights into a
+peaked one, and GCFRM's input conv reads the volume divided by 300 again so Stream-2 sees its
+usual range. A flat map would hide errors in the volumes.
 
 Tolerance, per tensor: the reference is the twin in float64. Any float32 evaluation of the same
 maths differs from it by accumulated rounding, and the twin in float32 measures that for each
@@ -20,16 +21,15 @@ split projections, and a sum of products can round a few times worse in one orde
 plus 2^-20 of the tensor's scale for tensors whose float32 twin happens to round almost exactly.
 A planted bug (a padding side, a tap, a sign) moves a tensor by 1e-3 to 1e2 of its scale.
 """
+
 import subprocess
 
 import numpy as np
 import pytest
 import torch
-from safetensors.torch import load_file, save_file
-
 from conftest import RELEASE, session
-
 from phasornet import OUTPUTS, VARIANTS, Config, PhasorNet
+from safetensors.torch import load_file, save_file
 
 SHARPEN = 300.0
 CASES = [(1, 64, 128), (1, 67, 131), (2, 64, 128)]
@@ -52,15 +52,19 @@ def exports(d, variant="default"):
     twin holding the same weights."""
     seeded = d / "seeded.safetensors"
     export = [str(RELEASE / "phasor-export"), "--variant", variant]
-    subprocess.run(export + [str(d / "seeded.onnx"), "--seed", "7", "--save-weights", str(seeded)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        export + [str(d / "seeded.onnx"), "--seed", "7", "--save-weights", str(seeded)], check=True, capture_output=True
+    )
     weights = d / "sharpened.safetensors"
     save_file(sharpened(load_file(seeded)), weights)
     models = {}
     for form in ("custom", "standard"):
         models[form] = d / f"{form}.onnx"
-        subprocess.run(export + [str(models[form]), "--ops", form, "--weights", str(weights), "--probes"],
-                       check=True, capture_output=True)
+        subprocess.run(
+            export + [str(models[form]), "--ops", form, "--weights", str(weights), "--probes"],
+            check=True,
+            capture_output=True,
+        )
     twin = PhasorNet(Config.variant(variant)).eval()
     twin.load_state_dict(load_file(weights), strict=True)
     return d, models, twin
@@ -97,8 +101,11 @@ def run_tract(model, left, right, d):
     inputs.mkdir(exist_ok=True)
     np.save(inputs / "left.npy", left)
     np.save(inputs / "right.npy", right)
-    subprocess.run([str(RELEASE / "phasor-test-graphs"), "--run", "tract", str(model), str(inputs),
-                    str(outputs)], check=True, capture_output=True)
+    subprocess.run(
+        [str(RELEASE / "phasor-test-graphs"), "--run", "tract", str(model), str(inputs), str(outputs)],
+        check=True,
+        capture_output=True,
+    )
     return {p.stem: np.load(p).astype(np.float64) for p in outputs.glob("*.npy")}
 
 
@@ -121,7 +128,7 @@ def run_openvino(model, left, right):
 def run_ort(model, left, right, plugin):
     s = session(model, plugin)
     names = [o.name for o in s.get_outputs()]
-    return {n: v.astype(np.float64) for n, v in zip(names, s.run(None, {"left": left, "right": right}))}
+    return {n: v.astype(np.float64) for n, v in zip(names, s.run(None, {"left": left, "right": right}), strict=True)}
 
 
 def test_state_dict_is_the_saved_layout(setup):
@@ -154,7 +161,7 @@ def compare(setup, plugin, tmp_path, n, h, w):
     float32 = run_twin(twin, left, right, torch.float32)
     names = list(OUTPUTS) + [k for k in reference if k.startswith("probe.")]
     assert len(names) == 4 + PROBES_EXPECTED
-    for name, s in zip(OUTPUTS, (1, 1, 2, 4)):
+    for name, s in zip(OUTPUTS, (1, 1, 2, 4), strict=True):
         assert reference[name].shape == (n, 1, -(-h // s), -(-w // s))
         # seeded weights give 0.05 px; the final disparity must vary by 20 px, the per-scale
         # ones (lite's coarse 1/4 map saturates near 10 px) by 5
@@ -177,6 +184,7 @@ def compare(setup, plugin, tmp_path, n, h, w):
             err = np.abs(got[name] - ref).max()
             bound = 8 * own + scale * 2.0**-20
             worst[(runner, name)] = err / bound
-            assert err <= bound, (f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64, "
-                                  f"float32 twin {own:.3g}, scale {scale:.3g}")
+            assert err <= bound, (
+                f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64, float32 twin {own:.3g}, scale {scale:.3g}"
+            )
     print("largest err/bound:", max(worst.items(), key=lambda kv: kv[1]))

@@ -64,7 +64,7 @@ fn block(
             let v = t.as_f32().unwrap();
             if v.iter().all(|&x| x == v[0]) {
                 // LayerNorm's 1 and 0, a temperature's 1: c + U(-0.5, 0.5) keeps the 1s positive
-                let moved = v.iter().map(|x| x + 0.5 * rng.next()).collect();
+                let moved = v.iter().map(|x| x + 0.5 * rng.uniform()).collect();
                 (name, Tensor::f32(&t.shape, moved))
             } else {
                 (name, t)
@@ -253,11 +253,11 @@ fn wqa_equals_its_definition_in_each_form() {
         };
         for form in [OpForm::Custom, OpForm::Standard] {
             let (g, p) = block(&cfg, form, &[shape], 7, |net, xs| {
-                vec![net.wqa(xs[0], heads).unwrap()]
+                vec![net.wavelet_query_attention(xs[0], heads).unwrap()]
             });
             let x = Rng::new(8).array(&shape, 1.0);
             let want = ref_wqa(&T4::of(&x), &p, heads, wqa);
-            for (b, outs) in run_both(&g, &[x.clone()]) {
+            for (b, outs) in run_both(&g, std::slice::from_ref(&x)) {
                 let e = scaled_error(&outs[0], &want);
                 assert!(e < TOL, "{b} {form:?} {wqa:?}: {e:e}");
             }

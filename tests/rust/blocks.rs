@@ -98,7 +98,7 @@ fn the_soft_argmin_of_a_one_hot_volume_is_its_index_times_the_step() {
             }
         }
     }
-    for (b, outs) in run_both(&g, &[volume.clone()]) {
+    for (b, outs) in run_both(&g, std::slice::from_ref(&volume)) {
         for n in 0..2 {
             for h in 0..H {
                 for w in 0..W {
@@ -128,7 +128,7 @@ fn inputs_are_normalised_with_the_imagenet_statistics() {
     let g = net.g;
     let mut rng = Rng::new(4);
     let img = rng.array(&[1, 3, 2, 5], 127.5).mapv(|v| v + 127.5);
-    for (b, outs) in run_both(&g, &[img.clone()]) {
+    for (b, outs) in run_both(&g, std::slice::from_ref(&img)) {
         for ((idx, &v), &got) in img.indexed_iter().zip(outs[0].iter()) {
             let c = idx[1];
             let want = (v as f64 / 255.0 - mean[c]) / std[c];
@@ -181,7 +181,7 @@ fn square_conv_and_conv_transpose_weights_keep_their_roles() {
     assert!(max_diff(&want_conv, &wrong) > 0.1);
     let wrong = ref_conv_transpose(&T4::of(&xin), &transposed(&wt, 2), &bias, 2, 0);
     assert!(max_diff(&want_up, &wrong) > 0.1);
-    for (b, outs) in run_both(&g, &[xin.clone()]) {
+    for (b, outs) in run_both(&g, std::slice::from_ref(&xin)) {
         assert!(scaled_error(&outs[0], &want_conv) < 1e-5, "{b} conv");
         assert!(
             scaled_error(&outs[1], &want_up) < 1e-5,
@@ -330,7 +330,7 @@ fn odconv_with_batchnorm_folded_equals_the_unfolded_definition() {
 
     let x = Rng::new(10).array(&shape, 1.0);
     let want = ref_odconv(&x, &params, cout);
-    for (b, outs) in run_both(&g, &[x.clone()]) {
+    for (b, outs) in run_both(&g, std::slice::from_ref(&x)) {
         let e = scaled_error(&outs[0], &want);
         // float32 sums of 9 * 16 products and a folded affine map: about 1e-6 of the scale
         assert!(e < 1e-5, "{b}: {e:e}");
@@ -354,7 +354,7 @@ fn upsample_volume_doubles_the_hypotheses_linearly_then_the_pixels_bilinearly() 
     let x = T4::of(&volume);
     let hypothesis = |n: usize, k: usize, i: usize, j: usize| {
         let (lo, hi) = (k / 2, (k / 2 + 1).min(d - 1));
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             x.at(n, lo, i, j)
         } else {
             (x.at(n, lo, i, j) + x.at(n, hi, i, j)) / 2.0
@@ -381,7 +381,7 @@ fn upsample_volume_doubles_the_hypotheses_linearly_then_the_pixels_bilinearly() 
             }
         }
     }
-    for (b, outs) in run_both(&g, &[volume.clone()]) {
+    for (b, outs) in run_both(&g, std::slice::from_ref(&volume)) {
         // a 1x1 conv with weights of 1 and 0.5 and a 4-tap interpolation: a few ulps
         let e = scaled_error(&outs[0], &want);
         assert!(e < 1e-6, "{b}: {e:e}");

@@ -128,3 +128,69 @@ fn the_model_proto_carries_opsets_metadata_and_symbolic_dims() {
         m
     );
 }
+
+#[test]
+fn conv_and_conv_transpose_check_their_bias_kernel_and_rank_alike() {
+    let mut g = Graph::new("bad");
+    let x = nchw(&mut g, 4);
+    // Conv weight [8, 4, 3, 3]: the bias must be [8]; ConvTranspose weight [4, 6, 2, 2] with
+    // group 1 makes 6 output channels, so its bias must be [6]
+    let w = g
+        .initializer("w", Tensor::f32(&[8, 4, 3, 3], vec![0.0; 8 * 4 * 9]))
+        .unwrap();
+    let wt = g
+        .initializer("wt", Tensor::f32(&[4, 6, 2, 2], vec![0.0; 4 * 6 * 4]))
+        .unwrap();
+    let b6 = g
+        .initializer("b6", Tensor::f32(&[6], vec![0.0; 6]))
+        .unwrap();
+    let b8 = g
+        .initializer("b8", Tensor::f32(&[8], vec![0.0; 8]))
+        .unwrap();
+    let err = g.conv(x, w, Some(b6), &ConvOpts::same(3)).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "node `Conv` (Conv): bias `b6` has shape [6], expected [8]"
+    );
+    let y = g.conv(x, w, Some(b8), &ConvOpts::same(3)).unwrap();
+    assert_eq!(g.shape(y)[1], Dim::from(8i64));
+    let opts = ConvOpts::valid().stride(2);
+    let err = g.conv_transpose(x, wt, Some(b8), &opts).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "node `ConvTranspose` (ConvTranspose): bias `b8` has shape [8], expected [6]"
+    );
+    let up = g.conv_transpose(x, wt, Some(b6), &opts).unwrap();
+    assert_eq!(
+        format!(
+            "{:?}",
+            g.shape(up)
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+        ),
+        r#"["N", "6", "2*H", "2*W"]"#
+    );
+    // a weight of another rank, and an input without spatial axes, for both
+    let w3 = g
+        .initializer("w3", Tensor::f32(&[8, 4, 3], vec![0.0; 96]))
+        .unwrap();
+    for e in [
+        g.conv(x, w3, None, &ConvOpts::same(3)).unwrap_err(),
+        g.conv_transpose(x, w3, None, &opts).unwrap_err(),
+    ] {
+        assert!(
+            e.to_string()
+                .contains("weight `w3` has shape [8, 4, 3] (rank 3), expected rank 4"),
+            "{e}"
+        );
+    }
+    let flat = g
+        .input("v", DType::F32, &[Dim::sym("N"), 4.into()])
+        .unwrap();
+    assert!(g
+        .conv_transpose(flat, wt, None, &opts)
+        .unwrap_err()
+        .to_string()
+        .contains("input `v` has rank 2; ConvTranspose needs [N, C, spatial...]"));
+}

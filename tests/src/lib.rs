@@ -4,28 +4,25 @@
 pub mod npy;
 
 use ndarray::{ArrayD, IxDyn};
-use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value};
+use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value, XorShift};
 use phasor_ops::{wavelet::Wavelet, Kernel, OpForm, TensorView};
 use phasor_runtime::{Backend, Options, Session};
 
 /// A xorshift stream: the same numbers on every machine.
-pub struct Rng(u64);
+pub struct Rng(XorShift);
 
 impl Rng {
     pub fn new(seed: u64) -> Rng {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+        Rng(XorShift::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
     }
 
     /// Uniform in [-1, 1).
-    pub fn next(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    pub fn uniform(&mut self) -> f32 {
+        self.0.signed_f32()
     }
 
     pub fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| self.next() * scale).collect()
+        (0..n).map(|_| self.uniform() * scale).collect()
     }
 
     pub fn array(&mut self, shape: &[usize], scale: f32) -> ArrayD<f32> {
@@ -511,7 +508,7 @@ pub fn ref_transposed_attention(q: &T4, k: &T4, v: &T4, temperature: &[f64], hea
     let hw = h * wd;
     let mut out = T4::zeros(v.s);
     for b in 0..nb {
-        for hd in 0..heads {
+        for (hd, &temp) in temperature.iter().enumerate().take(heads) {
             let row = |t: &T4, r: usize| -> Vec<f64> {
                 (0..hw)
                     .map(|p| t.at(b, hd * ch + r, p / wd, p % wd))
@@ -524,17 +521,16 @@ pub fn ref_transposed_attention(q: &T4, k: &T4, v: &T4, temperature: &[f64], hea
             let qs: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(q, r))).collect();
             let ks: Vec<Vec<f64>> = (0..ch).map(|r| unit(row(k, r))).collect();
             let vs: Vec<Vec<f64>> = (0..ch).map(|r| row(v, r)).collect();
-            for r in 0..ch {
-                let logits: Vec<f64> = (0..ch)
-                    .map(|s| {
-                        qs[r].iter().zip(&ks[s]).map(|(a, b)| a * b).sum::<f64>() * temperature[hd]
-                    })
+            for (r, q_row) in qs.iter().enumerate() {
+                let logits: Vec<f64> = ks
+                    .iter()
+                    .map(|k_row| q_row.iter().zip(k_row).map(|(a, b)| a * b).sum::<f64>() * temp)
                     .collect();
                 let m = logits.iter().cloned().fold(f64::MIN, f64::max);
                 let e: Vec<f64> = logits.iter().map(|l| (l - m).exp()).collect();
                 let z: f64 = e.iter().sum();
                 for p in 0..hw {
-                    let val: f64 = (0..ch).map(|s| e[s] / z * vs[s][p]).sum();
+                    let val: f64 = e.iter().zip(&vs).map(|(es, v_row)| es / z * v_row[p]).sum();
                     let id = out.idx(b, hd * ch + r, p / wd, p % wd);
                     out.d[id] = val;
                 }

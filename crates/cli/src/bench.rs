@@ -36,7 +36,7 @@ pub struct Report {
     /// run, in milliseconds, largest first.
     pub by_kind: Vec<(String, f64)>,
     pub by_module: Vec<(String, f64)>,
-    /// The same run in the paper's efficiency breakdown (see [`paper_component`]).
+    /// The same run in the paper's efficiency breakdown (see [`phasornet::naming::paper_component`]).
     #[serde(default)]
     pub by_component: Vec<(String, f64)>,
     /// The same run by the backend's own op types (after its fusions), the 15 largest.
@@ -49,9 +49,9 @@ pub struct Report {
     pub reference: Option<Reference>,
 }
 
-/// The yardstick of the issue's throughput target: a plain stack of [`REFERENCE_LAYERS`] 3x3
+/// The yardstick of the throughput target (docs/performance.md): a plain stack of [`REFERENCE_LAYERS`] 3x3
 /// convs, [`REFERENCE_CHANNELS`] -> [`REFERENCE_CHANNELS`] with bias, on a quarter of the padded
-/// input size (1x64x96x312 for 384x1248, the stack of the shared notes). Measured in the same
+/// input size (1x64x96x312 for 384x1248). Measured in the same
 /// sitting as the model, because this VM's speed drifts by 2x between sittings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Reference {
@@ -168,7 +168,7 @@ impl Report {
     }
 }
 
-/// The op kinds of the issue and the paper's breakdown, from a node's name and op type.
+/// The op kinds of the paper's breakdown (docs/performance.md), from a node's name and op type.
 /// Custom and standard-op exports sort alike: their lowerings keep the `phase_only`, `dwt2` and
 /// `idwt2` scopes.
 pub fn op_kind(node: &str, op: &str) -> &'static str {
@@ -193,55 +193,6 @@ pub fn op_kind(node: &str, op: &str) -> &'static str {
         "layout (NCHWc reorders)"
     } else {
         "other (norms, activations, copies)"
-    }
-}
-
-/// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest).
-pub fn module(node: &str) -> &'static str {
-    let scope = node.split('/').next().unwrap_or(node);
-    if scope.starts_with("feature.stages") {
-        "PAT (transformer blocks)"
-    } else if scope.starts_with("feature") {
-        "features (stem, down)"
-    } else if scope.starts_with("cost_volume") || scope.starts_with("c2f") {
-        "cost volume and C2F"
-    } else if scope.contains(".cdga") {
-        "GCFRM CDGA"
-    } else if scope.starts_with("refine")
-        && (scope.contains(".block") || scope.contains("bottleneck"))
-    {
-        "GCFRM WQA blocks"
-    } else if scope.starts_with("refine") {
-        "GCFRM Stream-1 and fusion"
-    } else {
-        "input, output, layout"
-    }
-}
-
-/// The paper's efficiency breakdown (its per-component table), where each component is the
-/// cost of what its removal takes out: PAT (FFT/IFFT) is phi and its projection in the feature
-/// blocks, WQA (DWT/IDWT) the wavelet transforms and subband convs of GCFRM's attention, CDGA the
-/// gates, and the backbone everything else.
-pub fn paper_component(node: &str) -> &'static str {
-    let scope = node.rsplit_once('/').map_or(node, |(s, _)| s);
-    let leaf = node.rsplit('/').next().unwrap_or(node);
-    let wavelet = leaf.starts_with("Dwt2")
-        || leaf.starts_with("Idwt2")
-        || scope.ends_with(".dwt2")
-        || scope.ends_with(".idwt2")
-        || [".q_", ".k_", ".v_"].iter().any(|b| scope.contains(b));
-    if scope.starts_with("feature.stages")
-        && (leaf.starts_with("PhaseOnly")
-            || scope.ends_with(".phase_only")
-            || scope.contains(".phase_proj"))
-    {
-        "PAT (FFT/IFFT)"
-    } else if scope.contains(".cdga") {
-        "CDGA"
-    } else if scope.starts_with("refine") && wavelet {
-        "WQA (DWT/IDWT)"
-    } else {
-        "backbone"
     }
 }
 
@@ -375,8 +326,8 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         run(&mut prof)?;
         let times = prof.take_profile()?;
         by_kind = totals(&times, |t| op_kind(&t.node, &t.op));
-        by_module = totals(&times, |t| module(&t.node));
-        by_component = totals(&times, |t| paper_component(&t.node));
+        by_module = totals(&times, |t| phasornet::naming::module(&t.node));
+        by_component = totals(&times, |t| phasornet::naming::paper_component(&t.node));
         by_op = totals(&times, |t| t.op.as_str());
         by_op.truncate(15);
         let mut nodes: Vec<&NodeTime> = times.iter().collect();
@@ -545,46 +496,6 @@ mod tests {
         for (node, op, kind) in cases {
             assert_eq!(op_kind(node, op), kind, "{node}");
         }
-        assert_eq!(
-            module("feature.stages.2.3.ffn/Gelu"),
-            "PAT (transformer blocks)"
-        );
-        assert_eq!(module("refine.decoder.1.cdga.conv/Conv"), "GCFRM CDGA");
-        assert_eq!(module("refine.bottleneck.attn/Dwt2"), "GCFRM WQA blocks");
-        assert_eq!(
-            module("refine.stream1.stages.3.0/Conv"),
-            "GCFRM Stream-1 and fusion"
-        );
-        assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
-        assert_eq!(
-            paper_component("feature.stages.1.0.attn/PhaseOnly"),
-            "PAT (FFT/IFFT)"
-        );
-        assert_eq!(
-            paper_component("feature.stages.1.0.attn.phase_only/MatMul_2"),
-            "PAT (FFT/IFFT)"
-        );
-        assert_eq!(
-            paper_component("feature.stages.0.0.attn.phase_proj/Conv"),
-            "PAT (FFT/IFFT)"
-        );
-        assert_eq!(paper_component("feature.stages.2.3.ffn/Gelu"), "backbone");
-        assert_eq!(paper_component("feature.stem/Conv"), "backbone");
-        assert_eq!(
-            paper_component("refine.encoder.0.block.attn/Dwt2"),
-            "WQA (DWT/IDWT)"
-        );
-        assert_eq!(
-            paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"),
-            "WQA (DWT/IDWT)"
-        );
-        assert_eq!(paper_component("refine.bottleneck.attn/MatMul"), "backbone");
-        assert_eq!(paper_component("refine.bottleneck.ffn/Conv"), "backbone");
-        assert_eq!(
-            paper_component("refine.decoder.2.cdga.odconv/MatMul"),
-            "CDGA"
-        );
-        assert_eq!(paper_component("c2f/ReduceMax_3"), "backbone");
     }
 
     #[test]

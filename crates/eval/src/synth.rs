@@ -16,16 +16,15 @@
 
 use std::path::Path;
 
+use phasor_graph::XorShift;
+
 use crate::formats::{write_pfm, Disparity, FormatError};
 
-struct Rng(u64);
+struct Rng(XorShift);
 
 impl Rng {
     fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        self.0.unit_f64()
     }
     fn range(&mut self, a: f64, b: f64) -> f64 {
         a + (b - a) * self.next()
@@ -210,7 +209,9 @@ fn draw_scenes(
     max_disp: f64,
     seed: u64,
 ) -> Result<(), FormatError> {
-    let mut rng = Rng((seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+    let mut rng = Rng(XorShift::new(
+        (seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    ));
     for s in 0..count {
         let dir = out.join(format!("scene_{s:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
@@ -318,7 +319,7 @@ mod tests {
     #[test]
     fn the_generator_is_uniform_and_uncorrelated() {
         for seed in [1u64, 0x5EED_CAFE, u64::MAX] {
-            let mut rng = Rng(seed);
+            let mut rng = Rng(XorShift::new(seed));
             let xs: Vec<f64> = (0..40_000).map(|_| rng.next()).collect();
             assert_uniform(&format!("seed {seed}"), &xs);
             let ys: Vec<f64> = (0..40_000)
@@ -502,7 +503,7 @@ mod tests {
         // 70% with sides of 15-40%, discs anywhere with radii of 10-30% of the height; textures
         // of cells 3-9 px, colours 0.4-1 and stripes of 0.2-0.9 rad/px
         let (w, h, max_disp) = (320.0, 200.0, 128.0);
-        let mut rng = Rng(0x5CE7E5);
+        let mut rng = Rng(XorShift::new(0x5CE7E5));
         let mut seen: std::collections::BTreeMap<&str, (f64, f64, Vec<f64>)> = Default::default();
         let mut note = |name: &'static str, lo: f64, hi: f64, v: f64| {
             seen.entry(name).or_insert((lo, hi, Vec::new())).2.push(v)

@@ -36,7 +36,7 @@ fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
                 bytes.extend_from_slice(&if le { v.to_le_bytes() } else { v.to_be_bytes() });
             }
         }
-        let p = tmp.path().join(&format!("hand{magic_scale}.pfm"));
+        let p = tmp.path().join(format!("hand{magic_scale}.pfm"));
         std::fs::write(&p, bytes).unwrap();
         let d = read_pfm(&p).unwrap();
         assert_eq!((d.width, d.height), (2, 2));
@@ -56,7 +56,7 @@ fn pfm_reads_hand_written_files_of_both_byte_orders_bottom_row_first() {
 fn every_format_round_trips() {
     let tmp = scratch();
     for ext in ["pfm", "npy"] {
-        let p = tmp.path().join(&format!("rt.{ext}"));
+        let p = tmp.path().join(format!("rt.{ext}"));
         write_disparity(&p, &sample()).unwrap();
         assert_eq!(read_disparity(&p).unwrap(), sample(), "{ext}");
     }
@@ -228,7 +228,7 @@ fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
     for version in [2u8, 3] {
         let mut header = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2), }".to_string();
         // numpy pads the header with spaces and a newline to a multiple of 64 bytes
-        while (12 + header.len() + 1) % 64 != 0 {
+        while !(12 + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');

@@ -21,6 +21,7 @@ pub mod atomic;
 pub mod dim;
 pub mod graph;
 pub mod ops;
+pub mod seeded;
 pub mod tensor;
 
 pub use atomic::{write_atomic, write_atomic_all};
@@ -32,4 +33,5 @@ pub use ops::{
     attr_float, attr_int, attr_ints, attr_string, broadcast, ConvOpts, PadMode, ResizeMode,
 };
 pub use phasor_onnx_proto as proto;
+pub use seeded::XorShift;
 pub use tensor::{DType, Tensor, TensorData};

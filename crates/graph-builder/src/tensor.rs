@@ -126,47 +126,4 @@ impl Tensor {
             ..Default::default()
         }
     }
-
-    /// Reads a float32 or int64 TensorProto held inline (raw_data or the typed fields).
-    pub fn from_proto(t: &TensorProto) -> Result<Tensor, String> {
-        let name = t.name.as_deref().unwrap_or("<unnamed>");
-        if t.data_location == Some(phasor_onnx_proto::DataLocation::External as i32) {
-            return Err(format!(
-                "tensor `{name}` keeps its data in an external file"
-            ));
-        }
-        let shape: Vec<usize> = t.dims.iter().map(|&d| d as usize).collect();
-        let n: usize = shape.iter().product();
-        let code = t.data_type.unwrap_or(0);
-        let data = match DType::from_onnx(code) {
-            Some(DType::F32) => TensorData::F32(match &t.raw_data {
-                Some(raw) => raw
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-                None => t.float_data.clone(),
-            }),
-            Some(DType::I64) => TensorData::I64(match &t.raw_data {
-                Some(raw) => raw
-                    .chunks_exact(8)
-                    .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-                None => t.int64_data.clone(),
-            }),
-            _ => {
-                return Err(format!(
-                    "tensor `{name}` has data type {code}; only float32 and int64 are read"
-                ))
-            }
-        };
-        let out = Tensor { shape, data };
-        if out.len() != n {
-            return Err(format!(
-                "tensor `{name}` holds {} values for shape {:?}",
-                out.len(),
-                out.shape
-            ));
-        }
-        Ok(out)
-    }
 }

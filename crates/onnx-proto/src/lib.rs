@@ -332,14 +332,6 @@ impl StringStringEntryProto {
 }
 
 impl ModelProto {
-    pub fn decode_bytes(bytes: &[u8]) -> Result<Self, prost::DecodeError> {
-        Self::decode(bytes)
-    }
-
-    pub fn encode_bytes(&self) -> Vec<u8> {
-        self.encode_to_vec()
-    }
-
     /// The value of a `metadata_props` entry.
     pub fn metadata(&self, key: &str) -> Option<&str> {
         self.metadata_props

@@ -12,7 +12,7 @@ pub struct Library {
     pub wheel_dir: &'static str,
 }
 
-pub enum Found {
+pub enum Lookup {
     At(PathBuf),
     EnvPathMissing(PathBuf),
     NotFound(Vec<PathBuf>),
@@ -56,13 +56,13 @@ fn venv_library(venv: &Path, lib: &Library) -> Option<PathBuf> {
         .find_map(|py| versioned_lib_in(&py.join("site-packages").join(lib.wheel_dir), lib.stem))
 }
 
-pub fn find(lib: &Library) -> Found {
+pub fn find(lib: &Library) -> Lookup {
     if let Some(p) = std::env::var_os(lib.env_var).filter(|p| !p.is_empty()) {
         let p = PathBuf::from(p);
         return if p.is_file() {
-            Found::At(p)
+            Lookup::At(p)
         } else {
-            Found::EnvPathMissing(p)
+            Lookup::EnvPathMissing(p)
         };
     }
     let mut looked = Vec::new();
@@ -72,15 +72,15 @@ pub fn find(lib: &Library) -> Found {
     {
         for dir in [exe_dir.clone(), exe_dir.join("../lib")] {
             if let Some(p) = versioned_lib_in(&dir, lib.stem) {
-                return Found::At(p);
+                return Lookup::At(p);
             }
             looked.push(dir);
         }
     }
     let venv = checkout_venv();
     if let Some(p) = venv_library(&venv, lib) {
-        return Found::At(p);
+        return Lookup::At(p);
     }
     looked.push(venv.join("lib/python3*/site-packages").join(lib.wheel_dir));
-    Found::NotFound(looked)
+    Lookup::NotFound(looked)
 }

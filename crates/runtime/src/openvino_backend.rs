@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 use ndarray::{ArrayD, ArrayViewD, IxDyn};
 use openvino::{Core, DeviceType, ElementType, InferRequest, RwPropertyKey, Shape, Tensor};
 
-use crate::library_search::{Found, Library};
+use crate::library_search::{Library, Lookup};
 use crate::{Options, Result, RuntimeError};
 
 pub const ENV_VAR: &str = "OPENVINO_DYLIB_PATH";
@@ -31,12 +31,12 @@ fn err(e: impl std::fmt::Display) -> RuntimeError {
 /// The path of the OpenVINO C library to load.
 pub fn find_library() -> Result<PathBuf> {
     match crate::library_search::find(&LIBRARY) {
-        Found::At(p) => Ok(p),
-        Found::EnvPathMissing(p) => Err(err(format!(
+        Lookup::At(p) => Ok(p),
+        Lookup::EnvPathMissing(p) => Err(err(format!(
             "{ENV_VAR} is set to `{}`, but no file is there",
             p.display()
         ))),
-        Found::NotFound(looked) => Err(err(format!(
+        Lookup::NotFound(looked) => Err(err(format!(
             "the OpenVINO C library (libopenvino_c.so) was not found; run `scripts/setup.sh`, which \
              installs the openvino wheel into .venv, or set {ENV_VAR}. Looked in: {}",
             looked

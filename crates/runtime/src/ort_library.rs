@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use crate::library_search::{Found, Library};
+use crate::library_search::{Library, Lookup};
 
 pub const ENV_VAR: &str = "ORT_DYLIB_PATH";
 
@@ -33,8 +33,8 @@ pub enum LibraryError {
 /// The path of the onnxruntime shared library to load.
 pub fn find() -> Result<PathBuf, LibraryError> {
     match crate::library_search::find(&LIBRARY) {
-        Found::At(p) => Ok(p),
-        Found::EnvPathMissing(p) => Err(LibraryError::EnvPathMissing(p)),
-        Found::NotFound(looked) => Err(LibraryError::NotFound(looked)),
+        Lookup::At(p) => Ok(p),
+        Lookup::EnvPathMissing(p) => Err(LibraryError::EnvPathMissing(p)),
+        Lookup::NotFound(looked) => Err(LibraryError::NotFound(looked)),
     }
 }

@@ -24,8 +24,34 @@ pub use wavelet::{Dwt2, Idwt2, Wavelet};
 pub const DOMAIN: &str = "ai.phasornet";
 pub const DOMAIN_VERSION: i64 = 1;
 
-/// The op types of the domain, for adapters that register them.
-pub const OP_TYPES: [&str; 3] = [PhaseOnly::OP_TYPE, Dwt2::OP_TYPE, Idwt2::OP_TYPE];
+/// Takes each op of the domain by type. tract's, onnxruntime's and the plugin's adapters
+/// implement it, so that the list in [`register_all`] is the only one.
+pub trait Registrar {
+    type Error;
+    fn add<K: Kernel>(&mut self) -> Result<(), Self::Error>;
+}
+
+/// The domain's ops, the one list every runtime adapter registers.
+pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
+    registrar.add::<PhaseOnly>()?;
+    registrar.add::<Dwt2>()?;
+    registrar.add::<Idwt2>()
+}
+
+/// The op types of the domain, in [`register_all`]'s order.
+pub fn op_types() -> Vec<&'static str> {
+    struct Names(Vec<&'static str>);
+    impl Registrar for Names {
+        type Error = std::convert::Infallible;
+        fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
+            self.0.push(K::OP_TYPE);
+            Ok(())
+        }
+    }
+    let mut names = Names(Vec::new());
+    let Ok(()) = register_all(&mut names);
+    names.0
+}
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{DOMAIN}.{op}: {message}")]
@@ -42,6 +68,9 @@ impl OpError {
         }
     }
 }
+
+/// An output as `evaluate` returns it: its shape and its row-major data.
+pub type OwnedTensor = (Vec<usize>, Vec<f32>);
 
 /// A read-only float32 tensor handed to a kernel.
 #[derive(Clone, Copy, Debug)]
@@ -84,7 +113,7 @@ pub trait Kernel:
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError>;
 
     /// Checks, allocates and computes: the whole op on owned buffers.
-    fn evaluate(&self, inputs: &[TensorView]) -> Result<Vec<(Vec<usize>, Vec<f32>)>, OpError> {
+    fn evaluate(&self, inputs: &[TensorView]) -> Result<Vec<OwnedTensor>, OpError> {
         check_arity::<Self>(inputs.len())?;
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
         for t in inputs {
@@ -268,6 +297,11 @@ pub fn import_domain(g: &mut phasor_graph::Graph) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_registry_lists_the_domains_three_ops_once() {
+        assert_eq!(op_types(), ["PhaseOnly", "Dwt2", "Idwt2"]);
+    }
 
     /// A node with no attributes, or with every attribute of the wrong type (an INT where a
     /// FLOAT or STRING belongs), as tract's and the C API's adapters report it.

@@ -56,8 +56,11 @@ struct Plans {
     inv: Arc<dyn Fft<f32>>,
 }
 
+/// One set of FFT plans per (height, width), shared by every call and thread.
+type PlanCache = Mutex<HashMap<(usize, usize), Arc<Plans>>>;
+
 fn plans(h: usize, w: usize) -> Arc<Plans> {
-    static CACHE: OnceLock<Mutex<HashMap<(usize, usize), Arc<Plans>>>> = OnceLock::new();
+    static CACHE: OnceLock<PlanCache> = OnceLock::new();
     let cache = CACHE.get_or_init(Default::default);
     let mut map = cache.lock().unwrap_or_else(|p| p.into_inner());
     map.entry((h, w))
@@ -136,7 +139,7 @@ impl PhaseOnly {
             // Hermitian input: these bins are real up to rounding; taking the real part of the
             // inverse is what dropping their imaginary parts does.
             s[0].im = 0.0;
-            if w % 2 == 0 {
+            if w.is_multiple_of(2) {
                 s[wc - 1].im = 0.0;
             }
             let out = &mut y[r * w..(r + 1) * w];
@@ -178,7 +181,7 @@ impl Kernel for PhaseOnly {
     fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
         crate::check_arity::<Self>(inputs.len())?;
         let s = self.output_shape(inputs[0])?;
-        if s.iter().any(|&d| d == 0) {
+        if s.contains(&0) {
             return Err(OpError::new(
                 Self::OP_TYPE,
                 format!("input of shape {s:?} is empty"),

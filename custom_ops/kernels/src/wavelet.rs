@@ -20,7 +20,10 @@ use rayon::prelude::*;
 use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
 /// The Daubechies scaling filters (PyWavelets' `rec_lo`), from which the other three derive.
-const DB1: [f64; 2] = [0.7071067811865476, 0.7071067811865476];
+const DB1: [f64; 2] = [
+    std::f64::consts::FRAC_1_SQRT_2,
+    std::f64::consts::FRAC_1_SQRT_2,
+];
 const DB2: [f64; 4] = [
     0.48296291314453416,
     0.8365163037378079,
@@ -137,7 +140,7 @@ impl Wavelet {
     pub fn filters(&self) -> [Vec<f32>; 4] {
         let db = self.rec_lo();
         let l = db.len();
-        let sign = |i: usize| if i % 2 == 0 { 1.0 } else { -1.0 };
+        let sign = |i: usize| if i.is_multiple_of(2) { 1.0 } else { -1.0 };
         let dec_lo = (0..l).map(|i| db[l - 1 - i] as f32).collect();
         let dec_hi = (0..l).map(|i| (sign(l - 1 - i) * db[i]) as f32).collect();
         let rec_lo = db.iter().map(|&v| v as f32).collect();
@@ -233,7 +236,7 @@ fn plane_dims(
             ),
         ));
     }
-    if shape.iter().any(|&d| d == 0) {
+    if shape.contains(&0) {
         return Err(OpError::new(
             op,
             format!("{what} of shape {shape:?} is empty"),
@@ -466,10 +469,8 @@ fn subband_weight(rows: &[f32], cols: &[f32], channels: usize) -> Tensor {
     let l = rows.len();
     let mut k = Vec::with_capacity(channels * l * l);
     for _ in 0..channels {
-        for a in 0..l {
-            for b in 0..l {
-                k.push(rows[a] * cols[b]);
-            }
+        for &r in rows {
+            k.extend(cols.iter().map(|&c| r * c));
         }
     }
     Tensor::f32(&[channels, 1, l, l], k)
@@ -671,7 +672,7 @@ mod tests {
         );
     }
 
-    fn run_dwt(w: &Wavelet, shape: [usize; 4], x: &[f32]) -> Vec<(Vec<usize>, Vec<f32>)> {
+    fn run_dwt(w: &Wavelet, shape: [usize; 4], x: &[f32]) -> Vec<crate::OwnedTensor> {
         Dwt2 { wavelet: w.clone() }
             .evaluate(&[TensorView {
                 shape: &shape,
@@ -682,6 +683,8 @@ mod tests {
 
     /// PyWavelets 1.9.0's filter banks, `pywt.Wavelet(name).dec_lo, dec_hi, rec_lo, rec_hi`,
     /// copied as numbers: the reference the kernels must equal, independent of `filters()`.
+    // the digits as PyWavelets prints them, not std's FRAC_1_SQRT_2: that is the point
+    #[allow(clippy::approx_constant)]
     const PYWAVELETS: [(&str, [&[f64]; 4]); 5] = [
         (
             "haar",

@@ -14,16 +14,29 @@ use ort::value::TensorElementType;
 use std::ops::RangeInclusive;
 
 use ort::AsPointer;
-use phasor_ops::{guarded, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION};
+use phasor_ops::{guarded, register_all, Kernel, Registrar, TensorView, DOMAIN, DOMAIN_VERSION};
 use phasor_ops_capi::InfoAttrs;
 
 /// A domain holding PhaseOnly, Dwt2 and Idwt2, for `SessionBuilder::with_operators`. Keep it alive
 /// as long as any session made with it.
 pub fn domain() -> ort::Result<OperatorDomain> {
-    OperatorDomain::new(DOMAIN)?
-        .add(OrtOp::<PhaseOnly>::default())?
-        .add(OrtOp::<Dwt2>::default())?
-        .add(OrtOp::<Idwt2>::default())
+    // `OperatorDomain::add` takes the domain and gives it back
+    struct Domain(Option<OperatorDomain>);
+    impl Registrar for Domain {
+        type Error = ort::Error;
+        fn add<K: Kernel>(&mut self) -> ort::Result<()> {
+            if let Some(domain) = self.0.take() {
+                self.0 = Some(domain.add(OrtOp::<K>::default())?);
+            }
+            Ok(())
+        }
+    }
+    let mut domain = Domain(Some(OperatorDomain::new(DOMAIN)?));
+    register_all(&mut domain)?;
+    // only a failed add leaves it empty, and that returned above
+    domain
+        .0
+        .ok_or_else(|| ort::Error::new("the ai.phasornet domain was lost while adding its ops"))
 }
 
 pub struct OrtOp<K>(PhantomData<K>);

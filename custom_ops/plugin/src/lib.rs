@@ -17,7 +17,7 @@ use ort_sys::{
     OrtMemType, OrtSessionOptions, OrtStatus, OrtStatusPtr, OrtValue,
 };
 
-use phasor_ops::{Dwt2, Idwt2, Kernel, OpError, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION};
+use phasor_ops::{register_all, Kernel, OpError, Registrar, TensorView, DOMAIN, DOMAIN_VERSION};
 use phasor_ops_capi::{check, InfoAttrs};
 
 /// The onnxruntime C API version requested from the host (onnxruntime 1.17).
@@ -263,7 +263,7 @@ fn describe<K: Kernel>() -> PluginOp {
     }
 }
 
-struct Ops([&'static PluginOp; 3]);
+struct Ops(Vec<&'static PluginOp>);
 // SAFETY: the descriptors are immutable after construction and only read by onnxruntime.
 unsafe impl Sync for Ops {}
 unsafe impl Send for Ops {}
@@ -271,11 +271,17 @@ unsafe impl Send for Ops {}
 fn ops() -> &'static Ops {
     static OPS: OnceLock<Ops> = OnceLock::new();
     OPS.get_or_init(|| {
-        Ops([
-            Box::leak(Box::new(describe::<PhaseOnly>())),
-            Box::leak(Box::new(describe::<Dwt2>())),
-            Box::leak(Box::new(describe::<Idwt2>())),
-        ])
+        struct Descriptors(Vec<&'static PluginOp>);
+        impl Registrar for Descriptors {
+            type Error = std::convert::Infallible;
+            fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
+                self.0.push(Box::leak(Box::new(describe::<K>())));
+                Ok(())
+            }
+        }
+        let mut ops = Descriptors(Vec::new());
+        let Ok(()) = register_all(&mut ops);
+        Ops(ops.0)
     })
 }
 
@@ -284,7 +290,7 @@ unsafe fn register(api: &'static OrtApi, options: *mut OrtSessionOptions) -> Res
     let name = CString::new(DOMAIN).expect("domain has no NUL");
     let mut domain = ptr::null_mut();
     check(api, (api.CreateCustomOpDomain)(name.as_ptr(), &mut domain)).map_err(fail)?;
-    for op in ops().0 {
+    for op in &ops().0 {
         check(api, (api.CustomOpDomain_Add)(domain, &op.base)).map_err(fail)?;
     }
     // The domain is leaked on purpose: onnxruntime keeps pointing at it for every session made

@@ -9,7 +9,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::internal::*;
 
 use phasor_ops::{
-    guarded, Attrs, DimLike, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView, DOMAIN, DOMAIN_VERSION,
+    guarded, register_all, Attrs, DimLike, Kernel, Registrar, TensorView, DOMAIN, DOMAIN_VERSION,
 };
 use tract_onnx::pb::attribute_proto::AttributeType;
 
@@ -19,9 +19,15 @@ pub fn register(onnx: &mut tract_onnx::Onnx) {
 }
 
 pub fn register_ops(reg: &mut OnnxOpRegister) {
-    reg.insert(PhaseOnly::OP_TYPE, build::<PhaseOnly>);
-    reg.insert(Dwt2::OP_TYPE, build::<Dwt2>);
-    reg.insert(Idwt2::OP_TYPE, build::<Idwt2>);
+    struct Builders<'a>(&'a mut OnnxOpRegister);
+    impl Registrar for Builders<'_> {
+        type Error = std::convert::Infallible;
+        fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
+            self.0.insert(K::OP_TYPE, build::<K>);
+            Ok(())
+        }
+    }
+    let Ok(()) = register_all(&mut Builders(reg));
 }
 
 struct NodeAttrs<'a>(&'a NodeProto);
@@ -247,7 +253,7 @@ impl<K: Kernel> TypedOp for TractOp<K> {
         let shapes: Vec<TVec<TDim>> = inputs.iter().map(|f| f.shape.to_tvec()).collect();
         Ok(symbolic_shapes(&self.0, &shapes)?
             .into_iter()
-            .map(|s| f32::fact(s))
+            .map(f32::fact)
             .collect())
     }
 }

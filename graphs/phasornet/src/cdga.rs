@@ -19,10 +19,10 @@ impl Net<'_> {
             // fc (no bias) + BatchNorm folded: w' = w * s, b' = beta - mean * s, s = gamma / sqrt(var + eps)
             let fc_name = n.g.param_name("fc.weight");
             let fc =
-                n.w.get(&fc_name, &[att, cin, 1, 1], Init::Uniform { fan_in: cin });
+                n.w.get_values(&fc_name, &[att, cin, 1, 1], Init::Uniform { fan_in: cin });
             let bn = |n: &mut Self, leaf: &str, init: f32| {
                 let name = n.g.param_name(&format!("bn.{leaf}"));
-                n.w.get(&name, &[att], Init::Const(init))
+                n.w.get_values(&name, &[att], Init::Const(init))
             };
             let (gamma, beta, mean, var) = (
                 bn(n, "weight", 1.0),
@@ -31,24 +31,18 @@ impl Net<'_> {
                 bn(n, "running_var", 1.0),
             );
             let scale: Vec<f32> = gamma
-                .as_f32()
-                .unwrap()
                 .iter()
-                .zip(var.as_f32().unwrap())
+                .zip(&var)
                 .map(|(g, v)| g / (v + 1e-5).sqrt())
                 .collect();
             let fw: Vec<f32> = fc
-                .as_f32()
-                .unwrap()
                 .chunks(cin)
                 .zip(&scale)
                 .flat_map(|(row, s)| row.iter().map(move |v| v * s))
                 .collect();
             let fb: Vec<f32> = beta
-                .as_f32()
-                .unwrap()
                 .iter()
-                .zip(mean.as_f32().unwrap())
+                .zip(&mean)
                 .zip(&scale)
                 .map(|((b, m), s)| b - m * s)
                 .collect();

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::Error;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
@@ -82,7 +84,11 @@ impl Default for Config {
 
 impl Config {
     /// The named configuration `name` (one of [`VARIANTS`]).
-    pub fn variant(name: &str) -> Result<Config, String> {
+    pub fn variant(name: &str) -> Result<Config, Error> {
+        Config::named(name).map_err(Error::Config)
+    }
+
+    fn named(name: &str) -> Result<Config, String> {
         let mut c = Config::default();
         match name {
             "default" => {}
@@ -111,7 +117,11 @@ impl Config {
     /// A configuration file's contents: the fields of [`Config`], each optional, over the
     /// variant its `"variant"` field names, else over `base` (a variant named on the command
     /// line), else over the default.
-    pub fn from_json(text: &str, base: Option<&str>) -> Result<Config, String> {
+    pub fn from_json(text: &str, base: Option<&str>) -> Result<Config, Error> {
+        Config::parse(text, base).map_err(Error::Config)
+    }
+
+    fn parse(text: &str, base: Option<&str>) -> Result<Config, String> {
         let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
         let base = match (
             value.as_object_mut().and_then(|o| o.remove("variant")),
@@ -123,8 +133,8 @@ impl Config {
                 ))
             }
             (None, None) => Config::default(),
-            (None, Some(b)) => Config::variant(b)?,
-            (Some(serde_json::Value::String(v)), None) => Config::variant(&v)?,
+            (None, Some(b)) => Config::named(b)?,
+            (Some(serde_json::Value::String(v)), None) => Config::named(&v)?,
             (Some(other), None) => return Err(format!("`variant` must be a name, got {other}")),
         };
         let mut merged = serde_json::to_value(&base).map_err(|e| e.to_string())?;
@@ -151,9 +161,13 @@ pub const FFN_FACTOR_MAX: f32 = 8.0;
 
 impl Config {
     /// Checks every field against its range; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Error> {
+        self.check_fields().map_err(Error::Config)
+    }
+
+    fn check_fields(&self) -> Result<(), String> {
         let (dmin, dmax) = MAX_DISP_RANGE;
-        if self.max_disp % 4 != 0 || !(dmin..=dmax).contains(&self.max_disp) {
+        if !self.max_disp.is_multiple_of(4) || !(dmin..=dmax).contains(&self.max_disp) {
             return Err(format!(
                 "max_disp must be a multiple of 4 from {dmin} to {dmax}, got {}",
                 self.max_disp
@@ -180,7 +194,7 @@ impl Config {
         }
         for (i, (&h, c)) in self.feature_heads.iter().zip([1, 2, 4]).enumerate() {
             let ch = self.feature_channels * c;
-            if h == 0 || ch % h != 0 {
+            if h == 0 || !ch.is_multiple_of(h) {
                 return Err(format!(
                     "feature_heads[{i}] = {h} does not divide {ch} channels"
                 ));
@@ -188,7 +202,7 @@ impl Config {
         }
         for (i, &h) in self.refine_heads.iter().enumerate() {
             let ch = self.refine_channels << i;
-            if h == 0 || ch % h != 0 {
+            if h == 0 || !ch.is_multiple_of(h) {
                 return Err(format!(
                     "refine_heads[{i}] = {h} does not divide {ch} channels"
                 ));
@@ -219,31 +233,51 @@ mod tests {
     #[test]
     fn variants_are_valid_and_files_build_on_them() {
         for v in VARIANTS {
-            assert_eq!(Config::variant(v).unwrap().validate(), Ok(()), "{v}");
+            assert_eq!(
+                Config::variant(v)
+                    .unwrap()
+                    .validate()
+                    .map_err(|e| e.to_string()),
+                Ok(()),
+                "{v}"
+            );
         }
         assert!(Config::variant("tiny")
             .unwrap_err()
+            .to_string()
             .contains("no-pac, no-wqa"));
         let c = Config::from_json(r#"{"variant": "lite", "max_disp": 96}"#, None).unwrap();
         assert_eq!((c.feature_channels, c.max_disp), (16, 96));
         let c = Config::from_json(r#"{"cdga": false}"#, Some("no-pac")).unwrap();
         assert!(!c.cdga && !c.phase && c.wqa == WqaForm::Asymmetric);
         assert_eq!(Config::from_json("{}", None).unwrap(), Config::default());
-        let e = Config::from_json(r#"{"variant": "lite"}"#, Some("no-pac")).unwrap_err();
+        let e = Config::from_json(r#"{"variant": "lite"}"#, Some("no-pac"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("give one"), "{e}");
-        let e = Config::from_json(r#"{"wqa": "both"}"#, None).unwrap_err();
+        let e = Config::from_json(r#"{"wqa": "both"}"#, None)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("unknown variant `both`") || e.contains("asymmetric"),
             "{e}"
         );
-        let e = Config::from_json(r#"{"colour": 1}"#, None).unwrap_err();
+        let e = Config::from_json(r#"{"colour": 1}"#, None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("colour"), "{e}");
     }
 
+    /// A change that breaks one field.
+    type Mutation = fn(&mut Config);
+
     #[test]
     fn every_field_is_range_checked() {
-        assert_eq!(Config::default().validate(), Ok(()));
-        let bad: [(&str, fn(&mut Config)); 16] = [
+        assert_eq!(
+            Config::default().validate().map_err(|e| e.to_string()),
+            Ok(())
+        );
+        let bad: [(&str, Mutation); 16] = [
             ("feature_heads[1] = 0 does not divide 64", |c| {
                 c.feature_heads[1] = 0
             }),
@@ -275,7 +309,7 @@ mod tests {
         for (field, set) in bad {
             let mut c = Config::default();
             set(&mut c);
-            let e = c.validate().unwrap_err();
+            let e = c.validate().unwrap_err().to_string();
             assert!(e.starts_with(field), "{field}: {e}");
         }
         // at the limits: heads that divide their channels, one hidden GDFN channel
@@ -287,7 +321,7 @@ mod tests {
         for set in good {
             let mut c = Config::default();
             set(&mut c);
-            assert_eq!(c.validate(), Ok(()), "{c:?}");
+            assert_eq!(c.validate().map_err(|e| e.to_string()), Ok(()), "{c:?}");
         }
     }
 }

@@ -26,6 +26,8 @@ impl Net<'_> {
     }
 
     /// `nn.Conv2d(cin, cout, k, stride, padding=k//2, groups, bias)` named `name`.
+    // The arguments are nn.Conv2d's, in its order, so a call reads like the twin's.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn conv(
         &mut self,
         name: &str,
@@ -176,7 +178,7 @@ impl Net<'_> {
     }
 
     /// Restormer's gated-Dconv feed-forward: `project_out(gelu(x1) * x2)`.
-    pub(crate) fn gdfn(&mut self, x: Value) -> Result<Value> {
+    pub(crate) fn feed_forward(&mut self, x: Value) -> Result<Value> {
         let c = c_of(&self.g, x);
         let hidden = (c as f32 * self.cfg.ffn_factor) as usize;
         self.scoped("ffn", |n| {

@@ -1,15 +1,19 @@
-//! PhasorNet as an ONNX graph. One file per block of the paper's figure: [`Net::pat`] (the
-//! phase-augmented transformer), [`Net::cost_volume`], [`Net::c2f_refine`], [`Net::gcfrm`] with
-//! [`Net::wqa`] and [`Net::cdga`], over the shared layers. Parameter names are the safetensors
+//! PhasorNet as an ONNX graph. One file per block of the paper's figure, named as its parameter
+//! scope: [`Net::feature`] (PAT, the phase-augmented transformer), [`Net::cost_volume`],
+//! [`Net::c2f`] (C2FCVR), [`Net::refine`] (GCFRM) with [`Net::wavelet_query_attention`] and
+//! [`Net::cdga`], over the shared layers. Parameter names are the safetensors
 //! (PyTorch) names; the PyTorch twin in `graphs/phasornet/python` has the same modules.
 
-mod c2f_refine;
+mod c2f;
 mod cdga;
 pub mod config;
 mod cost_volume;
-mod gcfrm;
+mod error;
+mod feature;
 mod layers;
-mod pat;
+pub mod mismatch;
+pub mod naming;
+mod refine;
 pub mod shipped;
 pub mod weights;
 mod wqa;
@@ -18,7 +22,8 @@ use phasor_graph::{DType, Dim, Graph, PadMode, Result, Tensor, Value};
 use phasor_ops::{OpForm, Wavelet};
 
 pub use config::{Config, WqaForm, VARIANTS};
-pub use weights::{Init, Weights, WeightsError};
+pub use error::Error;
+pub use weights::{Init, Weights};
 
 /// The input multiple the network needs: 1/4 features, the 1/8 GCFRM bottleneck whose WQA
 /// wavelet pair must see even sizes, and headroom. Inputs are padded to it inside the graph.
@@ -84,12 +89,12 @@ pub struct Net<'a> {
 }
 
 /// Builds PhasorNet; the weights used are in `weights` afterwards (see [`Weights::finish`]).
-pub fn build(opts: &ExportOptions, weights: &mut Weights) -> std::result::Result<Graph, String> {
+pub fn build(opts: &ExportOptions, weights: &mut Weights) -> std::result::Result<Graph, Error> {
     let mut net = Net::new(Graph::new("phasornet"), weights, &opts.config, opts.ops)?;
     if opts.probes {
         net.probes = Some(Vec::new());
     }
-    net.phasornet(opts.size).map_err(|e| e.to_string())?;
+    net.phasornet(opts.size)?;
     Ok(net.g)
 }
 
@@ -101,11 +106,12 @@ impl<'a> Net<'a> {
         weights: &'a mut Weights,
         config: &Config,
         form: OpForm,
-    ) -> std::result::Result<Net<'a>, String> {
+    ) -> std::result::Result<Net<'a>, Error> {
         config
             .validate()
-            .map_err(|e| format!("configuration: {e}"))?;
-        let wavelet = Wavelet::new(&config.wavelet, "zero", "Dwt2").map_err(|e| e.to_string())?;
+            .map_err(|e| Error::Config(format!("configuration: {e}")))?;
+        let wavelet = Wavelet::new(&config.wavelet, "zero", "Dwt2")
+            .map_err(|e| Error::Config(e.to_string()))?;
         Ok(Net {
             g,
             w: weights,
@@ -204,11 +210,11 @@ impl Net<'_> {
             let x = self.normalise(x)?;
             views.push(self.pad_to_multiple(x)?);
         }
-        let feats = self.pat(views[0], views[1])?;
+        let feats = self.feature(views[0], views[1])?;
         let cv4 = self.cost_volume(feats[2].0, feats[2].1, self.cfg.max_disp / 4)?;
         self.probe("cost_volume".into(), cv4);
-        let (cv1, [d4, d2, d1]) = self.c2f_refine(cv4, [feats[0].0, feats[1].0, feats[2].0])?;
-        let d = self.gcfrm(cv1, feats[0].0, d1)?;
+        let (cv1, [d4, d2, d1]) = self.c2f(cv4, [feats[0].0, feats[1].0, feats[2].0])?;
+        let d = self.refine(cv1, feats[0].0, d1)?;
         let out = self.crop(d, &h, &w, 1)?;
         self.g.output(out, "disparity")?;
         for (v, s, name) in [

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::{Config, Weights, WeightsError};
+use crate::{Config, Error, Weights};
 
 /// One shipped checkpoint: float16 safetensors with the twin's names, as `phasor-train` wrote
 /// them, halved; and its label, `phasor-train`'s weights.json plus the held-out figures.
@@ -31,31 +31,36 @@ pub static CHECKPOINTS: [Shipped; 2] = [
 ];
 
 impl Shipped {
-    fn label_json(&self) -> Result<serde_json::Value, String> {
-        serde_json::from_str(self.label)
-            .map_err(|e| format!("shipped label {}.json: {e}", self.name))
+    fn label_error(&self, message: String) -> Error {
+        Error::Shipped {
+            name: self.name,
+            message,
+        }
+    }
+
+    fn label_json(&self) -> Result<serde_json::Value, Error> {
+        serde_json::from_str(self.label).map_err(|e| self.label_error(e.to_string()))
     }
 
     /// The architecture the checkpoint was trained for, from its label.
-    pub fn config(&self) -> Result<Config, String> {
+    pub fn config(&self) -> Result<Config, Error> {
         let label = self.label_json()?;
         let config = label
             .get("config")
-            .ok_or_else(|| format!("shipped label {}.json: no \"config\"", self.name))?;
-        Config::from_json(&config.to_string(), None)
-            .map_err(|e| format!("shipped label {}.json: {e}", self.name))
+            .ok_or_else(|| self.label_error("no \"config\"".into()))?;
+        Config::from_json(&config.to_string(), None).map_err(|e| self.label_error(e.to_string()))
     }
 
     /// One line for the model's metadata: what the weights are and how they were trained.
-    pub fn summary(&self) -> Result<String, String> {
+    pub fn summary(&self) -> Result<String, Error> {
         self.label_json()?
             .get("summary")
             .and_then(|s| s.as_str())
             .map(str::to_string)
-            .ok_or_else(|| format!("shipped label {}.json: no \"summary\"", self.name))
+            .ok_or_else(|| self.label_error("no \"summary\"".into()))
     }
 
-    pub fn weights(&self) -> Result<Weights, WeightsError> {
+    pub fn weights(&self) -> Result<Weights, Error> {
         Weights::from_bytes(
             Path::new(&format!("<shipped {}>", self.name)),
             self.safetensors,
@@ -64,7 +69,7 @@ impl Shipped {
 }
 
 /// The shipped checkpoint trained for exactly this architecture, if any.
-pub fn for_config(config: &Config) -> Result<Option<&'static Shipped>, String> {
+pub fn for_config(config: &Config) -> Result<Option<&'static Shipped>, Error> {
     for s in &CHECKPOINTS {
         if s.config()? == *config {
             return Ok(Some(s));

@@ -5,7 +5,10 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use phasor_graph::Tensor;
+use phasor_graph::{Tensor, XorShift};
+
+use crate::error::Error;
+use crate::mismatch::WeightProblems;
 
 /// How a parameter is initialised when no file provides it (PyTorch's defaults).
 #[derive(Clone, Copy, Debug)]
@@ -17,264 +20,19 @@ pub enum Init {
     Const(f32),
 }
 
-#[derive(Debug, Default)]
-pub struct WeightProblems {
-    pub missing: Vec<(String, Vec<usize>)>,
-    pub unexpected: Vec<String>,
-    pub misshaped: Vec<(String, Vec<usize>, Vec<usize>)>,
-    pub bad_dtype: Vec<(String, String)>,
-}
-
-#[derive(Debug)]
-pub enum WeightsError {
-    Read {
-        path: PathBuf,
-        message: String,
-    },
-    /// Displayed with the likely cause and at most [`SHOWN`] names per list; `{:#}` lists all.
-    Mismatch {
-        path: PathBuf,
-        problems: WeightProblems,
-    },
-}
-
-impl std::fmt::Display for WeightsError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            WeightsError::Read { path, message } => {
-                write!(f, "cannot read weights {}: {message}", path.display())
-            }
-            WeightsError::Mismatch { path, problems } => {
-                f.write_str(&mismatch(path, problems, f.alternate()))
-            }
-        }
-    }
-}
-
-impl std::error::Error for WeightsError {}
-
-/// Names shown per list unless the full list is asked for (`{:#}`, `phasor-export
-/// --list-mismatches`).
-pub const SHOWN: usize = 10;
-
-fn mismatch(path: &Path, p: &WeightProblems, full: bool) -> String {
-    let mut out = vec![format!("weights {} do not fit this model:", path.display())];
-    let causes = diagnose(p);
-    if !causes.is_empty() {
-        out.push("  likely cause:".into());
-        out.extend(causes.iter().map(|c| format!("    {c}")));
-    }
-    let closest = closest_names(p);
-    if !closest.is_empty() {
-        out.push("  closest expected names:".into());
-        let n = if full {
-            closest.len()
-        } else {
-            closest.len().min(SHOWN)
-        };
-        out.extend(closest[..n].iter().map(|(u, m)| format!("    {u} -> {m}")));
-    }
-    out.push(describe(p, full));
-    let longest = [
-        p.missing.len(),
-        p.unexpected.len(),
-        p.misshaped.len(),
-        p.bad_dtype.len(),
-    ];
-    if !full && longest.iter().any(|&l| l > SHOWN) {
-        out.push("  (phasor-export --list-mismatches lists every name)".into());
-    }
-    out.join("\n")
-}
-
-fn describe(p: &WeightProblems, full: bool) -> String {
-    let mut out = Vec::new();
-    let mut list = |title: String, lines: Vec<String>| {
-        out.push(title);
-        let n = if full {
-            lines.len()
-        } else {
-            lines.len().min(SHOWN)
-        };
-        out.extend(lines[..n].iter().cloned());
-        if n < lines.len() {
-            out.push(format!("    ... and {} more", lines.len() - n));
-        }
-    };
-    if !p.missing.is_empty() {
-        list(
-            format!("  missing ({}):", p.missing.len()),
-            p.missing
-                .iter()
-                .map(|(n, s)| format!("    {n} {s:?}"))
-                .collect(),
-        );
-    }
-    if !p.misshaped.is_empty() {
-        list(
-            format!("  wrong shape ({}):", p.misshaped.len()),
-            p.misshaped
-                .iter()
-                .map(|(n, want, got)| format!("    {n}: expected {want:?}, file has {got:?}"))
-                .collect(),
-        );
-    }
-    if !p.bad_dtype.is_empty() {
-        list(
-            format!(
-                "  unsupported dtype ({}; float32, float64, float16 and bfloat16 load):",
-                p.bad_dtype.len()
-            ),
-            p.bad_dtype
-                .iter()
-                .map(|(n, d)| format!("    {n}: {d}"))
-                .collect(),
-        );
-    }
-    if !p.unexpected.is_empty() {
-        list(
-            format!("  unexpected ({}):", p.unexpected.len()),
-            p.unexpected.iter().map(|n| format!("    {n}")).collect(),
-        );
-    }
-    out.join("\n")
-}
-
-fn parts(name: &str) -> Vec<&str> {
-    name.split('.').collect()
-}
-
-/// What most likely makes the file's names differ from the model's: a prefix one side has and
-/// the other lacks, a nesting level added or dropped, or a block renamed. Each cause is stated
-/// with how many names it explains.
-fn diagnose(p: &WeightProblems) -> Vec<String> {
-    let missing: BTreeSet<&str> = p.missing.iter().map(|(n, _)| n.as_str()).collect();
-    let unexpected: Vec<&str> = p.unexpected.iter().map(String::as_str).collect();
-    if missing.is_empty() || unexpected.is_empty() {
-        return Vec::new();
-    }
-    let total = unexpected.len();
-    // a prefix in the file: `model.feature.stem.weight` for `feature.stem.weight`
-    let mut extra: BTreeMap<String, usize> = BTreeMap::new();
-    // a prefix the model has: `stem.weight` for `feature.stem.weight`
-    let mut lacking: BTreeMap<String, usize> = BTreeMap::new();
-    // one component more or fewer in the middle, or one renamed
-    let mut nesting: BTreeMap<String, usize> = BTreeMap::new();
-    let mut renamed: BTreeMap<(String, String), usize> = BTreeMap::new();
-    let by_len: BTreeMap<usize, Vec<Vec<&str>>> =
-        missing.iter().fold(BTreeMap::new(), |mut m, n| {
-            let p = parts(n);
-            m.entry(p.len()).or_insert_with(Vec::new).push(p);
-            m
-        });
-    for u in &unexpected {
-        let up = parts(u);
-        if let Some(k) = (1..up.len()).find(|&k| missing.contains(up[k..].join(".").as_str())) {
-            *extra.entry(up[..k].join(".") + ".").or_default() += 1;
-            continue;
-        }
-        let suffix = format!(".{u}");
-        if let Some(m) = missing
-            .iter()
-            .filter(|m| m.ends_with(&suffix))
-            .min_by_key(|m| m.len())
-        {
-            let prefix = &m[..m.len() - u.len()];
-            *lacking.entry(prefix.to_string()).or_default() += 1;
-            continue;
-        }
-        let dropped = (0..up.len()).find_map(|i| {
-            let mut q = up.clone();
-            let c = q.remove(i);
-            missing
-                .contains(q.join(".").as_str())
-                .then(|| format!("`{c}` is a level the model does not have"))
-        });
-        let added = || {
-            by_len.get(&(up.len() + 1))?.iter().find_map(|m| {
-                (0..m.len()).find_map(|i| {
-                    let mut q = m.clone();
-                    let c = q.remove(i);
-                    (q == up).then(|| format!("the model has a level `{c}` the file lacks"))
-                })
-            })
-        };
-        if let Some(what) = dropped.or_else(added) {
-            *nesting.entry(what).or_default() += 1;
-            continue;
-        }
-        if let Some(ms) = by_len.get(&up.len()) {
-            let one_off = ms.iter().find_map(|m| {
-                let diff: Vec<usize> = (0..m.len()).filter(|&i| m[i] != up[i]).collect();
-                (diff.len() == 1).then(|| (up[diff[0]].to_string(), m[diff[0]].to_string()))
-            });
-            if let Some(pair) = one_off {
-                *renamed.entry(pair).or_default() += 1;
-            }
-        }
-    }
-    let share = |n: usize| format!("{n} of {total} unexpected names");
-    let mut causes: Vec<(usize, String)> = Vec::new();
-    for (prefix, n) in &extra {
-        causes.push((*n, format!(
-            "the file's names carry the prefix `{prefix}`, which the model's do not ({} fit once it is removed)",
-            share(*n)
-        )));
-    }
-    for (prefix, n) in &lacking {
-        causes.push((*n, format!(
-            "the file's names lack the prefix `{prefix}` (a state_dict of one submodule? {} fit with it)",
-            share(*n)
-        )));
-    }
-    for (what, n) in &nesting {
-        causes.push((*n, format!("a nesting difference: {what} ({})", share(*n))));
-    }
-    for ((from, to), n) in &renamed {
-        causes.push((
-            *n,
-            format!(
-                "a renamed block: `{from}` in the file is `{to}` in the model ({})",
-                share(*n)
-            ),
-        ));
-    }
-    // the causes that explain the most names first; a few suffice
-    causes.sort_by_key(|(n, _)| std::cmp::Reverse(*n));
-    causes.into_iter().take(3).map(|(_, c)| c).collect()
-}
-
-/// For each unexpected name, the missing name nearest to it (edit distance over dotted
-/// components, then characters).
-fn closest_names(p: &WeightProblems) -> Vec<(String, String)> {
-    p.unexpected
-        .iter()
-        .filter_map(|u| {
-            let up = parts(u);
-            p.missing
-                .iter()
-                .map(|(m, _)| m)
-                .min_by_key(|m| {
-                    (
-                        strsim::generic_levenshtein(&up, &parts(m)),
-                        strsim::levenshtein(u, m),
-                    )
-                })
-                .map(|m| (u.clone(), m.clone()))
-        })
-        .collect()
-}
-
 /// PyTorch buffers a checkpoint carries that the exported graph does not need.
 fn ignorable(name: &str) -> bool {
     name.ends_with(".num_batches_tracked")
 }
 
+/// A file's tensor as read: its shape and float32 data, or why it cannot be used.
+type ReadTensor = Result<(Vec<usize>, Vec<f32>), String>;
+
 enum Source {
     Seeded(u64),
     File {
         path: PathBuf,
-        tensors: BTreeMap<String, Result<(Vec<usize>, Vec<f32>), String>>,
+        tensors: BTreeMap<String, ReadTensor>,
     },
 }
 
@@ -324,8 +82,8 @@ impl Weights {
     /// Reads a safetensors file. f32 loads as is; f16, bf16 and f64 convert to f32 (f64 with a
     /// note). A DataParallel/DDP `module.` prefix on every name is stripped, with a note.
     /// PyTorch pickles are refused: reading one runs whatever code it holds.
-    pub fn from_file(path: &Path) -> Result<Weights, WeightsError> {
-        let bytes = std::fs::read(path).map_err(|e| WeightsError::Read {
+    pub fn from_file(path: &Path) -> Result<Weights, Error> {
+        let bytes = std::fs::read(path).map_err(|e| Error::WeightsRead {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
@@ -333,8 +91,8 @@ impl Weights {
     }
 
     /// As [`Weights::from_file`], from bytes already read; `path` names them in messages.
-    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Weights, WeightsError> {
-        let read_err = |message: String| WeightsError::Read {
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Weights, Error> {
+        let read_err = |message: String| Error::WeightsRead {
             path: path.to_path_buf(),
             message,
         };
@@ -410,38 +168,45 @@ impl Weights {
     /// The parameter `name` of `shape`. A problem with the file is recorded and a zero tensor
     /// returned, so that building goes on and every problem is reported together.
     pub fn get(&mut self, name: &str, shape: &[usize], init: Init) -> Tensor {
+        Tensor::f32(shape, self.get_values(name, shape, init))
+    }
+
+    /// [`Weights::get`]'s float32 values, for a parameter folded into others before it becomes
+    /// an initializer (ODConv's BatchNorm).
+    pub fn get_values(&mut self, name: &str, shape: &[usize], init: Init) -> Vec<f32> {
         self.requested.insert(name.to_string());
         let n: usize = shape.iter().product();
-        let t = match &self.source {
-            Source::Seeded(seed) => Tensor::f32(shape, seeded_values(*seed, name, n, init)),
+        let v = match &self.source {
+            Source::Seeded(seed) => seeded_values(*seed, name, n, init),
             Source::File { tensors, .. } => match tensors.get(name) {
                 None => {
                     self.problems
                         .missing
                         .push((name.to_string(), shape.to_vec()));
-                    Tensor::f32(shape, vec![0.0; n])
+                    vec![0.0; n]
                 }
                 Some(Err(dtype)) => {
                     self.problems
                         .bad_dtype
                         .push((name.to_string(), dtype.clone()));
-                    Tensor::f32(shape, vec![0.0; n])
+                    vec![0.0; n]
                 }
                 Some(Ok((s, _))) if s != shape => {
                     self.problems
                         .misshaped
                         .push((name.to_string(), shape.to_vec(), s.clone()));
-                    Tensor::f32(shape, vec![0.0; n])
+                    vec![0.0; n]
                 }
-                Some(Ok((_, v))) => Tensor::f32(shape, v.clone()),
+                Some(Ok((_, v))) => v.clone(),
             },
         };
-        self.used.push((name.to_string(), t.clone()));
-        t
+        self.used
+            .push((name.to_string(), Tensor::f32(shape, v.clone())));
+        v
     }
 
     /// Every parameter used, in PyTorch layout, or the list of what did not fit the file.
-    pub fn finish(mut self) -> Result<Vec<(String, Tensor)>, WeightsError> {
+    pub fn finish(mut self) -> Result<Vec<(String, Tensor)>, Error> {
         if let Source::File { path, tensors } = &self.source {
             for (name, v) in tensors {
                 if !self.requested.contains(name) && !ignorable(name) {
@@ -457,7 +222,7 @@ impl Weights {
                 && p.misshaped.is_empty()
                 && p.bad_dtype.is_empty())
             {
-                return Err(WeightsError::Mismatch {
+                return Err(Error::WeightsMismatch {
                     path: path.clone(),
                     problems: std::mem::take(&mut self.problems),
                 });
@@ -480,22 +245,20 @@ fn seeded_values(seed: u64, name: &str, n: usize, init: Init) -> Vec<f32> {
         Init::Const(c) => vec![c; n],
         Init::Uniform { fan_in } => {
             let bound = 1.0 / (fan_in.max(1) as f64).sqrt();
-            let mut s = (fnv1a(name) ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)) | 1;
+            let mut s = XorShift::new(fnv1a(name) ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15));
             (0..n)
-                .map(|_| {
-                    s ^= s << 13;
-                    s ^= s >> 7;
-                    s ^= s << 17;
-                    let u = (s >> 11) as f64 / (1u64 << 53) as f64;
-                    ((2.0 * u - 1.0) * bound) as f32
-                })
+                .map(|_| ((2.0 * s.unit_f64() - 1.0) * bound) as f32)
                 .collect()
         }
     }
 }
 
 /// Writes `tensors` as a float32 safetensors file, atomically.
-pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), String> {
+pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), Error> {
+    let failed = |message: String| Error::Save {
+        path: path.to_path_buf(),
+        message,
+    };
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .iter()
         .map(|(n, t)| {
@@ -516,13 +279,12 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(),
             Ok((
                 n.clone(),
                 safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
-                    .map_err(|e| e.to_string())?,
+                    .map_err(|e| failed(e.to_string()))?,
             ))
         })
-        .collect::<Result<_, String>>()?;
-    let data = safetensors::tensor::serialize(views, None).map_err(|e| e.to_string())?;
-    phasor_graph::write_atomic(path, &data)
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))
+        .collect::<Result<_, Error>>()?;
+    let data = safetensors::tensor::serialize(views, None).map_err(|e| failed(e.to_string()))?;
+    phasor_graph::write_atomic(path, &data).map_err(|e| failed(e.to_string()))
 }
 
 #[cfg(test)]

@@ -34,7 +34,7 @@ impl Net<'_> {
     /// IDWT), keys and values from a 1x1 + 3x3 depthwise conv, transposed attention. The
     /// ablations: Q, K and V all from the wavelet branch (`symmetric`), or all from one 1x1 +
     /// 3x3 depthwise `qkv` projection (`none`, Restormer's attention).
-    pub fn wqa(&mut self, x: Value, heads: usize) -> Result<Value> {
+    pub fn wavelet_query_attention(&mut self, x: Value, heads: usize) -> Result<Value> {
         let c = c_of(&self.g, x);
         let wavelet = self.wavelet.clone();
         let form = self.cfg.wqa;
@@ -67,14 +67,14 @@ impl Net<'_> {
         })
     }
 
-    /// A transformer block with WQA: `x + wqa(norm1(x))`, then `x + gdfn(norm2(x))`.
+    /// A transformer block with WQA: `x + wqa(norm1(x))`, then `x + feed_forward(norm2(x))` (GDFN).
     pub(crate) fn wqa_block(&mut self, name: &str, x: Value, heads: usize) -> Result<Value> {
         self.scoped(name, |n| {
             let y = n.norm("norm1", x)?;
-            let y = n.wqa(y, heads)?;
+            let y = n.wavelet_query_attention(y, heads)?;
             let x = n.g.add(x, y)?;
             let y = n.norm("norm2", x)?;
-            let y = n.gdfn(y)?;
+            let y = n.feed_forward(y)?;
             n.g.add(x, y)
         })
     }

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use phasornet::{build, Config, ExportOptions, Weights, WeightsError};
+use phasornet::{build, Config, Error, ExportOptions, Weights};
 
 fn options() -> ExportOptions {
     ExportOptions {
@@ -15,10 +15,18 @@ fn options() -> ExportOptions {
     }
 }
 
+/// Parameters by name: shape and float32 values.
+type Params = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+
+/// What loading gives: the parameters used or the error, and the notes.
+type Loaded = (
+    Result<Vec<(String, phasor_graph::Tensor)>, Error>,
+    Vec<String>,
+);
+
 /// The seeded parameters by name: shape and float32 values (built once, copied per use).
-fn seeded() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
-    static SEEDED: std::sync::OnceLock<BTreeMap<String, (Vec<usize>, Vec<f32>)>> =
-        std::sync::OnceLock::new();
+fn seeded() -> Params {
+    static SEEDED: std::sync::OnceLock<Params> = std::sync::OnceLock::new();
     SEEDED
         .get_or_init(|| {
             let mut w = Weights::seeded(3);
@@ -32,7 +40,7 @@ fn seeded() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
         .clone()
 }
 
-fn write(path: &Path, tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>, f64s: bool) {
+fn write(path: &Path, tensors: &Params, f64s: bool) {
     let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = tensors
         .iter()
         .map(|(n, (s, v))| {
@@ -62,12 +70,7 @@ fn write(path: &Path, tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>, f64s: 
 }
 
 /// Loads `path` into the network: the parameters used, or the error.
-fn load(
-    path: &Path,
-) -> (
-    Result<Vec<(String, phasor_graph::Tensor)>, WeightsError>,
-    Vec<String>,
-) {
+fn load(path: &Path) -> Loaded {
     let mut w = Weights::from_file(path).unwrap();
     build(&options(), &mut w).unwrap();
     let notes = w.notes().to_vec();
@@ -75,19 +78,14 @@ fn load(
 }
 
 /// Writes `tensors` as float32 safetensors in a scratch folder and loads them into the network.
-fn load_tensors(
-    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
-) -> (
-    Result<Vec<(String, phasor_graph::Tensor)>, WeightsError>,
-    Vec<String>,
-) {
+fn load_tensors(tensors: &Params) -> Loaded {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("w.safetensors");
     write(&path, tensors, false);
     load(&path)
 }
 
-fn renamed(f: impl Fn(&str) -> Option<String>) -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
+fn renamed(f: impl Fn(&str) -> Option<String>) -> Params {
     seeded()
         .into_iter()
         .filter_map(|(n, v)| f(&n).map(|m| (m, v)))
@@ -130,7 +128,7 @@ fn float64_tensors_are_cast_and_said() {
     );
 }
 
-fn mismatch(tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) -> String {
+fn mismatch(tensors: &Params) -> String {
     let e = load_tensors(tensors).0.unwrap_err();
     let short = e.to_string();
     let full = format!("{e:#}");

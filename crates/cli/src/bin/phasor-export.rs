@@ -157,7 +157,9 @@ fn run(args: Args) -> anyhow::Result<()> {
     config
         .validate()
         .map_err(|e| match (&args.config, args.max_disp) {
-            (_, Some(d)) if e.starts_with("max_disp") => anyhow::anyhow!("--max-disp {d}: {e}"),
+            (_, Some(d)) if e.to_string().starts_with("max_disp") => {
+                anyhow::anyhow!("--max-disp {d}: {e}")
+            }
             (Some(p), _) => anyhow::anyhow!("configuration {}: {e}", p.display()),
             (None, _) => anyhow::anyhow!("configuration: {e}"),
         })?;

@@ -1,5 +1,6 @@
 """Cross-dimensional gated attention (graphs/phasornet/src/cdga.rs, eq. 11) and ODConv (CDC3,
 eq. 12)."""
+
 from __future__ import annotations
 
 import math

@@ -3,12 +3,12 @@
 The same fields, defaults and JSON form as `graphs/phasornet/src/config.rs` (`phasor-export
 --config`), so one file configures the export and the twin.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import json
 from pathlib import Path
-
 
 VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite")
 
@@ -32,7 +32,7 @@ class Config:
     cdga: bool = True  # False: the "w/o CDGA" ablation, the skip ungated
 
     @classmethod
-    def variant(cls, name: str) -> "Config":
+    def variant(cls, name: str) -> Config:
         """The named configurations, as `phasor-export --variant` has them."""
         presets = {
             "default": {},
@@ -40,15 +40,21 @@ class Config:
             "no-wqa": {"wqa": "none"},
             "no-cdga": {"cdga": False},
             "symmetric-wqa": {"wqa": "symmetric"},
-            "lite": {"feature_channels": 16, "feature_blocks": (1, 1, 2), "cvr_channels": 36,
-                     "cvr_full_channels": 16, "refine_channels": 16, "stream1_channels": 8},
+            "lite": {
+                "feature_channels": 16,
+                "feature_blocks": (1, 1, 2),
+                "cvr_channels": 36,
+                "cvr_full_channels": 16,
+                "refine_channels": 16,
+                "stream1_channels": 8,
+            },
         }
         if name not in presets:
             raise ValueError(f"unknown variant {name!r}; the variants are {', '.join(VARIANTS)}")
         return dataclasses.replace(cls(), **presets[name])
 
     @classmethod
-    def from_dict(cls, d: dict, base: str | None = None) -> "Config":
+    def from_dict(cls, d: dict, base: str | None = None) -> Config:
         d = dict(d)
         named = d.pop("variant", None)
         if named and base:
@@ -63,7 +69,7 @@ class Config:
         return dataclasses.replace(cls.variant(named or base or "default"), **d)
 
     @classmethod
-    def load(cls, path: str | Path, base: str | None = None) -> "Config":
+    def load(cls, path: str | Path, base: str | None = None) -> Config:
         try:
             return cls.from_dict(json.loads(Path(path).read_text()), base)
         except (OSError, ValueError, TypeError) as e:

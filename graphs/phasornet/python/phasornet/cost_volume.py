@@ -1,4 +1,5 @@
 """The correlation volume (eq. 1) and the soft-argmin (graphs/phasornet/src/cost_volume.rs)."""
+
 from __future__ import annotations
 
 import torch

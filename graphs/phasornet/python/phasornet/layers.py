@@ -1,5 +1,6 @@
 """The layers every block is made of (graphs/phasornet/src/layers.rs): PyTorch convs with
 `padding=k//2`, Restormer's WithBias LayerNorm, transposed attention and the gated-Dconv FFN."""
+
 from __future__ import annotations
 
 import torch

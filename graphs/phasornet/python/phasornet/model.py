@@ -1,15 +1,16 @@
 """PhasorNet (graphs/phasornet/src/lib.rs): the export's inputs and outputs, over the blocks."""
+
 from __future__ import annotations
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .c2f_refine import CoarseToFine
+from .c2f import C2F
 from .config import Config
 from .cost_volume import cost_volume
-from .gcfrm import GCFRM
-from .pat import PAT
+from .feature import Feature
+from .refine import Refine
 
 PAD_MULTIPLE = 32
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -39,9 +40,9 @@ class PhasorNet(nn.Module):
     def __init__(self, cfg: Config | None = None):
         super().__init__()
         self.cfg = cfg or Config()
-        self.feature = PAT(self.cfg)
-        self.c2f = CoarseToFine(self.cfg)
-        self.refine = GCFRM(self.cfg)
+        self.feature = Feature(self.cfg)
+        self.c2f = C2F(self.cfg)
+        self.refine = Refine(self.cfg)
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, probes: bool = False) -> dict[str, torch.Tensor]:
         h, w = left.shape[-2:]
@@ -54,7 +55,7 @@ class PhasorNet(nn.Module):
         cv1, (d4, d2, d1) = self.c2f(cv4, left_feats, recorded)
         d = self.refine(cv1, left_feats[0], d1, recorded)
         out = {}
-        for name, v, s in zip(OUTPUTS, (d, d1, d2, d4), (1, 1, 2, 4)):
+        for name, v, s in zip(OUTPUTS, (d, d1, d2, d4), (1, 1, 2, 4), strict=True):
             out[name] = v[..., : -(-h // s), : -(-w // s)]
         if probes:
             out.update({f"probe.{k}": v for k, v in recorded.items()})

@@ -3,6 +3,7 @@
 Their contracts are in custom_ops/kernels/src (phase_only.rs, wavelet.rs); these are the same
 maths, differentiable.
 """
+
 from __future__ import annotations
 
 import functools
@@ -18,7 +19,7 @@ def phase_only(x: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
     return torch.fft.ifft2(f / (f.abs() + eps)).real
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _filters(wavelet: str) -> tuple[list[float], list[float], list[float], list[float]]:
     w = pywt.Wavelet(wavelet)
     return w.dec_lo, w.dec_hi, w.rec_lo, w.rec_hi

@@ -1,4 +1,5 @@
 """Wavelet query attention (graphs/phasornet/src/wqa.rs, eqs. 8-10) and its transformer block."""
+
 from __future__ import annotations
 
 import torch
@@ -6,7 +7,6 @@ import torch.nn as nn
 
 from .layers import FeedForward, LayerNorm, apply_attention, attention_weights, conv
 from .ops import dwt2, idwt2
-
 
 BANDS = ("ll", "lh", "hl", "hh")
 
@@ -46,7 +46,7 @@ class WaveletQueryAttention(nn.Module):
         self.project_out = conv(channels, channels, 1, bias=False)
 
     def branch(self, name: str, x: torch.Tensor, bands) -> torch.Tensor:
-        processed = tuple(getattr(self, f"{name}_{band}")(b) for band, b in zip(BANDS, bands))
+        processed = tuple(getattr(self, f"{name}_{band}")(b) for band, b in zip(BANDS, bands, strict=True))
         return idwt2(processed, self.wavelet)[..., : x.shape[2], : x.shape[3]]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

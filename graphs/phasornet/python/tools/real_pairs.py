@@ -21,6 +21,7 @@ a depth edge has no single disparity.
 row-filled baseline, numDisparities the next multiple of 16 above each size's largest truth)
 scored the same way.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,11 +33,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
-
 from phasornet.training.datasets import read_pfm, write_pfm
 from phasornet.training.files import atomic_write_bytes, atomic_write_png
 from phasornet.training.photos import PhotoError, debian_package
+from PIL import Image
 
 SIZES = {"full": 1, "half": 2, "third": 3}
 ROOT = Path(__file__).resolve().parents[4]
@@ -85,15 +85,24 @@ def fetch(dest: Path) -> None:
         for name, (left, right, truth) in pairs.items():
             d = dest / size / name
             d.mkdir(parents=True, exist_ok=True)
-            small = (left, right, truth) if k == 1 else (shrink_image(left, k), shrink_image(right, k), shrink_truth(truth, k))
+            small = (
+                (left, right, truth)
+                if k == 1
+                else (shrink_image(left, k), shrink_image(right, k), shrink_truth(truth, k))
+            )
             atomic_write_png(d / "im0.png", small[0])
             atomic_write_png(d / "im1.png", small[1])
             write_pfm(d / "disp0GT.pfm", small[2])
-    note = {"sizes": SIZES, "pairs": sorted(pairs), "use": "test data only: never a texture, training data or a selection set"}
+    note = {
+        "sizes": SIZES,
+        "pairs": sorted(pairs),
+        "use": "test data only: never a texture, training data or a selection set",
+    }
     atomic_write_bytes(dest / "pairs.json", (json.dumps(note, indent=1) + "\n").encode())
 
 
-def _eval(args: list[str]) -> dict:
+def phasor_eval(args: list[str]) -> dict:
+    """`phasor eval ARGS --json F`'s report; a failure is a PhotoError with its message."""
     with tempfile.NamedTemporaryFile(suffix=".json") as f:
         run = subprocess.run([str(PHASOR), "eval", *args, "--json", f.name], capture_output=True, text=True)
         if run.returncode != 0:
@@ -114,29 +123,58 @@ def score(dest: Path, model: Path, backend: str, threads: int) -> dict:
         root = dest / size
         if not root.is_dir():
             raise PhotoError(f"{root}: missing; run `real_pairs.py fetch {dest}` first")
-        largest = max(float(np.nanmax(np.where(np.isfinite(g := read_pfm(s / "disp0GT.pfm")), g, np.nan)))
-                      for s in sorted(root.iterdir()) if s.is_dir())
+        largest = max(
+            float(np.nanmax(np.where(np.isfinite(g := read_pfm(s / "disp0GT.pfm")), g, np.nan)))
+            for s in sorted(root.iterdir())
+            if s.is_dir()
+        )
         num_disp = int(math.ceil((largest + 1) / 16) * 16)
-        net = _eval(["--model", str(model), "--dataset", "middlebury", "--root", str(root), "--backend", backend,
-                     "--threads", str(threads)])
+        net = phasor_eval(
+            [
+                "--model",
+                str(model),
+                "--dataset",
+                "middlebury",
+                "--root",
+                str(root),
+                "--backend",
+                backend,
+                "--threads",
+                str(threads),
+            ]
+        )
         with tempfile.TemporaryDirectory() as preds:
-            run = subprocess.run([sys.executable, str(Path(__file__).with_name("sgbm_baseline.py")), str(root), preds,
-                                  "--num-disp", str(num_disp)], capture_output=True, text=True)
+            run = subprocess.run(
+                [
+                    sys.executable,
+                    str(Path(__file__).with_name("sgbm_baseline.py")),
+                    str(root),
+                    preds,
+                    "--num-disp",
+                    str(num_disp),
+                ],
+                capture_output=True,
+                text=True,
+            )
             if run.returncode != 0:
                 raise PhotoError(f"sgbm_baseline.py {root}: {run.stderr.strip()}")
-            sgbm = _eval(["--pred-dir", preds, "--dataset", "middlebury", "--root", str(root)])
+            sgbm = phasor_eval(["--pred-dir", preds, "--dataset", "middlebury", "--root", str(root)])
         table[size] = {"phasornet": _scores(net), "sgbm": _scores(sgbm), "sgbm_num_disp": num_disp}
     return table
 
 
 def markdown(table: dict, model: str) -> str:
-    lines = [f"| pair | size | {model}: EPE (px) | D1 (%) | Bad 2 (%) | SGBM: EPE (px) | D1 (%) | Bad 2 (%) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"| pair | size | {model}: EPE (px) | D1 (%) | Bad 2 (%) | SGBM: EPE (px) | D1 (%) | Bad 2 (%) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for size, t in table.items():
         for name, m in t["phasornet"].items():
             s = t["sgbm"][name]
-            lines.append(f"| {name} | {size} | {m['epe']:.2f} | {m['d1']:.2f} | {m['bad2']:.2f} | "
-                         f"{s['epe']:.2f} | {s['d1']:.2f} | {s['bad2']:.2f} |")
+            lines.append(
+                f"| {name} | {size} | {m['epe']:.2f} | {m['d1']:.2f} | {m['bad2']:.2f} | "
+                f"{s['epe']:.2f} | {s['d1']:.2f} | {s['bad2']:.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 

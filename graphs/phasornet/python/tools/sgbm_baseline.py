@@ -10,6 +10,7 @@ cannot match (occlusions, the left border, failed checks) as invalid; they are f
 devkit fills sparse results: along the row, with the smaller of the nearest valid values to the
 left and right (the background), so every pixel is scored.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,17 +18,24 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from phasornet.training.datasets import write_pfm
 
 BLOCK = 5
 
 
 def sgbm(num_disp: int):
-    return cv2.StereoSGBM_create(minDisparity=0, numDisparities=num_disp, blockSize=BLOCK,
-                                 P1=8 * 3 * BLOCK**2, P2=32 * 3 * BLOCK**2, disp12MaxDiff=1,
-                                 uniquenessRatio=10, speckleWindowSize=100, speckleRange=32,
-                                 mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    return cv2.StereoSGBM_create(
+        minDisparity=0,
+        numDisparities=num_disp,
+        blockSize=BLOCK,
+        P1=8 * 3 * BLOCK**2,
+        P2=32 * 3 * BLOCK**2,
+        disp12MaxDiff=1,
+        uniquenessRatio=10,
+        speckleWindowSize=100,
+        speckleRange=32,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
 
 
 def fill_background(d: np.ndarray) -> np.ndarray:

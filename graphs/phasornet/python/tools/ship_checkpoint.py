@@ -13,6 +13,7 @@ what tests/python/test_shipped.py re-scores; its flat EPE is that of predicting 
 ground-truth disparity everywhere. float16 keeps 11 significant bits; the largest
 relative change it makes to any tensor is printed and recorded.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,16 +22,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save
-
 from phasornet.training import datasets
 from phasornet.training.files import atomic_write_bytes
+from safetensors.torch import load_file, save
 
 
 def totals(path: Path) -> dict:
     t = json.loads(path.read_text())["total"]
-    return {"epe": round(t["epe"], 3), "d1": round(t["d1"], 2), "bad2": round(t["bad"]["2"], 2),
-            "d1_edge": round(t["d1_edge"], 2)}
+    return {
+        "epe": round(t["epe"], 3),
+        "d1": round(t["d1"], 2),
+        "bad2": round(t["bad"]["2"], 2),
+        "d1_edge": round(t["d1_edge"], 2),
+    }
 
 
 def main() -> int:
@@ -44,9 +48,14 @@ def main() -> int:
     p.add_argument("--subset-eval", type=Path, required=True)
     p.add_argument("--subset-root", type=Path, required=True)
     p.add_argument("--subset-synth", required=True, help="phasor synth's arguments for the subset")
-    p.add_argument("--data-note", required=True,
-                   help="what the training data was, for the summary (e.g. 'procedural scenes only (...)')")
-    p.add_argument("--validation", type=Path, help="phasor eval --json of the float16 export on the held-out-photo scenes")
+    p.add_argument(
+        "--data-note",
+        required=True,
+        help="what the training data was, for the summary (e.g. 'procedural scenes only (...)')",
+    )
+    p.add_argument(
+        "--validation", type=Path, help="phasor eval --json of the float16 export on the held-out-photo scenes"
+    )
     p.add_argument("--validation-sgbm", type=Path, help="the same for the SGBM baseline")
     p.add_argument("--validation-set", help="the command that made the held-out-photo scenes")
     p.add_argument("--real", type=Path, help="tools/real_pairs.py score --json of the float16 export (test data)")
@@ -61,16 +70,18 @@ def main() -> int:
         if not torch.isfinite(h).all():
             raise SystemExit(f"{name}: does not fit float16")
         scale = t.abs().max().clamp(min=1e-30)
-        worst = max(worst, float(((h.float() - t).abs().max() / scale)))
+        worst = max(worst, float((h.float() - t).abs().max() / scale))
         halved[name] = h.contiguous()
     stages = [json.loads((r / "weights.json").read_text()) for r in a.runs]
     model, sgbm = totals(a.eval), totals(a.sgbm)
     steps = sum(s["steps"] for s in stages)
     label = {
         "name": a.out.name,
-        "summary": (f"trained by phasor-train on {a.data_note}, {steps} steps on a CPU; "
-                    f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
-                    f"{sgbm['d1']}%); not trained on any real dataset of stereo pairs"),
+        "summary": (
+            f"trained by phasor-train on {a.data_note}, {steps} steps on a CPU; "
+            f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
+            f"{sgbm['d1']}%); not trained on any real dataset of stereo pairs"
+        ),
         "dtype": "float16",
         "float16_largest_relative_change": worst,
         "config": stages[-1]["config"],
@@ -85,18 +96,26 @@ def main() -> int:
         flat_error += float(np.abs(known - known.mean()).sum())
         flat_pixels += known.size
     subset = json.loads(a.subset_eval.read_text())["total"]
-    label["heldout"]["first_8"] = {"synth": a.subset_synth, "epe": round(subset["epe"], 4),
-                                   "d1": round(subset["d1"], 4), "flat_epe": round(flat_error / flat_pixels, 3)}
+    label["heldout"]["first_8"] = {
+        "synth": a.subset_synth,
+        "epe": round(subset["epe"], 4),
+        "d1": round(subset["d1"], 4),
+        "flat_epe": round(flat_error / flat_pixels, 3),
+    }
     if a.validation:
         if not (a.validation_sgbm and a.validation_set):
             p.error("--validation needs --validation-sgbm and --validation-set")
-        label["validation"] = {"set": a.validation_set, "model": totals(a.validation), "sgbm": totals(a.validation_sgbm)}
+        label["validation"] = {
+            "set": a.validation_set,
+            "model": totals(a.validation),
+            "sgbm": totals(a.validation_sgbm),
+        }
     if a.real:
         table = json.loads(a.real.read_text())
         r4 = lambda d: {pair: {k: round(v, 4) for k, v in m.items()} for pair, m in d.items()}  # noqa: E731
         label["real_pairs"] = {
             "about": "phasor eval (onnxruntime) on the real test pairs of scripts/fetch_data.sh (tools/real_pairs.py); "
-                     "test data only, never used to train or choose",
+            "test data only, never used to train or choose",
             "model": {size: r4(t["phasornet"]) for size, t in table.items()},
             "sgbm": {size: r4(t["sgbm"]) for size, t in table.items()},
         }
@@ -104,8 +123,10 @@ def main() -> int:
     atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved))
     atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
     size = a.out.with_suffix(".safetensors").stat().st_size
-    print(f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; float16 changes any tensor by "
-          f"at most {worst:.2e} of its largest value")
+    print(
+        f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; float16 changes any tensor by "
+        f"at most {worst:.2e} of its largest value"
+    )
     return 0
 
 

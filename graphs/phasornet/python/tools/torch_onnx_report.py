@@ -9,6 +9,7 @@ inputs keep symbolic N, H, W (and whether the file runs at a second size), the a
 twin, and with --time the onnxruntime latency and peak RSS at that size, each model in its own
 child process (the same sitting for all).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,9 +25,8 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
-from safetensors.torch import load_file
-
 from phasornet import OUTPUTS, PhasorNet
+from safetensors.torch import load_file
 
 
 def pair(n, h, w, seed=0):
@@ -42,23 +42,46 @@ def export(model, path: Path, dynamo: bool, example) -> dict:
         if dynamo:
             n, h, w = (torch.export.Dim(s, min=1 if s == "N" else 64, max=4096) for s in "NHW")
             shapes = {"left": {0: n, 2: h, 3: w}, "right": {0: n, 2: h, 3: w}}
-            torch.onnx.export(model, (left, right), str(path), dynamo=True, opset_version=20,
-                              input_names=["left", "right"], output_names=list(OUTPUTS),
-                              dynamic_shapes=shapes)
+            torch.onnx.export(
+                model,
+                (left, right),
+                str(path),
+                dynamo=True,
+                opset_version=20,
+                input_names=["left", "right"],
+                output_names=list(OUTPUTS),
+                dynamic_shapes=shapes,
+            )
         else:
             axes = {"left": {0: "N", 2: "H", 3: "W"}, "right": {0: "N", 2: "H", 3: "W"}}
-            torch.onnx.export(model, (left, right), str(path), dynamo=False, opset_version=20,
-                              input_names=["left", "right"], output_names=list(OUTPUTS),
-                              dynamic_axes=axes)
+            torch.onnx.export(
+                model,
+                (left, right),
+                str(path),
+                dynamo=False,
+                opset_version=20,
+                input_names=["left", "right"],
+                output_names=list(OUTPUTS),
+                dynamic_axes=axes,
+            )
     except Exception as e:  # the report records whatever the exporter raised
-        return {"exported": False, "seconds": round(time.perf_counter() - t0, 1),
-                "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300] if str(e) else ''}",
-                "trace_tail": traceback.format_exc().splitlines()[-3:]}
+        return {
+            "exported": False,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "error": f"{type(e).__name__}: {str(e).splitlines()[0][:300] if str(e) else ''}",
+            "trace_tail": traceback.format_exc().splitlines()[-3:],
+        }
     m = onnx.load(str(path))
     ops = collections.Counter(n.op_type for n in m.graph.node)
     dims = {i.name: [d.dim_param or d.dim_value for d in i.type.tensor_type.shape.dim] for i in m.graph.input}
-    return {"exported": True, "seconds": round(time.perf_counter() - t0, 1), "nodes": len(m.graph.node),
-            "op_types": dict(ops.most_common()), "inputs": dims, "bytes": path.stat().st_size}
+    return {
+        "exported": True,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "nodes": len(m.graph.node),
+        "op_types": dict(ops.most_common()),
+        "inputs": dims,
+        "bytes": path.stat().st_size,
+    }
 
 
 def ort_session(path: Path, threads=0, plugin=None):
@@ -76,7 +99,7 @@ def ort_session(path: Path, threads=0, plugin=None):
 def run_ort(path: Path, left, right, threads=0, plugin=None):
     s = ort_session(path, threads, plugin)
     names = [x.name for x in s.get_outputs()]
-    return dict(zip(names, s.run(None, {"left": left, "right": right})))
+    return dict(zip(names, s.run(None, {"left": left, "right": right}), strict=True))
 
 
 def child(args) -> None:
@@ -94,8 +117,16 @@ def child(args) -> None:
         s.run(None, feed)
         times.append(time.perf_counter() - t)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"load_s": round(load, 2), "median_s": round(float(np.median(times)), 2),
-                      "min_s": round(min(times), 2), "peak_mb": round(peak)}))
+    print(
+        json.dumps(
+            {
+                "load_s": round(load, 2),
+                "median_s": round(float(np.median(times)), 2),
+                "min_s": round(min(times), 2),
+                "peak_mb": round(peak),
+            }
+        )
+    )
 
 
 def main():
@@ -107,8 +138,12 @@ def main():
     p.add_argument("--time", dest="size", type=lambda s: tuple(int(v) for v in s.split("x")))
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--example", type=lambda s: tuple(int(v) for v in s.split("x")), default=(2, 64, 256),
-                   help="NxHxW of the example inputs the exporters trace with")
+    p.add_argument(
+        "--example",
+        type=lambda s: tuple(int(v) for v in s.split("x")),
+        default=(2, 64, 256),
+        help="NxHxW of the example inputs the exporters trace with",
+    )
     p.add_argument("--exporters", default="torchscript,dynamo")
     p.add_argument("--child", dest="model")
     args = p.parse_args()
@@ -140,12 +175,26 @@ def main():
         if args.phasor_model:
             models["phasor-export"] = args.phasor_model
         for k, path in models.items():
-            cmd = [sys.executable, __file__, str(args.weights), str(args.out), "--child", str(path),
-                   "--time", "x".join(map(str, args.size)), "--runs", str(args.runs), "--threads", str(args.threads)]
+            cmd = [
+                sys.executable,
+                __file__,
+                str(args.weights),
+                str(args.out),
+                "--child",
+                str(path),
+                "--time",
+                "x".join(map(str, args.size)),
+                "--runs",
+                str(args.runs),
+                "--threads",
+                str(args.threads),
+            ]
             if k == "phasor-export":
                 cmd += ["--plugin", args.plugin]
             r = subprocess.run(cmd, capture_output=True, text=True)
-            report.setdefault("timing", {})[k] = json.loads(r.stdout.splitlines()[-1]) if r.returncode == 0 else r.stderr[-500:]
+            report.setdefault("timing", {})[k] = (
+                json.loads(r.stdout.splitlines()[-1]) if r.returncode == 0 else r.stderr[-500:]
+            )
             print(k, report["timing"][k], flush=True)
     (args.out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
 

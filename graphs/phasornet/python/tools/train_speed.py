@@ -10,6 +10,7 @@ batches, so data time is left out. Options: fp32; bf16 (autocast); channels_last
 compile (torch.compile, + bf16); threads1 (one thread instead of all); and the same pixels per
 step as 2 x 256x320 and 8 x 64x320 instead of 4 x 128x320.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -17,7 +18,6 @@ import json
 import time
 
 import torch
-
 from phasornet import Config, PhasorNet
 from phasornet.training import losses, procedural
 
@@ -33,7 +33,10 @@ def timed(model, data, steps, bf16, channels_last):
     opt = torch.optim.AdamW(model.parameters(), lr=1e-5)
     left, right, gt = data
     if channels_last:
-        left, right = left.contiguous(memory_format=torch.channels_last), right.contiguous(memory_format=torch.channels_last)
+        left, right = (
+            left.contiguous(memory_format=torch.channels_last),
+            right.contiguous(memory_format=torch.channels_last),
+        )
     times = []
     for i in range(steps + 1):
         t = time.perf_counter()
@@ -79,8 +82,11 @@ def main() -> int:
             results[option] = {"error": f"{type(e).__name__}: {str(e)[:200]}"}
             print(option, results[option], flush=True)
             continue
-        results[option] = {"seconds_per_step": round(seconds, 3), "batch": [n, h, w],
-                           "threads": torch.get_num_threads()}
+        results[option] = {
+            "seconds_per_step": round(seconds, 3),
+            "batch": [n, h, w],
+            "threads": torch.get_num_threads(),
+        }
         print(option, results[option], flush=True)
     torch.set_num_threads(threads)
     print(json.dumps(results))

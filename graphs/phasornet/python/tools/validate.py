@@ -14,6 +14,7 @@ Appends one JSON line per call to RUN_DIR/validation.jsonl: the step, and each s
 exactly as a user would, and kept as RUN_DIR/validated/step_N.safetensors, so that the step the
 validation set picks can be shipped after later checkpoints have replaced it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,6 +25,8 @@ import tempfile
 from pathlib import Path
 
 import torch
+from phasornet.training.photos import PhotoError
+from real_pairs import phasor_eval  # this folder, on the path when run as a script
 from safetensors.torch import save_file
 
 ROOT = Path(__file__).resolve().parents[4]
@@ -31,13 +34,12 @@ RELEASE = ROOT / "target" / "release"
 
 
 def evaluate(model: Path, root: Path, threads: int) -> dict:
-    with tempfile.NamedTemporaryFile(suffix=".json") as f:
-        run = subprocess.run([str(RELEASE / "phasor"), "eval", "--model", str(model), "--dataset", "middlebury",
-                              "--root", str(root), "--json", f.name, "--threads", str(threads)],
-                             capture_output=True, text=True)
-        if run.returncode != 0:
-            raise SystemExit(f"validate: phasor eval on {root}: {run.stderr.strip()}")
-        report = json.loads(Path(f.name).read_text())
+    try:
+        report = phasor_eval(
+            ["--model", str(model), "--dataset", "middlebury", "--root", str(root), "--threads", str(threads)]
+        )
+    except PhotoError as e:
+        raise SystemExit(f"validate: {e}") from None
     total = {"epe": round(report["total"]["epe"], 4), "d1": round(report["total"]["d1"], 3)}
     total["images"] = {i["image"]: {"epe": round(i["epe"], 3), "d1": round(i["d1"], 2)} for i in report["images"]}
     return total
@@ -62,15 +64,20 @@ def main() -> int:
     save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights))
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"
-        run = subprocess.run([str(RELEASE / "phasor-export"), str(model), "--variant", a.variant, "--weights", str(weights)],
-                             capture_output=True, text=True)
+        run = subprocess.run(
+            [str(RELEASE / "phasor-export"), str(model), "--variant", a.variant, "--weights", str(weights)],
+            capture_output=True,
+            text=True,
+        )
         if run.returncode != 0:
             raise SystemExit(f"validate: phasor-export: {run.stderr.strip()}")
         record = {"step": state["step"], "validation": evaluate(model, a.validation, a.threads)}
         if a.synthetic:
             record["synthetic"] = evaluate(model, a.synthetic, a.threads)
         if a.real:
-            record["real_recorded_only"] = {size: evaluate(model, a.real / size, a.threads) for size in ("half", "third")}
+            record["real_recorded_only"] = {
+                size: evaluate(model, a.real / size, a.threads) for size in ("half", "third")
+            }
     with open(a.run / "validation.jsonl", "a") as f:
         f.write(json.dumps(record) + "\n")
     brief = {k: {"epe": v["epe"], "d1": v["d1"]} for k, v in record.items() if isinstance(v, dict) and "epe" in v}

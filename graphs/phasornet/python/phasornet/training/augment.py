@@ -1,6 +1,7 @@
 """RAFT-Stereo-style augmentation on batches [N, 3, H, W] in 0..255: photometric jitter (the
 same for both views, or with probability 0.2 different per view), an occluding eraser in the right
 view, and, for dataset samples, spatial scaling with a random crop."""
+
 from __future__ import annotations
 
 import torch
@@ -26,13 +27,17 @@ def photometric(left, right, g, asymmetric_prob=0.2):
     n, dev = left.shape[0], left.device
 
     def draw():
-        return (_u((n, 1, 1, 1), 0.6, 1.4, g, dev), _u((n, 1, 1, 1), 0.6, 1.4, g, dev),
-                _u((n, 1, 1, 1), 0.0, 1.4, g, dev), _u((n, 1, 1, 1), 0.8, 1.2, g, dev))
+        return (
+            _u((n, 1, 1, 1), 0.6, 1.4, g, dev),
+            _u((n, 1, 1, 1), 0.6, 1.4, g, dev),
+            _u((n, 1, 1, 1), 0.0, 1.4, g, dev),
+            _u((n, 1, 1, 1), 0.8, 1.2, g, dev),
+        )
 
     p_left = draw()
     p_other = draw()
     asym = (torch.rand(n, 1, 1, 1, generator=g, device=dev) < asymmetric_prob).float()
-    p_right = tuple(a * asym + b * (1 - asym) for a, b in zip(p_other, p_left))
+    p_right = tuple(a * asym + b * (1 - asym) for a, b in zip(p_other, p_left, strict=True))
     return _jitter(left, p_left), _jitter(right, p_right)
 
 

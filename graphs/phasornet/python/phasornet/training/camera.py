@@ -3,6 +3,7 @@ sensor noise, defocus blur, JPEG compression, and a rectification that is slight
 vertical offset of up to 1 px, a rotation of up to 0.1 degrees). Applied to the right view only;
 the ground truth stays the left view's, so the network learns to tolerate these, as it must on
 real pairs. Each effect is drawn independently with its own probability."""
+
 from __future__ import annotations
 
 import io

@@ -3,6 +3,7 @@ training parts: Scene Flow's TRAIN (finalpass), KITTI 2012/2015 `training`, and 
 ETH3D scene folders. `--data NAME:ROOT` in phasor-train; several sources may be given, comma-separated
 (`procedural` among them), and each batch pair draws its source uniformly, then a sample of it
 uniformly."""
+
 from __future__ import annotations
 
 import re
@@ -82,9 +83,11 @@ def samples(name: str, root: Path) -> list[Sample]:
         raise LayoutError(f"{name}: {root} is not a folder")
     out: list[Sample] = []
     if name in ("kitti2015", "kitti2012"):
-        l, r, d = ("image_2", "image_3", "disp_occ_0") if name == "kitti2015" else ("colored_0", "colored_1", "disp_occ")
+        left, right, truth = (
+            ("image_2", "image_3", "disp_occ_0") if name == "kitti2015" else ("colored_0", "colored_1", "disp_occ")
+        )
         t = _need(root / "training", name)
-        ld, rd, gd = _need(t / l, name), _need(t / r, name), _need(t / d, name)
+        ld, rd, gd = _need(t / left, name), _need(t / right, name), _need(t / truth, name)
         for p in sorted(ld.glob("*_10.png")):
             out.append(Sample(p, rd / p.name, gd / p.name))
     elif name in ("middlebury", "eth3d"):
@@ -95,8 +98,7 @@ def samples(name: str, root: Path) -> list[Sample]:
         disp = _need(root / "disparity" / "TRAIN", name)
         for left in sorted(frames.glob("*/*/left/*.png")):
             rel = left.relative_to(frames)
-            out.append(Sample(left, left.parent.parent / "right" / left.name,
-                              disp / rel.parent / (left.stem + ".pfm")))
+            out.append(Sample(left, left.parent.parent / "right" / left.name, disp / rel.parent / (left.stem + ".pfm")))
     if not out:
         raise LayoutError(f"{name}: no samples under {root} (see docs/eval.md for the layout)")
     for s in out:
@@ -111,8 +113,9 @@ def load(sample: Sample) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     left, right = read_image(sample.left), read_image(sample.right)
     gt = read_kitti_png(sample.gt) if sample.gt.suffix == ".png" else read_pfm(sample.gt)
     if left.shape != right.shape or left.shape[1:] != gt.shape:
-        raise LayoutError(f"{sample.left}: sizes differ: left {left.shape[1:]}, right {right.shape[1:]}, "
-                          f"disparity {gt.shape}")
+        raise LayoutError(
+            f"{sample.left}: sizes differ: left {left.shape[1:]}, right {right.shape[1:]}, disparity {gt.shape}"
+        )
     return left, right, gt[None]
 
 
@@ -125,8 +128,9 @@ def parse_sources(text: str) -> list[tuple[str, Path | None]]:
             continue
         m = re.fullmatch(r"([a-z0-9-]+):(.+)", part)
         if not m or m.group(1) not in NAMES + PHOTO_SOURCES:
-            raise LayoutError(f"--data {part!r}: procedural or NAME:ROOT with NAME one of "
-                              f"{', '.join(NAMES + PHOTO_SOURCES)}")
+            raise LayoutError(
+                f"--data {part!r}: procedural or NAME:ROOT with NAME one of {', '.join(NAMES + PHOTO_SOURCES)}"
+            )
         out.append((m.group(1), Path(m.group(2))))
     if not out:
         raise LayoutError("--data: no source given")

@@ -11,6 +11,7 @@ the same global batch, up to float rounding:
 - ODConv's BatchNorm normalises over the global batch (GatheredBatchNorm), as one process would.
   torch's SyncBatchNorm does the same but refuses CPU tensors, and this also runs on gloo.
 """
+
 from __future__ import annotations
 
 import os

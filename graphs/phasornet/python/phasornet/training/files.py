@@ -1,5 +1,6 @@
 """Writing files so that a crash, a kill or a full disk never leaves a half-written one: a
 temporary file beside the target, flushed to disk, then renamed over it."""
+
 from __future__ import annotations
 
 import io

@@ -27,6 +27,7 @@ outside the volume, or whose ground truth is invalid, are left out.
 Stage 2: SmoothL1(D_base - D_gt) + sum_j 0.9^(n-j) |D_j - D_gt|_1, D_base the final output, D_j
 the per-scale outputs in order 1/4, 1/2, d_init (n = 3), each the mean over valid pixels.
 """
+
 from __future__ import annotations
 
 import torch
@@ -98,7 +99,7 @@ def edge_loss(pred, gt, valid, max_disp):
     err = (pred - gt).abs()
     safe_gt = torch.where(valid, gt, torch.zeros_like(gt))
     total = pred.new_zeros(())
-    for weight, source in zip(EDGE_WEIGHTS, (safe_gt, pred.detach())):
+    for weight, source in zip(EDGE_WEIGHTS, (safe_gt, pred.detach()), strict=True):
         e = canny(source / max_disp) * valid
         total = total + weight * (e * err).sum() / (1 + e.sum())
     return total

@@ -16,6 +16,7 @@ Two kinds, each drawn on a canvas in left-view coordinates:
 Disparities have a long tail: each scene's largest disparity is log-uniform in
 [MIN_SCENE_DISP, max_disp], so a model trained on them sees large disparities in every range.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -261,8 +262,9 @@ def scene(rng, pool, h, w, max_disp, kind=None) -> Views:
     return (layered if kind == "layered" else warp)(rng, pool, h, w, max_disp)
 
 
-def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, max_disp: float,
-          seed: int, effects: bool) -> None:
+def write(
+    out: Path, photo_root: Path, split: str, count: int, h: int, w: int, max_disp: float, seed: int, effects: bool
+) -> None:
     """count scenes in `phasor eval --dataset middlebury`'s layout: scene_NNN/{im0,im1}.png and
     disp0GT.pfm, half of each kind, with camera effects on the right view when asked."""
     pool = photos.load(photo_root, split)
@@ -280,8 +282,15 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, m
             for name, img in (("im0.png", v.left), ("im1.png", right)):
                 atomic_write_png(d / name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
             write_pfm(d / "disp0GT.pfm", v.disparity)
-        label = {"made_by": "phasornet.training.photo_scenes write", "photos": split, "count": count,
-                 "size": [h, w], "max_disp": max_disp, "seed": seed, "camera_effects": effects}
+        label = {
+            "made_by": "phasornet.training.photo_scenes write",
+            "photos": split,
+            "count": count,
+            "size": [h, w],
+            "max_disp": max_disp,
+            "seed": seed,
+            "camera_effects": effects,
+        }
         atomic_write_bytes(out / "scenes.json", (json.dumps(label, indent=1) + "\n").encode())
         if final.exists():  # all or nothing: the finished set replaces the old one
             shutil.rmtree(final)

@@ -17,6 +17,7 @@ DEST receives `train/NAME.png` and `heldout/NAME.png` (RGB, the longer side at m
 segments, `NAME.segments.png` (16-bit labels, computed once here because segmenting takes
 seconds a photo).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -109,8 +110,10 @@ def fetch(dest: Path) -> list[dict]:
                 raise PhotoError(f"{entry['source']}: {entry['file']} is missing from the package")
             digest = hashlib.sha256(src.read_bytes()).hexdigest()
             if digest != entry["sha256"]:
-                raise PhotoError(f"{entry['source']}: {entry['file']} has SHA-256 {digest}, the list says "
-                                 f"{entry['sha256']} (another package version?)")
+                raise PhotoError(
+                    f"{entry['source']}: {entry['file']} has SHA-256 {digest}, the list says "
+                    f"{entry['sha256']} (another package version?)"
+                )
             img = _as_rgb(src)
             if max(img.size) > MAX_SIDE:
                 s = MAX_SIDE / max(img.size)
@@ -118,7 +121,9 @@ def fetch(dest: Path) -> list[dict]:
             (out / entry["split"]).mkdir(parents=True, exist_ok=True)
             atomic_write_png(out / entry["split"] / f"{entry['name']}.png", img)
             labels, _ = segment(np.asarray(img, dtype=np.float32))
-            atomic_write_png(out / entry["split"] / f"{entry['name']}.segments.png", Image.fromarray(labels.astype(np.uint16)))
+            atomic_write_png(
+                out / entry["split"] / f"{entry['name']}.segments.png", Image.fromarray(labels.astype(np.uint16))
+            )
             written.append({**entry, "size": [img.height, img.width]})
         atomic_write_bytes(out / "manifest.json", (json.dumps({"photos": written}, indent=1) + "\n").encode())
         if dest.exists():
@@ -153,8 +158,9 @@ def load(root: Path, split: str) -> list[Photo]:
     root = Path(root)
     manifest = root / "manifest.json"
     if not manifest.is_file():
-        raise PhotoError(f"{root}: no manifest.json; run scripts/fetch_data.sh (or python -m "
-                         f"phasornet.training.photos fetch {root})")
+        raise PhotoError(
+            f"{root}: no manifest.json; run scripts/fetch_data.sh (or python -m phasornet.training.photos fetch {root})"
+        )
     photos = []
     for entry in json.loads(manifest.read_text())["photos"]:
         if entry["split"] != split:

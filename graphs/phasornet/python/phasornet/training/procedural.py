@@ -13,6 +13,7 @@ c_i y) / (1 - b_i) solves x_i - d_i(x_i, y) = x', and the object covers x' when 
 (x_i, y). Both are exact, so occlusions come out right; the ground truth is the left disparity
 of the visible surface, defined at every pixel.
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,9 @@ def _uniform(shape, lo, hi, g, dev):
     return lo + (hi - lo) * torch.rand(shape, generator=g, device=dev)
 
 
-def scenes(n: int, h: int, w: int, max_disp: float, generator: torch.Generator, device="cpu",
-           objects: int = 5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def scenes(
+    n: int, h: int, w: int, max_disp: float, generator: torch.Generator, device="cpu", objects: int = 5
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """n scenes of h x w: left and right [n, 3, h, w] in 0..255, left disparity [n, 1, h, w]
     covering about [0, max_disp]."""
     dev, g = device, generator

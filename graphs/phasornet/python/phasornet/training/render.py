@@ -17,6 +17,7 @@ d(x, y) = a + b x + c y + q ((x - x0)^2 + (y - y0)^2): a plane, gently curved wh
 So the ground truth, the left view's d of the visible layer, is exact at every pixel, and the
 right view is exact wherever a surface is seen. Occlusions follow the z-order, in both views.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -20,6 +20,7 @@ cuda) the same command trains with DistributedDataParallel: --batch is the globa
 evenly across the ranks, and each step equals one process's on that batch (distributed.py). Only
 rank 0 writes.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,10 +35,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
 from ..config import VARIANTS, Config
 from ..cost_volume import cost_volume, soft_argmin
 from ..model import OUTPUTS, PhasorNet, normalise
+from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
 from .files import atomic_write_bytes
 
 CHECKPOINT = "checkpoint.pt"
@@ -56,17 +57,22 @@ def parse_size(text: str) -> tuple[int, int]:
 def number(kind=float, low=None, high=None, low_open=False, high_open=False):
     """An argparse type: a finite number within [low, high] (or open at either end), checked as
     the arguments are parsed, before anything is allocated or written."""
+
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not {'a whole number' if kind is int else 'a number'}") from None
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'a whole number' if kind is int else 'a number'}"
+            ) from None
         if kind is float and not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"{text}: must be finite")
         if (low is not None and (value < low or (low_open and value == low))) or (
-                high is not None and (value > high or (high_open and value == high))):
+            high is not None and (value > high or (high_open and value == high))
+        ):
             raise argparse.ArgumentTypeError(f"{text}: must be {rule(low, high, low_open, high_open)}")
         return value
+
     return parse
 
 
@@ -80,57 +86,120 @@ MAX_THREADS = 4 * (os.cpu_count() or 1)  # as the Rust tools' --threads
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="phasor-train", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="\n\n".join(__doc__.split("\n\n")[1:]))
+    p = argparse.ArgumentParser(
+        prog="phasor-train",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+    )
     p.add_argument("out", type=Path, help="output folder (checkpoint, log, weights)")
-    p.add_argument("--stage", type=int, choices=(0, 1, 2), default=1,
-                   help="0: feature warm-up on the cost volume; 1, 2: the paper's stages (default 1)")
-    p.add_argument("--cost-volume-loss", type=number(float, 0, 1000), default=0.0, metavar="W",
-                   help="stage 1: add W x the stage-0 cross-entropy to L_total, 0 to 1000 (default 0, the paper's loss)")
-    p.add_argument("--steps", type=number(int, 1, 10**7), default=7000, help="optimiser steps in all, 1 to 1e7 (default 7000)")
-    p.add_argument("--batch", type=number(int, 2, 1024), default=4,
-                   help="pairs per step, 2 (BatchNorm in ODConv) to 1024; under torchrun the global batch")
+    p.add_argument(
+        "--stage",
+        type=int,
+        choices=(0, 1, 2),
+        default=1,
+        help="0: feature warm-up on the cost volume; 1, 2: the paper's stages (default 1)",
+    )
+    p.add_argument(
+        "--cost-volume-loss",
+        type=number(float, 0, 1000),
+        default=0.0,
+        metavar="W",
+        help="stage 1: add W x the stage-0 cross-entropy to L_total, 0 to 1000 (default 0, the paper's loss)",
+    )
+    p.add_argument(
+        "--steps", type=number(int, 1, 10**7), default=7000, help="optimiser steps in all, 1 to 1e7 (default 7000)"
+    )
+    p.add_argument(
+        "--batch",
+        type=number(int, 2, 1024),
+        default=4,
+        help="pairs per step, 2 (BatchNorm in ODConv) to 1024; under torchrun the global batch",
+    )
     p.add_argument("--crop", type=parse_size, default=(64, 128), help="training crop HxW, multiples of 32")
-    p.add_argument("--data", default="procedural",
-                   help="procedural; photo-layered:PHOTOS or photo-warp:PHOTOS (scenes made from the training "
-                   "photos of a scripts/fetch_data.sh folder); or NAME:ROOT with NAME one of " + ", ".join(datasets.NAMES)
-                   + " (layouts as in docs/eval.md, their training parts); several comma-separated")
-    p.add_argument("--data-max-disp", type=number(float, 0, low_open=True), default=48.0,
-                   help="largest disparity of the procedural scenes in pixels (default 48)")
-    p.add_argument("--photo-max-disp", type=number(float, 0, low_open=True), default=160.0,
-                   help="the photo scenes' largest disparity in pixels (each scene's top is log-uniform up to "
-                        "it); below the crop width and the model's max_disp (default 160)")
-    p.add_argument("--camera-effects", type=number(float, 0, 1), default=0.0, metavar="P",
-                   help="probability that a photo scene's right view gets another camera's effects "
-                        "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification; default 0)")
-    p.add_argument("--bf16", action="store_true",
-                   help="bfloat16 autocast for the forward pass (CPUs with AMX or AVX512-BF16, and GPUs)")
-    p.add_argument("--channels-last", action="store_true",
-                   help="channels-last memory for the 4-D convs and the inputs (faster with --bf16 on CPUs)")
-    p.add_argument("--lr", type=number(float, 0, 1, low_open=True), default=2e-4,
-                   help="OneCycle's peak learning rate, above 0 and at most 1 (default 2e-4)")
-    p.add_argument("--warmup", type=number(float, 0, 1, low_open=True, high_open=True), default=0.05,
-                   help="fraction of the steps spent warming up, strictly between 0 and 1 (default 0.05)")
+    p.add_argument(
+        "--data",
+        default="procedural",
+        help="procedural; photo-layered:PHOTOS or photo-warp:PHOTOS (scenes made from the training "
+        "photos of a scripts/fetch_data.sh folder); or NAME:ROOT with NAME one of "
+        + ", ".join(datasets.NAMES)
+        + " (layouts as in docs/eval.md, their training parts); several comma-separated",
+    )
+    p.add_argument(
+        "--data-max-disp",
+        type=number(float, 0, low_open=True),
+        default=48.0,
+        help="largest disparity of the procedural scenes in pixels (default 48)",
+    )
+    p.add_argument(
+        "--photo-max-disp",
+        type=number(float, 0, low_open=True),
+        default=160.0,
+        help="the photo scenes' largest disparity in pixels (each scene's top is log-uniform up to "
+        "it); below the crop width and the model's max_disp (default 160)",
+    )
+    p.add_argument(
+        "--camera-effects",
+        type=number(float, 0, 1),
+        default=0.0,
+        metavar="P",
+        help="probability that a photo scene's right view gets another camera's effects "
+        "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification; default 0)",
+    )
+    p.add_argument(
+        "--bf16",
+        action="store_true",
+        help="bfloat16 autocast for the forward pass (CPUs with AMX or AVX512-BF16, and GPUs)",
+    )
+    p.add_argument(
+        "--channels-last",
+        action="store_true",
+        help="channels-last memory for the 4-D convs and the inputs (faster with --bf16 on CPUs)",
+    )
+    p.add_argument(
+        "--lr",
+        type=number(float, 0, 1, low_open=True),
+        default=2e-4,
+        help="OneCycle's peak learning rate, above 0 and at most 1 (default 2e-4)",
+    )
+    p.add_argument(
+        "--warmup",
+        type=number(float, 0, 1, low_open=True, high_open=True),
+        default=0.05,
+        help="fraction of the steps spent warming up, strictly between 0 and 1 (default 0.05)",
+    )
     p.add_argument("--weight-decay", type=number(float, 0, 1), default=1e-4, help="AdamW's, 0 to 1 (default 1e-4)")
     p.add_argument("--config", type=Path, help="architecture JSON, as for phasor-export --config")
     p.add_argument("--variant", choices=VARIANTS, help="a named configuration, as for phasor-export --variant")
     p.add_argument("--init", type=Path, help="start from these safetensors weights (stage 2: stage 1's)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
-    p.add_argument("--threads", type=number(int, 0, MAX_THREADS), default=0,
-                   help=f"CPU threads, 0 (one per core) to {MAX_THREADS} (4 per core)")
+    p.add_argument(
+        "--threads",
+        type=number(int, 0, MAX_THREADS),
+        default=0,
+        help=f"CPU threads, 0 (one per core) to {MAX_THREADS} (4 per core)",
+    )
     p.add_argument("--seed", type=number(int, 0, 2**63 - 1), default=0, help="0 to 2^63-1 (default 0)")
-    p.add_argument("--checkpoint-every", type=number(int, 1), default=50, help="steps between checkpoints, at least 1 (default 50)")
-    p.add_argument("--until", type=number(int, 1), metavar="STEP",
-                   help="stop after this step (checkpointed) without finishing, 1 to --steps: a run split across sittings")
-    p.add_argument("--export-checkpoint", action="store_true",
-                   help="write weights.safetensors and weights.json from OUT's checkpoint as it stands, "
-                        "without training (the label gives the step reached and the steps planned)")
+    p.add_argument(
+        "--checkpoint-every", type=number(int, 1), default=50, help="steps between checkpoints, at least 1 (default 50)"
+    )
+    p.add_argument(
+        "--until",
+        type=number(int, 1),
+        metavar="STEP",
+        help="stop after this step (checkpointed) without finishing, 1 to --steps: a run split across sittings",
+    )
+    p.add_argument(
+        "--export-checkpoint",
+        action="store_true",
+        help="write weights.safetensors and weights.json from OUT's checkpoint as it stands, "
+        "without training (the label gives the step reached and the steps planned)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
     return p
 
 
-def fail(message: str) -> "NoReturn":  # noqa: F821
+def fail(message: str) -> NoReturn:  # noqa: F821
     print(f"phasor-train: {message}", file=sys.stderr)
     raise SystemExit(2)
 
@@ -152,8 +221,10 @@ def load_weights(model: PhasorNet, path: Path) -> None:
     own = model.state_dict()
     for name, value in state.items():  # load_state_dict would raise on the first misfit, unnamed
         if name in own and value.shape != own[name].shape:
-            fail(f"--init {path}: {name} is {list(value.shape)} in the file and {list(own[name].shape)} in the "
-                 f"model; weights of another architecture? (pass its --config or --variant)")
+            fail(
+                f"--init {path}: {name} is {list(value.shape)} in the file and {list(own[name].shape)} in the "
+                f"model; weights of another architecture? (pass its --config or --variant)"
+            )
     result = model.load_state_dict(state, strict=False)
     missing = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
     if missing or result.unexpected_keys:
@@ -197,8 +268,13 @@ class Trainer:
                 self.net = DDP(self.model, device_ids=ids)
         self.optimizer = torch.optim.AdamW(params, lr=args.lr, betas=(0.9, 0.999), weight_decay=args.weight_decay)
         self.schedule = torch.optim.lr_scheduler.OneCycleLR(
-            self.optimizer, max_lr=args.lr, total_steps=args.steps, pct_start=args.warmup,
-            anneal_strategy="cos", cycle_momentum=False)
+            self.optimizer,
+            max_lr=args.lr,
+            total_steps=args.steps,
+            pct_start=args.warmup,
+            anneal_strategy="cos",
+            cycle_momentum=False,
+        )
         self.data_rng = torch.Generator(device=self.device).manual_seed(args.seed + 1)
         self.sample_rng = torch.Generator().manual_seed(args.seed + 2)  # dataset picks and crops, on CPU
         self.scene_rng = np.random.default_rng(args.seed + 3)  # the photo scenes and camera effects
@@ -262,8 +338,10 @@ class Trainer:
                 left, right, gt = (torch.from_numpy(x)[None] for x in datasets.load(sample))
             except (OSError, datasets.LayoutError) as e:
                 fail(f"--data {name}: {e}")
-            items.append(tuple(t.to(self.device) for t in augment.scale_and_crop(left, right, gt, (h, w), self.sample_rng)))
-        left, right, disp = (torch.cat(parts) for parts in zip(*items))
+            items.append(
+                tuple(t.to(self.device) for t in augment.scale_and_crop(left, right, gt, (h, w), self.sample_rng))
+            )
+        left, right, disp = (torch.cat(parts) for parts in zip(*items, strict=True))
         left, right = augment.photometric(left, right, self.data_rng)
         right = augment.eraser(right, self.data_rng)
         if self.args.channels_last:
@@ -314,8 +392,16 @@ class Trainer:
         self.step += 1
         valid = losses.valid_mask(gt, float(self.cfg.max_disp))
         epe = float((outputs["disparity"].detach().float() - gt).abs()[valid].mean())
-        return {"step": self.step, "loss": loss.item(), "epe": epe, "lr": lr, "grad_norm": float(grad_norm), **parts,
-                "seconds": time.perf_counter() - t0, "data_seconds": t_data}
+        return {
+            "step": self.step,
+            "loss": loss.item(),
+            "epe": epe,
+            "lr": lr,
+            "grad_norm": float(grad_norm),
+            **parts,
+            "seconds": time.perf_counter() - t0,
+            "data_seconds": t_data,
+        }
 
     def forward_and_loss(self, left, right, gt):
         if self.args.stage == 0:
@@ -367,8 +453,10 @@ def main(argv=None) -> int:
     except datasets.LayoutError as e:
         fail(str(e))
     if uses_photos and not 0 < args.photo_max_disp < min(args.crop[1], cfg.max_disp):
-        fail(f"--photo-max-disp {args.photo_max_disp}: must be above 0 and below both the crop width "
-             f"{args.crop[1]} and the model's max_disp {cfg.max_disp}")
+        fail(
+            f"--photo-max-disp {args.photo_max_disp}: must be above 0 and below both the crop width "
+            f"{args.crop[1]} and the model's max_disp {cfg.max_disp}"
+        )
     if args.data_max_disp >= cfg.max_disp:
         fail(f"--data-max-disp {args.data_max_disp}: must be below the model's max_disp {cfg.max_disp}")
     if args.out.exists() and not args.out.is_dir():
@@ -394,31 +482,47 @@ def main(argv=None) -> int:
         if missing:
             fail(f"{ckpt}: not a phasor-train checkpoint (no {', '.join(missing)}); use another output folder")
         saved = state["args"]
-        for key in ("stage", "cost_volume_loss", "steps", "batch", "crop", "lr", "seed", "data", "data_max_disp",
-                    "photo_max_disp", "camera_effects"):
+        for key in (
+            "stage",
+            "cost_volume_loss",
+            "steps",
+            "batch",
+            "crop",
+            "lr",
+            "seed",
+            "data",
+            "data_max_disp",
+            "photo_max_disp",
+            "camera_effects",
+        ):
             # a key the checkpoint predates must be at its default
             was = saved.get(key, str(parser().get_default(key)))
             if was != str(getattr(args, key)):
-                fail(f"{ckpt} was written with --{key.replace('_', '-')} {was}, not "
-                     f"{getattr(args, key)}; use another folder or the same arguments")
+                fail(
+                    f"{ckpt} was written with --{key.replace('_', '-')} {was}, not "
+                    f"{getattr(args, key)}; use another folder or the same arguments"
+                )
         trainer.restore(state)
         if not args.export_checkpoint and writer:
             print(f"phasor-train: resuming {ckpt} at step {trainer.step} of {args.steps}", file=sys.stderr)
     if args.export_checkpoint:
         if writer:
             write_weights(trainer, args)
-        print(f"phasor-train: wrote {args.out / 'weights.safetensors'} from step {trainer.step} of "
-              f"{args.steps}", file=sys.stderr)
+        print(
+            f"phasor-train: wrote {args.out / 'weights.safetensors'} from step {trainer.step} of {args.steps}",
+            file=sys.stderr,
+        )
         return 0
     log_path = args.out / "log.jsonl"
     # a run killed between checkpoints logged steps the resumed run will take again
     if writer and log_path.exists():
-        kept = [l for l in log_path.read_text().splitlines() if l and json.loads(l)["step"] <= trainer.step]
-        atomic_write_bytes(log_path, "".join(l + "\n" for l in kept).encode())
+        kept = [line for line in log_path.read_text().splitlines() if line and json.loads(line)["step"] <= trainer.step]
+        atomic_write_bytes(log_path, "".join(line + "\n" for line in kept).encode())
     from tqdm import tqdm
 
-    bar = tqdm(total=args.steps, initial=trainer.step, disable=args.no_progress or not writer, unit="step",
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=args.steps, initial=trainer.step, disable=args.no_progress or not writer, unit="step", dynamic_ncols=True
+    )
     with open(log_path, "a") if writer else open(os.devnull, "w") as log:
         stop = min(args.steps, args.until) if args.until else args.steps
         while trainer.step < stop:

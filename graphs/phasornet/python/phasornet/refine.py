@@ -1,6 +1,7 @@
-"""The gated coarse-to-fine refinement module (graphs/phasornet/src/gcfrm.rs): Stream-1, a
+"""The gated coarse-to-fine refinement module (graphs/phasornet/src/refine.rs): Stream-1, a
 full-resolution conv stream x_0..x_6, coupled with Stream-2, a WQA encoder-decoder from 1 to 1/8
 with CDGA skips; the result is a residual on d_init (eq. 7)."""
+
 from __future__ import annotations
 
 import torch
@@ -33,7 +34,7 @@ def phi_down(cin: int, cout: int, level: int) -> nn.Conv2d:
     return nn.Conv2d(cin, cout, s, stride=s)
 
 
-class ToStreamOne(nn.Conv2d):
+class StreamTwoToOne(nn.Conv2d):
     """y_k: a Stream-2 map at 1/2^level, 1x1 to Stream-1's width, then bilinear (half-pixel) up."""
 
     def __init__(self, cin: int, cout: int, level: int):
@@ -55,7 +56,7 @@ class StreamOne(nn.Module):
         self.stages = nn.ModuleList(StreamOneStage(cs if k == 0 else 2 * cs, cs) for k in range(7))
         levels = [0, 1, 2, 2, 1, 0]  # of blocks 1..6: encoder 0, 1, 2, decoder 2, 1, 0
         self.from_stream2 = nn.ModuleDict(
-            {str(k + 1): ToStreamOne(cg << level, cs, level) for k, level in enumerate(levels)}
+            {str(k + 1): StreamTwoToOne(cg << level, cs, level) for k, level in enumerate(levels)}
         )
 
 
@@ -87,7 +88,9 @@ class DecoderLevel(nn.Module):
         self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet, cfg.wqa)
 
 
-class GCFRM(nn.Module):
+class Refine(nn.Module):
+    """GCFRM, the paper's gated coarse-to-fine refinement module (parameter scope `refine`)."""
+
     def __init__(self, cfg: Config):
         super().__init__()
         cg, cs = cfg.refine_channels, cfg.stream1_channels

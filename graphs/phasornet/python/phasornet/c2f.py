@@ -1,5 +1,6 @@
-"""Coarse-to-fine cost-volume refinement (graphs/phasornet/src/c2f_refine.rs): 1/4 -> 1/2 -> 1,
+"""Coarse-to-fine cost-volume refinement (graphs/phasornet/src/c2f.rs): 1/4 -> 1/2 -> 1,
 a disparity at each scale."""
+
 from __future__ import annotations
 
 import torch
@@ -25,11 +26,13 @@ class CostVolumeRefinement(nn.ModuleList):
 
     def __init__(self, hypotheses: int, feature_channels: int, hidden: int, bottleneck: bool):
         k = 1 if bottleneck else 3
-        super().__init__([
-            conv(hypotheses + feature_channels, hidden, k),
-            conv(hidden, hidden, 3),
-            conv(hidden, hypotheses, k),
-        ])
+        super().__init__(
+            [
+                conv(hypotheses + feature_channels, hidden, k),
+                conv(hidden, hidden, 3),
+                conv(hidden, hypotheses, k),
+            ]
+        )
 
     def forward(self, cv: torch.Tensor, feat: torch.Tensor) -> torch.Tensor:
         y = lrelu(self[0](torch.cat([cv, feat], 1)))
@@ -37,7 +40,9 @@ class CostVolumeRefinement(nn.ModuleList):
         return cv + self[2](y)
 
 
-class CoarseToFine(nn.Module):
+class C2F(nn.Module):
+    """C2FCVR, the paper's coarse-to-fine cost-volume refinement (parameter scope `c2f`)."""
+
     def __init__(self, cfg: Config):
         super().__init__()
         d, c = cfg.max_disp // 4, cfg.feature_channels

@@ -6,8 +6,8 @@ use phasor_graph::{ConvOpts, ResizeMode, Result, Value};
 use crate::{c_of, Net};
 
 impl Net<'_> {
-    /// pi: three 3x3 convs with ReLU (Stream-1 stage) over the concatenation of `parts`.
-    pub(crate) fn pi(&mut self, name: &str, parts: &[Value]) -> Result<Value> {
+    /// pi, a Stream-1 stage: three 3x3 convs with ReLU over the concatenation of `parts`.
+    pub(crate) fn stream_one_stage(&mut self, name: &str, parts: &[Value]) -> Result<Value> {
         let cs = self.cfg.stream1_channels;
         self.scoped(name, |n| {
             let mut y = n.conv_over("0", parts, cs, 3, true)?;
@@ -40,7 +40,12 @@ impl Net<'_> {
     }
 
     /// A Stream-2 map at 1/2^level projected to Stream-1's width and upsampled to full size.
-    pub(crate) fn to_stream1(&mut self, name: &str, y: Value, level: usize) -> Result<Value> {
+    pub(crate) fn stream_two_to_one(
+        &mut self,
+        name: &str,
+        y: Value,
+        level: usize,
+    ) -> Result<Value> {
         let cs = self.cfg.stream1_channels;
         let p = self.conv(name, y, cs, 1, 1, 1, true)?;
         if level == 0 {
@@ -52,25 +57,25 @@ impl Net<'_> {
 
     /// GCFRM: the full-resolution conv stream (x0..x6) coupled with the wavelet transformer
     /// encoder-decoder (1 -> 1/8 -> 1); the residual is added to d_init.
-    pub fn gcfrm(&mut self, cv1: Value, f1: Value, d_init: Value) -> Result<Value> {
+    pub fn refine(&mut self, cv1: Value, f1: Value, d_init: Value) -> Result<Value> {
         let (cg, cs) = (self.cfg.refine_channels, self.cfg.stream1_channels);
         let heads = self.cfg.refine_heads;
         self.scoped("refine", |n| {
             // Stream-1 input and Stream-2 input projection
             let s1_in = n.conv_over("stream1.input", &[f1, d_init], cs, 1, true)?;
-            let mut x = n.pi("stream1.stages.0", &[s1_in])?;
+            let mut x = n.stream_one_stage("stream1.stages.0", &[s1_in])?;
             n.probe("refine.stream1.0".into(), x);
             let mut cur = n.conv_over("input", &[cv1, f1, d_init], cg, 1, true)?;
             let mut skips = Vec::new();
             let mut stage = 1;
-            for level in 0..3 {
+            for (level, &level_heads) in heads.iter().enumerate().take(3) {
                 let c = cg << level;
                 let xd = n.phi_down(&format!("encoder.{level}.down_stream1"), x, level, cs)?;
                 let fused =
                     n.conv_over(&format!("encoder.{level}.fuse"), &[cur, xd], c, 1, true)?;
-                let e = n.wqa_block(&format!("encoder.{level}.block"), fused, heads[level])?;
-                let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), e, level)?;
-                x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
+                let e = n.wqa_block(&format!("encoder.{level}.block"), fused, level_heads)?;
+                let y = n.stream_two_to_one(&format!("stream1.from_stream2.{stage}"), e, level)?;
+                x = n.stream_one_stage(&format!("stream1.stages.{stage}"), &[x, y])?;
                 n.probe(format!("refine.stream1.{stage}"), x);
                 stage += 1;
                 n.probe(format!("refine.encoder.{level}"), e);
@@ -110,8 +115,8 @@ impl Net<'_> {
                 )?;
                 z = n.wqa_block(&format!("decoder.{level}.block"), fused, heads[level])?;
                 n.probe(format!("refine.decoder.{level}"), z);
-                let y = n.to_stream1(&format!("stream1.from_stream2.{stage}"), z, level)?;
-                x = n.pi(&format!("stream1.stages.{stage}"), &[x, y])?;
+                let y = n.stream_two_to_one(&format!("stream1.from_stream2.{stage}"), z, level)?;
+                x = n.stream_one_stage(&format!("stream1.stages.{stage}"), &[x, y])?;
                 n.probe(format!("refine.stream1.{stage}"), x);
                 stage += 1;
             }

@@ -1,5 +1,6 @@
-"""The phase-augmented transformer (graphs/phasornet/src/pat.rs): features at 1, 1/2, 1/4 with
+"""The phase-augmented transformer (graphs/phasornet/src/feature.rs): features at 1, 1/2, 1/4 with
 C, 2C, 4C channels, each level's PAC blocks attending across the views (eqs. 2-6)."""
+
 from __future__ import annotations
 
 import torch
@@ -52,8 +53,9 @@ class PACBlock(nn.Module):
         return xl + self.ffn(self.norm2(xl)), xr + self.ffn(self.norm2(xr))
 
 
-class PAT(nn.Module):
-    """stem 3x3 + LeakyReLU; before levels 1 and 2 a stride-2 3x3 + LeakyReLU doubling the
+class Feature(nn.Module):
+    """PAT, the paper's phase-augmented transformer, under the parameter scope `feature`:
+    stem 3x3 + LeakyReLU; before levels 1 and 2 a stride-2 3x3 + LeakyReLU doubling the
     channels; then the level's PAC blocks. Both views share every weight."""
 
     def __init__(self, cfg: Config):

@@ -24,7 +24,7 @@ impl Net<'_> {
 
     /// CVR: fuse a volume with the left features, refine with light convs and LeakyReLU, as a
     /// residual on the volume. `bottleneck` uses 1x1-3x3-1x1 (the full-resolution stage).
-    pub(crate) fn cvr(
+    pub(crate) fn cost_volume_refinement(
         &mut self,
         name: &str,
         cv: Value,
@@ -46,18 +46,18 @@ impl Net<'_> {
 
     /// Coarse-to-fine cost volume refinement: 1/4 -> 1/2 -> 1, a disparity at each scale.
     /// Returns the full-resolution volume and the disparities (1/4, 1/2, 1).
-    pub fn c2f_refine(&mut self, cv4: Value, feats: [Value; 3]) -> Result<(Value, [Value; 3])> {
+    pub fn c2f(&mut self, cv4: Value, feats: [Value; 3]) -> Result<(Value, [Value; 3])> {
         let (h, hf) = (self.cfg.cvr_channels, self.cfg.cvr_full_channels);
         self.scoped("c2f", |n| {
-            let cv4 = n.cvr("cvr4", cv4, feats[2], h, false)?;
+            let cv4 = n.cost_volume_refinement("cvr4", cv4, feats[2], h, false)?;
             n.probe("c2f.cvr4".into(), cv4);
             let d4 = n.soft_argmin(cv4, 4.0)?;
             let cv2 = n.upsample_volume(cv4)?;
-            let cv2 = n.cvr("cvr2", cv2, feats[1], h, false)?;
+            let cv2 = n.cost_volume_refinement("cvr2", cv2, feats[1], h, false)?;
             n.probe("c2f.cvr2".into(), cv2);
             let d2 = n.soft_argmin(cv2, 2.0)?;
             let cv1 = n.upsample_volume(cv2)?;
-            let cv1 = n.cvr("cvr1", cv1, feats[0], hf, true)?;
+            let cv1 = n.cost_volume_refinement("cvr1", cv1, feats[0], hf, true)?;
             n.probe("c2f.cvr1".into(), cv1);
             let d1 = n.soft_argmin(cv1, 1.0)?;
             Ok((cv1, [d4, d2, d1]))

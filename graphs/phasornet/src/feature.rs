@@ -45,7 +45,7 @@ impl Net<'_> {
         let mut res = Vec::new();
         for x in [ol, or] {
             let y = self.norm("norm2", x)?;
-            let y = self.gdfn(y)?;
+            let y = self.feed_forward(y)?;
             res.push(self.g.add(x, y)?);
         }
         Ok((res[0], res[1]))
@@ -53,7 +53,7 @@ impl Net<'_> {
 
     /// The phase-augmented transformer: left and right features at 1, 1/2, 1/4 with C, 2C, 4C
     /// channels, shared weights.
-    pub fn pat(&mut self, left: Value, right: Value) -> Result<[(Value, Value); 3]> {
+    pub fn feature(&mut self, left: Value, right: Value) -> Result<[(Value, Value); 3]> {
         let c = self.cfg.feature_channels;
         self.scoped("feature", |n| {
             let mut xl = n.conv("stem", left, c, 3, 1, 1, true)?;

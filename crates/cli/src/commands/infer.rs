@@ -1,0 +1,143 @@
+//! `phasor infer`: an exported model on one image pair, a folder of pairs or a list.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+
+use super::{say_colour_range, BackendArg, ThreadArgs};
+
+#[derive(clap::Args)]
+pub struct InferArgs {
+    #[arg(long)]
+    model: PathBuf,
+    #[arg(long, value_enum, default_value = "ort")]
+    backend: BackendArg,
+    #[command(flatten)]
+    threads: ThreadArgs,
+    /// The left image (with RIGHT and -o)
+    #[arg(requires_all = ["right", "output"], conflicts_with_all = ["left_dir", "list"])]
+    left: Option<PathBuf>,
+    right: Option<PathBuf>,
+    /// Output file, or the output folder in batch mode
+    #[arg(short = 'o', long = "output")]
+    output: Option<PathBuf>,
+    /// Also write a turbo-coloured PNG of the disparity (its range is printed)
+    #[arg(long, value_name = "FILE.png")]
+    color: Option<PathBuf>,
+    /// The disparities --color spans, blue to red, instead of the map's own range (to compare
+    /// maps, or a map with its ground truth through `phasor color`)
+    #[arg(long, value_name = "LO:HI", requires = "color", value_parser = crate::parse_colour_range)]
+    color_range: Option<(f32, f32)>,
+    /// Batch: left images; the right image of the same name is read from --right-dir
+    #[arg(long, requires_all = ["right_dir", "output"])]
+    left_dir: Option<PathBuf>,
+    #[arg(long)]
+    right_dir: Option<PathBuf>,
+    /// Batch: a file of lines `LEFT RIGHT OUT`
+    #[arg(long, conflicts_with = "left_dir")]
+    list: Option<PathBuf>,
+    /// Batch: the extension of the outputs
+    #[arg(long, default_value = "pfm", value_parser = ["pfm", "png", "npy"])]
+    format: String,
+}
+
+/// Writes the disparity, and its colour view if asked, all or nothing.
+fn write_output(
+    stereo: &mut crate::Stereo,
+    left: &Path,
+    right: &Path,
+    out: &Path,
+    colour: Option<&Path>,
+    colour_range: Option<(f32, f32)>,
+) -> anyhow::Result<()> {
+    let d = stereo.run_files(left, right)?;
+    let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
+    let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
+    let view = colour
+        .map(|_| crate::encode_colour(&d, colour_range))
+        .transpose()?;
+    if let (Some(c), Some((png, _, _))) = (colour, &view) {
+        files.push((c, png));
+    }
+    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
+        anyhow::anyhow!(
+            "cannot write {}: {e}{}",
+            p.display(),
+            if files.len() > 1 {
+                " (nothing was written)"
+            } else {
+                ""
+            }
+        )
+    })?;
+    if let (Some(c), Some((_, lo, hi))) = (colour, view) {
+        say_colour_range(c, lo, hi);
+    }
+    Ok(())
+}
+
+pub fn run(a: InferArgs) -> anyhow::Result<()> {
+    let threads = a.threads.checked()?;
+    let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
+    if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
+        jobs.push((l.clone(), r.clone(), o.clone()));
+    } else if let (Some(ld), Some(rd), Some(out)) = (&a.left_dir, &a.right_dir, &a.output) {
+        let mut lefts: Vec<PathBuf> = std::fs::read_dir(ld)
+            .with_context(|| format!("cannot list {}", ld.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                    ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str())
+                })
+            })
+            .collect();
+        lefts.sort();
+        if lefts.is_empty() {
+            bail!("{}: no PNG or JPEG images", ld.display());
+        }
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+        for l in lefts {
+            let name = l.file_name().unwrap();
+            let stem = l.file_stem().unwrap().to_string_lossy().to_string();
+            jobs.push((
+                l.clone(),
+                rd.join(name),
+                out.join(format!("{stem}.{}", a.format)),
+            ));
+        }
+    } else if let Some(list) = &a.list {
+        let text = std::fs::read_to_string(list)
+            .with_context(|| format!("cannot read {}", list.display()))?;
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with('#'))
+        {
+            let parts: Vec<&str> = line.split_whitespace().collect();
+            let [l, r, o] = parts.as_slice() else {
+                bail!(
+                    "{}:{}: expected `LEFT RIGHT OUT`, got `{line}`",
+                    list.display(),
+                    i + 1
+                );
+            };
+            jobs.push((l.into(), r.into(), o.into()));
+        }
+    } else {
+        bail!("give LEFT RIGHT -o OUT, or --left-dir/--right-dir with -o DIR, or --list FILE");
+    }
+    let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
+    if jobs.len() == 1 {
+        let (l, r, o) = &jobs[0];
+        return write_output(&mut stereo, l, r, o, a.color.as_deref(), a.color_range);
+    }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    for (l, r, o) in &jobs {
+        bar.set_message(l.display().to_string());
+        write_output(&mut stereo, l, r, o, None, None)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    eprintln!("wrote {} disparities", jobs.len());
+    Ok(())
+}

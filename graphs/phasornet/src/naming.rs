@@ -1,0 +1,101 @@
+//! The graph's node names read as the paper's parts: which module of the figure, and which
+//! component of the paper's efficiency table, a node of the export belongs to (by its scope).
+//! `phasor bench` sums its per-node profile by these.
+
+/// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest).
+pub fn module(node: &str) -> &'static str {
+    let scope = node.split('/').next().unwrap_or(node);
+    if scope.starts_with("feature.stages") {
+        "PAT (transformer blocks)"
+    } else if scope.starts_with("feature") {
+        "features (stem, down)"
+    } else if scope.starts_with("cost_volume") || scope.starts_with("c2f") {
+        "cost volume and C2F"
+    } else if scope.contains(".cdga") {
+        "GCFRM CDGA"
+    } else if scope.starts_with("refine")
+        && (scope.contains(".block") || scope.contains("bottleneck"))
+    {
+        "GCFRM WQA blocks"
+    } else if scope.starts_with("refine") {
+        "GCFRM Stream-1 and fusion"
+    } else {
+        "input, output, layout"
+    }
+}
+
+/// The paper's efficiency breakdown (its per-component table), where each component is the
+/// cost of what its removal takes out: PAT (FFT/IFFT) is phi and its projection in the feature
+/// blocks, WQA (DWT/IDWT) the wavelet transforms and subband convs of GCFRM's attention, CDGA the
+/// gates, and the backbone everything else.
+pub fn paper_component(node: &str) -> &'static str {
+    let scope = node.rsplit_once('/').map_or(node, |(s, _)| s);
+    let leaf = node.rsplit('/').next().unwrap_or(node);
+    let wavelet = leaf.starts_with("Dwt2")
+        || leaf.starts_with("Idwt2")
+        || scope.ends_with(".dwt2")
+        || scope.ends_with(".idwt2")
+        || [".q_", ".k_", ".v_"].iter().any(|b| scope.contains(b));
+    if scope.starts_with("feature.stages")
+        && (leaf.starts_with("PhaseOnly")
+            || scope.ends_with(".phase_only")
+            || scope.contains(".phase_proj"))
+    {
+        "PAT (FFT/IFFT)"
+    } else if scope.contains(".cdga") {
+        "CDGA"
+    } else if scope.starts_with("refine") && wavelet {
+        "WQA (DWT/IDWT)"
+    } else {
+        "backbone"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nodes_sort_into_the_papers_modules_and_components() {
+        assert_eq!(
+            module("feature.stages.2.3.ffn/Gelu"),
+            "PAT (transformer blocks)"
+        );
+        assert_eq!(module("refine.decoder.1.cdga.conv/Conv"), "GCFRM CDGA");
+        assert_eq!(module("refine.bottleneck.attn/Dwt2"), "GCFRM WQA blocks");
+        assert_eq!(
+            module("refine.stream1.stages.3.0/Conv"),
+            "GCFRM Stream-1 and fusion"
+        );
+        assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
+        assert_eq!(
+            paper_component("feature.stages.1.0.attn/PhaseOnly"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(
+            paper_component("feature.stages.1.0.attn.phase_only/MatMul_2"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(
+            paper_component("feature.stages.0.0.attn.phase_proj/Conv"),
+            "PAT (FFT/IFFT)"
+        );
+        assert_eq!(paper_component("feature.stages.2.3.ffn/Gelu"), "backbone");
+        assert_eq!(paper_component("feature.stem/Conv"), "backbone");
+        assert_eq!(
+            paper_component("refine.encoder.0.block.attn/Dwt2"),
+            "WQA (DWT/IDWT)"
+        );
+        assert_eq!(
+            paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"),
+            "WQA (DWT/IDWT)"
+        );
+        assert_eq!(paper_component("refine.bottleneck.attn/MatMul"), "backbone");
+        assert_eq!(paper_component("refine.bottleneck.ffn/Conv"), "backbone");
+        assert_eq!(
+            paper_component("refine.decoder.2.cdga.odconv/MatMul"),
+            "CDGA"
+        );
+        assert_eq!(paper_component("c2f/ReduceMax_3"), "backbone");
+    }
+}
