@@ -401,3 +401,132 @@ def test_disparity_and_colour_are_written_all_or_nothing(files, tmp_path):
     assert "nothing was written" in err
     assert not out.exists()
     assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_special_files_as_inputs_are_refused_at_once(files, tmp_path):
+    """A FIFO would block a reader until something writes to it, and /dev/urandom streams without
+    end: every input the tools read is refused unless it is a regular file, at once."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    model = files / "model.onnx"
+    pair = [files / "left.png", files / "right.png"]
+    refused([EXPORT, tmp_path / "m.onnx", "--weights", fifo], "is a FIFO, not a regular file")
+    refused([EXPORT, tmp_path / "m.onnx", "--weights", "/dev/urandom"], "is a device, not a regular file")
+    refused([EXPORT, tmp_path / "m.onnx", "--config", fifo], "is a FIFO, not a regular file")
+    refused([PHASOR, "infer", "--model", model, "--list", fifo, "-o", tmp_path], "is a FIFO, not a regular file")
+    refused([PHASOR, "infer", "--model", model, fifo, pair[1], "-o", tmp_path / "d.pfm"], "is a FIFO")
+    scenes = tmp_path / "scenes"
+    rc, _, err, _ = run([PHASOR, "synth", scenes, "--count", "1", "--size", "64x64"])
+    assert rc == 0, err
+    gt = scenes / "scene_000" / "disp0GT.pfm"
+    gt.unlink()
+    os.mkfifo(gt)
+    refused([PHASOR, "eval", "--model", model, "--dataset", "middlebury", "--root", scenes], "is a FIFO")
+    pfm = tmp_path / "fifo.pfm"
+    os.mkfifo(pfm)
+    refused([PHASOR, "eval", "--pred", pfm, "--gt", pfm], "is a FIFO")
+    refused([PHASOR, "color", pfm, tmp_path / "c.png"], "is a FIFO")
+    assert not (tmp_path / "m.onnx").exists()
+
+
+@pytest.mark.parametrize("flag", ["--warmup", "--runs"])
+def test_bench_counts_are_bounded(files, flag):
+    refused([PHASOR, "bench", "--model", files / "model.onnx", flag, "4294967295"], "1000", code=2)
+
+
+def test_a_backend_named_twice_is_refused(files):
+    refused([PHASOR, "bench", "--model", files / "model.onnx", "--backend", "ort,ort"], "--backend ort is given twice")
+
+
+def test_inputs_are_never_overwritten(files, tmp_path):
+    """An output that is one of the run's inputs is refused before anything is read or written,
+    however it is spelled (a symlink, ./), and the input is left as it was."""
+    import shutil
+
+    left, right = tmp_path / "left.png", tmp_path / "right.png"
+    shutil.copy(files / "left.png", left)
+    shutil.copy(files / "right.png", right)
+    before = left.read_bytes()
+    infer = [PHASOR, "infer", "--model", files / "model.onnx"]
+    refused([*infer, left, right, "-o", left], f"output {left} is the input {left}: refusing to overwrite an input")
+    link = tmp_path / "link.png"
+    link.symlink_to(right)
+    refused([*infer, left, right, "-o", link], "refusing to overwrite an input")
+    refused([*infer, left, right, "-o", tmp_path / "d.pfm", "--color", tmp_path / "." / "left.png"], "refusing")
+    refused([*infer, left, right, "-o", tmp_path / "d.png", "--color", tmp_path / "d.png"], "are one file")
+    # a list line whose output is its own right image, or another line's input
+    lst = tmp_path / "pairs.txt"
+    lst.write_text(f"{left} {right} {tmp_path / 'a.pfm'}\n{left} {right} {right}\n")
+    refused([*infer, "--list", lst], f"output {right} is the input {right}")
+    lst.write_text(f"{left} {right} {tmp_path / 'a.pfm'}\n{left} {right} {tmp_path / 'a.pfm'}\n")
+    refused([*infer, "--list", lst], "are one file")
+    assert left.read_bytes() == before and not (tmp_path / "a.pfm").exists()
+    # phasor color onto its own input
+    d = tmp_path / "d.png"
+    rc, _, err, _ = run([*infer, left, right, "-o", d])
+    assert rc == 0, err
+    kitti = d.read_bytes()
+    refused([PHASOR, "color", d, d], f"output {d} is the input {d}")
+    assert d.read_bytes() == kitti
+
+
+def test_colour_views_are_pngs_and_their_range_may_be_negative(files, tmp_path):
+    d = tmp_path / "d.pfm"
+    infer = [PHASOR, "infer", "--model", files / "model.onnx", files / "left.png", files / "right.png"]
+    rc, _, err, _ = run([*infer, "-o", d])
+    assert rc == 0, err
+    refused([PHASOR, "color", d, tmp_path / "out.pfm"], "the colour view is a PNG; give an output name ending in .png")
+    assert not (tmp_path / "out.pfm").exists()
+    for args in (["--range", "-5:10"], ["--range=-5:10"]):
+        rc, _, err, _ = run([PHASOR, "color", d, tmp_path / "c.png", *args])
+        assert rc == 0 and "-5.00 px (blue) to 10.00 px (red)" in err, err
+
+
+def test_an_empty_list_is_an_error(files, tmp_path):
+    lst = tmp_path / "empty.txt"
+    lst.write_text("# nothing yet\n\n")
+    refused([PHASOR, "infer", "--model", files / "model.onnx", "--list", lst], "no pairs (every line is blank")
+
+
+def test_an_openvino_path_to_another_library_is_a_clean_error(files, tmp_path):
+    std = tmp_path / "std.onnx"
+    rc, _, err, _ = run([EXPORT, std, "--ops", "standard"])
+    assert rc == 0, err
+    venv = RELEASE.parents[1] / ".venv" / "lib"
+    ort = sorted(venv.glob("python3*/site-packages/onnxruntime/capi/libonnxruntime.so*"))
+    env = dict(os.environ, OPENVINO_DYLIB_PATH=str(ort[0]))
+    pair = [files / "left.png", files / "right.png"]
+    err = refused(
+        [PHASOR, "infer", "--model", std, "--backend", "openvino", *pair, "-o", tmp_path / "d.pfm"],
+        "is not OpenVINO's C library (libopenvino_c.so): it lacks ov_core_create",
+        env=env,
+    )
+    assert "not loaded" not in err
+
+
+def test_export_refuses_repeated_keys_and_unusable_weights(files, tmp_path):
+    config = tmp_path / "c.json"
+    config.write_text('{"max_disp": 96, "max_disp": 128}')
+    refused([EXPORT, tmp_path / "m.onnx", "--config", config], "the key `max_disp` is given twice")
+    import torch
+    from safetensors.torch import save_file
+
+    w = tmp_path / "w.safetensors"
+    rc, _, err, _ = run([EXPORT, tmp_path / "seeded.onnx", "--variant", "lite", "--seed", "1", "--save-weights", w])
+    assert rc == 0, err
+    from safetensors.torch import load_file
+
+    t = load_file(str(w))
+    t["refine.output.bias"] = torch.tensor([float("nan")])
+    save_file(t, str(w))
+    refused([EXPORT, tmp_path / "m.onnx", "--variant", "lite", "--weights", w], "`refine.output.bias`: 1 of 1 values")
+    assert not (tmp_path / "m.onnx").exists()
+
+
+def test_an_export_killed_mid_write_leaves_nothing_behind_the_next(tmp_path):
+    out = tmp_path / "m.onnx"
+    stale = tmp_path / ".m.onnx.tmp4294967295"  # above every pid_max: its writer is gone
+    stale.write_bytes(b"half a model")
+    rc, _, err, _ = run([EXPORT, out, "--variant", "lite"])
+    assert rc == 0, err
+    assert out.exists() and not stale.exists()

@@ -304,3 +304,67 @@ def test_a_wrong_layout_is_named(layouts, tiny, tmp_path):
     r = train(tmp_path / "bad", tiny / "tiny.json", "--steps", "1", "--data", f"sceneflow:{d / 'kitti2015'}")
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "frames_finalpass/TRAIN is missing" in r.stderr
+
+
+def test_an_8_bit_kitti_truth_is_named_not_misread(layouts, tiny, tmp_path):
+    """KITTI's truth is 16-bit (disparity x 256); an 8-bit PNG would read as disparities 256 times
+    too small, so the file is refused by name."""
+    import shutil
+
+    from PIL import Image
+
+    d, _ = layouts
+    k = tmp_path / "kitti2015"
+    shutil.copytree(d / "kitti2015", k)
+    gt = sorted((k / "training" / "disp_occ_0").glob("*.png"))[0]
+    Image.new("L", Image.open(gt).size, 40).save(gt)
+    r = train(tmp_path / "k8", tiny / "tiny.json", "--steps", "4", "--batch", "4", "--data", f"kitti2015:{k}")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"{gt}: a KITTI disparity is a 16-bit grayscale PNG" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ('{"max_disp": 32, "max_disp": 48}', "the key 'max_disp' is given twice"),
+        ("[" * 100000 + "]" * 100000, "nested too deeply"),
+    ],
+)
+def test_a_configuration_with_a_repeated_key_or_deep_nesting_is_refused(tmp_path, text, message):
+    config = tmp_path / "c.json"
+    config.write_text(text)
+    r = train(tmp_path / "c", config, "--steps", "1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"configuration {config}: {message}" in r.stderr, r.stderr
+
+
+def test_a_fifo_as_configuration_is_refused_at_once(tmp_path):
+    import os
+
+    fifo = tmp_path / "c.json"
+    os.mkfifo(fifo)
+    r = subprocess.run(
+        [str(TRAIN), str(tmp_path / "f"), "--config", str(fifo)], capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 2 and f"configuration {fifo}: is not a regular file" in r.stderr, r.stderr
+
+
+def test_a_failed_write_is_one_line_naming_the_file(tiny, tmp_path):
+    """A disk that fills up: with the file-size limit at 64 KiB (and SIGXFSZ ignored, so the
+    write fails with EFBIG as a full disk fails with ENOSPC), the first checkpoint cannot be
+    written. The error names the file, with no traceback, and leaves no partial checkpoint."""
+    import resource
+    import signal
+
+    def small_files():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 << 10, 64 << 10))
+
+    out = tmp_path / "full"
+    args = [str(TRAIN), str(out), "--config", str(tiny / "tiny.json"), "--crop", "64x64", "--batch", "2"]
+    args += ["--data-max-disp", "16"]
+    r = subprocess.run([*args, "--steps", "2", "--no-progress"], capture_output=True, text=True, preexec_fn=small_files)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"phasor-train: {out / 'checkpoint.pt'}: File too large" in r.stderr, r.stderr
+    assert not (out / "checkpoint.pt").exists()
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []

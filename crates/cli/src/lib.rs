@@ -15,15 +15,16 @@ pub mod limits;
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
 /// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
-    if path.is_dir() {
-        bail!("{}: is a directory, not an image file", path.display());
-    }
-    if !path.is_file() {
-        bail!("{}: no such image file", path.display());
-    }
-    let open = || -> anyhow::Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
-        image::ImageReader::open(path)
-            .with_context(|| format!("cannot open {}", path.display()))?
+    let bytes = match phasor_graph::read_input(path, phasor_eval::formats::MAX_FILE_BYTES) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            bail!("{}: no such image file", path.display())
+        }
+        Err(e) if path.is_dir() => bail!("{}: {e}, not an image file", path.display()),
+        Err(e) => bail!("cannot read image {}: {e}", path.display()),
+    };
+    let open = || -> anyhow::Result<image::ImageReader<std::io::Cursor<&[u8]>>> {
+        image::ImageReader::new(std::io::Cursor::new(&bytes[..]))
             .with_guessed_format()
             .with_context(|| format!("cannot read {}", path.display()))
     };
@@ -203,6 +204,47 @@ pub fn parse_colour_range(text: &str) -> Result<(f32, f32), String> {
         return Err(format!("{text}: LO and HI must be finite, LO below HI"));
     }
     Ok((lo, hi))
+}
+
+/// Refuses a run whose outputs would replace one of its inputs, or name one file twice, before
+/// anything is read or written: the tools never destroy a user's file. Existing files are
+/// compared by device and inode, so `a.png`, `./a.png`, an absolute path and a symlink to it are
+/// one file.
+pub fn refuse_overwriting(inputs: &[&Path], outputs: &[&Path]) -> anyhow::Result<()> {
+    use std::os::unix::fs::MetadataExt;
+    let id = |p: &Path| std::fs::metadata(p).ok().map(|m| (m.dev(), m.ino()));
+    let inputs: Vec<((u64, u64), &Path)> = inputs
+        .iter()
+        .filter_map(|p| id(p).map(|i| (i, *p)))
+        .collect();
+    let mut seen: Vec<(String, &Path)> = Vec::new();
+    for out in outputs {
+        let key = match id(out) {
+            Some(i) => {
+                if let Some((_, input)) = inputs.iter().find(|(j, _)| *j == i) {
+                    bail!(
+                        "output {} is the input {}: refusing to overwrite an input",
+                        out.display(),
+                        input.display()
+                    );
+                }
+                format!("{i:?}")
+            }
+            None => std::path::absolute(out)
+                .unwrap_or_else(|_| out.to_path_buf())
+                .display()
+                .to_string(),
+        };
+        if let Some((_, first)) = seen.iter().find(|(k, _)| *k == key) {
+            bail!(
+                "outputs {} and {} are one file: each output must be written once",
+                first.display(),
+                out.display()
+            );
+        }
+        seen.push((key, out));
+    }
+    Ok(())
 }
 
 /// A turbo-coloured PNG of `d`, and the range its colours span: `range`, or else `d`'s finite

@@ -122,11 +122,8 @@ fn checked_pixels(path: &Path, width: usize, height: usize) -> Result<usize, For
 
 /// The image crate's limits for reading `path`: at most [`MAX_PIXELS`] and [`MAX_SIDE`] per side.
 pub fn open_image(path: &Path) -> Result<image::DynamicImage, FormatError> {
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|error| FormatError::Io {
-            path: path.to_path_buf(),
-            error,
-        })?
+    let bytes = read_bytes(path)?;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|error| FormatError::Io {
             path: path.to_path_buf(),
@@ -143,14 +140,14 @@ pub fn open_image(path: &Path) -> Result<image::DynamicImage, FormatError> {
         .map_err(|e| invalid(path, format!("cannot decode image: {e}")))
 }
 
+/// The largest disparity or image file read: [`MAX_PIXELS`] of 16-bit RGBA (8 bytes a pixel,
+/// more than float32 PFM or npy take) and room for headers.
+pub const MAX_FILE_BYTES: u64 = (MAX_PIXELS as u64) * 8 + (1 << 20);
+
+/// A regular file of at most [`MAX_FILE_BYTES`]: a FIFO or a device named as a disparity or an
+/// image is refused, not waited on.
 fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
-    if path.is_dir() {
-        return Err(FormatError::Io {
-            path: path.to_path_buf(),
-            error: std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a directory"),
-        });
-    }
-    std::fs::read(path).map_err(|error| FormatError::Io {
+    phasor_graph::read_input(path, MAX_FILE_BYTES).map_err(|error| FormatError::Io {
         path: path.to_path_buf(),
         error,
     })

@@ -77,6 +77,37 @@ fn target_of(path: &Path) -> std::io::Result<PathBuf> {
     ))
 }
 
+/// Removes the temporary files a killed writer left beside `path`'s target: `.NAME.tmpPID` where
+/// no process PID is running. Another writer's live temporary file is left alone. Best effort: a
+/// file that cannot be listed or removed is skipped. (Called for single large outputs such as
+/// models; a folder of many outputs would be listed once per file.)
+pub fn remove_stale_temporaries(path: &Path) {
+    let Ok(target) = target_of(path) else { return };
+    let Ok(tmp) = temporary_beside(&target) else {
+        return;
+    };
+    let (Some(dir), Some(ours)) = (tmp.parent(), tmp.file_name().and_then(|n| n.to_str())) else {
+        return;
+    };
+    let own_pid = std::process::id().to_string();
+    let Some(prefix) = ours.strip_suffix(own_pid.as_str()) else {
+        return;
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix(prefix)) else {
+            continue;
+        };
+        let is_pid = !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit());
+        if is_pid && pid != own_pid && !Path::new("/proc").join(pid).exists() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 fn temporary_beside(target: &Path) -> std::io::Result<PathBuf> {
     let dir = match target.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -144,6 +175,26 @@ mod tests {
             .filter(|n| n.contains(".tmp"))
             .collect();
         assert!(left.is_empty(), "temporary files left: {left:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_killed_writers_temporary_file_is_removed_and_a_live_ones_kept() {
+        let dir = std::env::temp_dir().join(format!("phasor-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("model.onnx");
+        // pid 1 is always running; 4294967295 is above every pid_max, so never running
+        let live = dir.join(".model.onnx.tmp1");
+        let stale = dir.join(".model.onnx.tmp4294967295");
+        let other = dir.join(".other.onnx.tmp4294967295");
+        let odd = dir.join(".model.onnx.tmpx1");
+        for p in [&live, &stale, &other, &odd] {
+            std::fs::write(p, b"part").unwrap();
+        }
+        remove_stale_temporaries(&out);
+        assert!(!stale.exists());
+        assert!(live.exists() && other.exists() && odd.exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -661,6 +661,7 @@ impl Graph {
     /// Encodes the model and writes it atomically to `path`.
     pub fn save(&self, path: &Path) -> Result<(), SaveError> {
         let model = self.to_model()?;
+        crate::atomic::remove_stale_temporaries(path);
         write_atomic(path, &pb::prost::Message::encode_to_vec(&model)).map_err(|error| {
             SaveError::Io {
                 path: path.to_path_buf(),

@@ -20,6 +20,7 @@
 pub mod atomic;
 pub mod dim;
 pub mod graph;
+pub mod input;
 pub mod ops;
 pub mod seeded;
 pub mod tensor;
@@ -29,6 +30,7 @@ pub use dim::Dim;
 pub use graph::{
     format_shape, Graph, GraphError, NodeCtx, Result, SaveError, Value, DEFAULT_OPSET,
 };
+pub use input::{read_input, read_input_text};
 pub use ops::{
     attr_float, attr_int, attr_ints, attr_string, broadcast, ConvOpts, PadMode, ResizeMode,
 };

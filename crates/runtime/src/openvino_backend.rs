@@ -48,6 +48,45 @@ pub fn find_library() -> Result<PathBuf> {
     }
 }
 
+/// The C functions the backend calls. openvino-sys binds whatever the library has and panics at
+/// the first call to a function it lacks, so a library without them is refused first.
+const REQUIRED: [&str; 12] = [
+    "ov_core_create",
+    "ov_core_set_property",
+    "ov_core_read_model",
+    "ov_core_compile_model",
+    "ov_model_inputs_size",
+    "ov_model_outputs_size",
+    "ov_compiled_model_create_infer_request",
+    "ov_infer_request_set_input_tensor_by_index",
+    "ov_infer_request_infer",
+    "ov_infer_request_get_output_tensor_by_index",
+    "ov_tensor_data",
+    "ov_get_last_err_msg",
+];
+
+fn check_symbols(lib: &Path) -> std::result::Result<(), String> {
+    // SAFETY: opening the library runs its initialisers, as openvino-sys's own load would.
+    let library = unsafe { libloading::Library::new(lib) }
+        .map_err(|e| format!("cannot load {}: {e}", lib.display()))?;
+    let missing: Vec<&str> = REQUIRED
+        .iter()
+        // SAFETY: the symbol is only looked up, never called or dereferenced.
+        .filter(|name| unsafe { library.get::<*const ()>(name.as_bytes()) }.is_err())
+        .copied()
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "{} is not OpenVINO's C library (libopenvino_c.so): it lacks {}{}; point {ENV_VAR} at \
+         libopenvino_c.so",
+        lib.display(),
+        missing[..missing.len().min(3)].join(", "),
+        if missing.len() > 3 { ", ..." } else { "" }
+    ))
+}
+
 static LOADED: OnceLock<std::result::Result<PathBuf, String>> = OnceLock::new();
 
 fn load_library() -> Result<()> {
@@ -57,6 +96,7 @@ fn load_library() -> Result<()> {
     };
     let entry = LOADED.get_or_init(|| {
         let lib = lib.expect("found before the first load");
+        check_symbols(&lib)?;
         openvino_sys::library::load_from(&lib)
             .map(|()| lib.clone())
             .map_err(|e| format!("cannot load {}: {e}", lib.display()))

@@ -122,7 +122,7 @@ impl Config {
     }
 
     fn parse(text: &str, base: Option<&str>) -> Result<Config, String> {
-        let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        let mut value = parse_unique_keys(text)?;
         let base = match (
             value.as_object_mut().and_then(|o| o.remove("variant")),
             base,
@@ -147,6 +147,64 @@ impl Config {
         }
         serde_json::from_value(merged).map_err(|e| e.to_string())
     }
+}
+
+/// `text` as JSON, refusing an object that gives one key twice: serde_json would keep the last
+/// value without a word, and a configuration's author means one of them.
+fn parse_unique_keys(text: &str) -> Result<serde_json::Value, String> {
+    use serde::de::{Deserializer, Error as _, MapAccess, SeqAccess, Visitor};
+    struct Unique(serde_json::Value);
+    impl<'de> Deserialize<'de> for Unique {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Unique, D::Error> {
+            d.deserialize_any(UniqueVisitor).map(Unique)
+        }
+    }
+    struct UniqueVisitor;
+    impl<'de> Visitor<'de> for UniqueVisitor {
+        type Value = serde_json::Value;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON value")
+        }
+        fn visit_bool<E>(self, v: bool) -> Result<Self::Value, E> {
+            Ok(v.into())
+        }
+        fn visit_i64<E>(self, v: i64) -> Result<Self::Value, E> {
+            Ok(v.into())
+        }
+        fn visit_u64<E>(self, v: u64) -> Result<Self::Value, E> {
+            Ok(v.into())
+        }
+        fn visit_f64<E>(self, v: f64) -> Result<Self::Value, E> {
+            Ok(v.into())
+        }
+        fn visit_str<E>(self, v: &str) -> Result<Self::Value, E> {
+            Ok(v.into())
+        }
+        fn visit_unit<E>(self) -> Result<Self::Value, E> {
+            Ok(serde_json::Value::Null)
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let mut items = Vec::new();
+            while let Some(Unique(v)) = seq.next_element()? {
+                items.push(v);
+            }
+            Ok(items.into())
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            let mut out = serde_json::Map::new();
+            while let Some(key) = map.next_key::<String>()? {
+                if out.contains_key(&key) {
+                    return Err(A::Error::custom(format!("the key `{key}` is given twice")));
+                }
+                let Unique(v) = map.next_value()?;
+                out.insert(key, v);
+            }
+            Ok(out.into())
+        }
+    }
+    serde_json::from_str::<Unique>(text)
+        .map(|u| u.0)
+        .map_err(|e| e.to_string())
 }
 
 /// The range each field may take. The bounds keep the largest configuration exportable in
@@ -270,6 +328,30 @@ mod tests {
 
     /// A change that breaks one field.
     type Mutation = fn(&mut Config);
+
+    #[test]
+    fn a_key_given_twice_is_refused_at_any_depth() {
+        let e = Config::from_json(r#"{"max_disp": 96, "max_disp": 128}"#, None).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "the key `max_disp` is given twice at line 1 column 27"
+        );
+        let e = Config::from_json(
+            r#"{"feature_heads": [1, 2, 4], "x": {"a": 1, "a": 2}}"#,
+            None,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("the key `a` is given twice"), "{e}");
+        // the same key in two objects is no repeat; values of every JSON kind come through
+        let c = Config::from_json(r#"{"cdga": false, "feature_heads": [1, 2, 4]}"#, None).unwrap();
+        assert!(!c.cdga);
+        let v = parse_unique_keys(r#"{"a": {"k": 1}, "b": {"k": [true, null, -2, 3.5, "s"]}}"#);
+        assert_eq!(
+            v.unwrap(),
+            serde_json::json!({"a": {"k": 1}, "b": {"k": [true, null, -2, 3.5, "s"]}})
+        );
+    }
 
     #[test]
     fn every_field_is_range_checked() {

@@ -25,6 +25,28 @@ fn ignorable(name: &str) -> bool {
     name.ends_with(".num_batches_tracked")
 }
 
+/// The largest magnitude a weight may have. Three layers of weights beyond it overflow float32
+/// (1e15^3 x a fan-in of 1e3 > 3.4e38), and a trained network's weights are below 1e4; so a
+/// larger value is a corrupt or wrongly cast file, whose export would output inf or NaN.
+pub const MAX_WEIGHT_MAGNITUDE: f32 = 1e15;
+
+/// Why `values` cannot be used, naming the tensor: NaN or infinite values, or values beyond
+/// [`MAX_WEIGHT_MAGNITUDE`] (a float64 beyond float32's range is infinite once cast).
+fn unusable_values(name: &str, values: &[f32]) -> Option<String> {
+    let bad = |v: &f32| !v.is_finite() || v.abs() > MAX_WEIGHT_MAGNITUDE;
+    let first = values.iter().position(bad)?;
+    let count = values.iter().filter(|v| bad(v)).count();
+    Some(format!(
+        "`{name}`: {count} of {} values NaN, infinite or beyond ±{MAX_WEIGHT_MAGNITUDE:e} (the first at index {first}: {})",
+        values.len(),
+        values[first]
+    ))
+}
+
+/// The largest weights file read: twice the largest configuration inside the ranges of
+/// `config.rs` (216M parameters) stored as float64.
+pub const MAX_WEIGHTS_BYTES: u64 = 4 << 30;
+
 /// A file's tensor as read: its shape and float32 data, or why it cannot be used.
 type ReadTensor = Result<(Vec<usize>, Vec<f32>), String>;
 
@@ -83,10 +105,11 @@ impl Weights {
     /// note). A DataParallel/DDP `module.` prefix on every name is stripped, with a note.
     /// PyTorch pickles are refused: reading one runs whatever code it holds.
     pub fn from_file(path: &Path) -> Result<Weights, Error> {
-        let bytes = std::fs::read(path).map_err(|e| Error::WeightsRead {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let bytes =
+            phasor_graph::read_input(path, MAX_WEIGHTS_BYTES).map_err(|e| Error::WeightsRead {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
         Weights::from_bytes(path, &bytes)
     }
 
@@ -116,7 +139,7 @@ impl Weights {
             ));
         }
         let mut cast = 0usize;
-        let mut tensors = BTreeMap::new();
+        let mut tensors: BTreeMap<String, ReadTensor> = BTreeMap::new();
         for (name, view) in st.tensors() {
             let name = match name.strip_prefix(DATA_PARALLEL_PREFIX) {
                 Some(rest) if prefixed => rest.to_string(),
@@ -152,6 +175,17 @@ impl Weights {
         }
         if cast > 0 {
             notes.push(format!("cast {cast} float64 tensors to float32"));
+        }
+        let unusable: Vec<String> = tensors
+            .iter()
+            .filter_map(|(name, t)| unusable_values(name, &t.as_ref().ok()?.1))
+            .collect();
+        if !unusable.is_empty() {
+            return Err(read_err(format!(
+                "{} tensors hold values no float32 network can compute with:\n  {}",
+                unusable.len(),
+                unusable.join("\n  ")
+            )));
         }
         Ok(Weights {
             source: Source::File {

@@ -389,3 +389,46 @@ fn seeded_weights_take_pytorchs_default_bound_from_each_layers_shape() {
     }
     assert!(filled > 100, "only {filled} tensors checked");
 }
+
+#[test]
+fn non_finite_or_overflowing_weights_are_refused_naming_each_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("w.safetensors");
+    let mut p = seeded();
+    p.get_mut("feature.stem.weight").unwrap().1[5] = f32::NAN;
+    let v = &mut p.get_mut("refine.output.weight").unwrap().1;
+    v[0] = f32::INFINITY;
+    v[2] = -f32::INFINITY;
+    // finite but beyond the bound: the export would overflow within a few layers
+    p.get_mut("c2f.cvr1.0.bias").unwrap().1[1] = 3.0e38;
+    write(&path, &p, false);
+    let e = Weights::from_file(&path)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        e.starts_with(&format!(
+            "cannot read weights {}: 3 tensors hold values",
+            path.display()
+        )),
+        "{e}"
+    );
+    assert!(e.contains("`feature.stem.weight`: 1 of 864 values NaN, infinite or beyond ±1e15 (the first at index 5: NaN)"), "{e}");
+    assert!(e.contains("`refine.output.weight`: 2 of 48 values"), "{e}");
+    assert!(e.contains("(the first at index 0: inf)"), "{e}");
+    assert!(e.contains("`c2f.cvr1.0.bias`: 1 of"), "{e}");
+    // a float64 beyond float32's range becomes infinite when cast, and is refused the same way
+    let mut p = seeded();
+    p.get_mut("feature.stem.bias").unwrap().1[0] = f32::MAX;
+    write(&path, &p, true);
+    let e = Weights::from_file(&path)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("`feature.stem.bias`: 1 of 32 values"), "{e}");
+    // the bound itself is allowed
+    let mut p = seeded();
+    p.get_mut("feature.stem.bias").unwrap().1[0] = 1e15;
+    write(&path, &p, false);
+    assert!(Weights::from_file(&path).is_ok());
+}

@@ -138,10 +138,8 @@ fn choose_weights(args: &Args, config: &Config) -> anyhow::Result<(Weights, Stri
 fn run(args: Args) -> anyhow::Result<()> {
     let mut config = match &args.config {
         Some(p) => {
-            if p.is_dir() {
-                bail!("configuration {}: is a directory", p.display());
-            }
-            let text = std::fs::read_to_string(p)
+            // a configuration is a few hundred bytes; 1 MiB leaves room for any formatting
+            let text = phasor_graph::read_input_text(p, 1 << 20)
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             Config::from_json(&text, args.variant.as_deref())
                 .map_err(|e| anyhow::anyhow!("configuration {}: {e}", p.display()))?

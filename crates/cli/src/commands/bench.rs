@@ -10,6 +10,10 @@ use phasor_runtime::Backend;
 use super::{BackendArg, ThreadArgs};
 use crate::limits;
 
+/// The most runs of either kind: a thousand runs of the default model at 384x1248 take hours on a
+/// laptop CPU, so a larger count is a typo, not a benchmark.
+const MAX_RUNS: i64 = 1000;
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     #[arg(long)]
@@ -22,11 +26,11 @@ pub struct BenchArgs {
     backend: Vec<BackendArg>,
     #[command(flatten)]
     threads: ThreadArgs,
-    /// Timed runs (the median, min and max are reported)
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+    /// Timed runs, 1 to 1000 (the median, min and max are reported)
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=MAX_RUNS))]
     runs: u32,
-    /// Untimed runs first
-    #[arg(long, default_value_t = 1)]
+    /// Untimed runs first, 0 to 1000
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=MAX_RUNS))]
     warmup: u32,
     /// Skip the per-node profile
     #[arg(long)]
@@ -56,6 +60,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     }
     limits::check_model_input("--size", h, w)?;
     let threads = a.threads.checked()?;
+    for (i, b) in a.backend.iter().enumerate() {
+        if a.backend[..i].iter().any(|x| x == b) {
+            let name = b
+                .to_possible_value()
+                .map(|v| v.get_name().to_string())
+                .unwrap_or_default();
+            bail!("--backend {name} is given twice; each backend is measured once");
+        }
+    }
     let mut reports = Vec::new();
     if a.child || a.backend.len() == 1 {
         let plan = bench::Plan {

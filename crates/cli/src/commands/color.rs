@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 
 use super::say_colour_range;
 
@@ -10,16 +10,26 @@ use super::say_colour_range;
 pub struct ColorArgs {
     /// A disparity: .pfm (inf for unknown), KITTI .png (0 for unknown) or .npy
     disparity: PathBuf,
-    /// The PNG to write (atomically)
+    /// The PNG to write (atomically); its name must end in .png
     out: PathBuf,
     /// The disparities the colours span, blue to red (default: the file's finite range)
-    #[arg(long, value_name = "LO:HI", value_parser = crate::parse_colour_range)]
+    #[arg(long, value_name = "LO:HI", allow_hyphen_values = true,
+          value_parser = crate::parse_colour_range)]
     range: Option<(f32, f32)>,
 }
 
 pub fn run(a: ColorArgs) -> anyhow::Result<()> {
+    let png_name = a.out.extension().and_then(|e| e.to_str());
+    if !png_name.is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+        bail!(
+            "{}: the colour view is a PNG; give an output name ending in .png",
+            a.out.display()
+        );
+    }
+    crate::refuse_overwriting(&[&a.disparity], &[&a.out])?;
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
-    let (png, lo, hi) = crate::encode_colour(&d, a.range)?;
+    let (png, lo, hi) = crate::encode_colour(&d, a.range)
+        .with_context(|| format!("colouring {}", a.disparity.display()))?;
     phasor_graph::write_atomic(&a.out, &png)
         .with_context(|| format!("cannot write {}", a.out.display()))?;
     say_colour_range(&a.out, lo, hi);

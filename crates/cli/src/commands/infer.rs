@@ -26,7 +26,8 @@ pub struct InferArgs {
     color: Option<PathBuf>,
     /// The disparities --color spans, blue to red, instead of the map's own range (to compare
     /// maps, or a map with its ground truth through `phasor color`)
-    #[arg(long, value_name = "LO:HI", requires = "color", value_parser = crate::parse_colour_range)]
+    #[arg(long, value_name = "LO:HI", requires = "color", allow_hyphen_values = true,
+          value_parser = crate::parse_colour_range)]
     color_range: Option<(f32, f32)>,
     /// Batch: left images; the right image of the same name is read from --right-dir
     #[arg(long, requires_all = ["right_dir", "output"])]
@@ -106,7 +107,8 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             ));
         }
     } else if let Some(list) = &a.list {
-        let text = std::fs::read_to_string(list)
+        // 64 MiB: a list of a few hundred thousand pairs
+        let text = phasor_graph::read_input_text(list, 64 << 20)
             .with_context(|| format!("cannot read {}", list.display()))?;
         for (i, line) in text
             .lines()
@@ -126,6 +128,24 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     } else {
         bail!("give LEFT RIGHT -o OUT, or --left-dir/--right-dir with -o DIR, or --list FILE");
     }
+    if jobs.is_empty() {
+        if let Some(list) = &a.list {
+            bail!(
+                "{}: no pairs (every line is blank or a # comment)",
+                list.display()
+            );
+        }
+    }
+    let mut inputs: Vec<&Path> = vec![&a.model];
+    let mut outputs: Vec<&Path> = Vec::new();
+    for (l, r, o) in &jobs {
+        inputs.extend([l.as_path(), r.as_path()]);
+        outputs.push(o);
+    }
+    if let Some(c) = &a.color {
+        outputs.push(c);
+    }
+    crate::refuse_overwriting(&inputs, &outputs)?;
     let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
     if jobs.len() == 1 {
         let (l, r, o) = &jobs[0];

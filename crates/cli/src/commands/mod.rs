@@ -14,7 +14,7 @@ pub mod eval;
 pub mod infer;
 pub mod synth;
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BackendArg {
     /// tract, pure Rust
     Tract,

@@ -13,6 +13,17 @@ from pathlib import Path
 VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite")
 
 
+def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
+    """A JSON object, refusing a key given twice (json keeps the last silently), as phasor-export
+    does."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"the key {key!r} is given twice")
+        out[key] = value
+    return out
+
+
 @dataclasses.dataclass
 class Config:
     max_disp: int = 192
@@ -70,8 +81,16 @@ class Config:
 
     @classmethod
     def load(cls, path: str | Path, base: str | None = None) -> Config:
+        path = Path(path)
+        # a FIFO would block the read; a configuration is a few hundred bytes
+        if path.exists() and not path.is_file():
+            raise ValueError(f"configuration {path}: is not a regular file")
+        if path.is_file() and path.stat().st_size > 1 << 20:
+            raise ValueError(f"configuration {path}: is over 1 MiB, not a configuration")
         try:
-            return cls.from_dict(json.loads(Path(path).read_text()), base)
+            return cls.from_dict(json.loads(path.read_text(), object_pairs_hook=_unique_keys), base)
+        except RecursionError:
+            raise ValueError(f"configuration {path}: nested too deeply to be a configuration") from None
         except (OSError, ValueError, TypeError) as e:
             raise ValueError(f"configuration {path}: {e}") from None
 

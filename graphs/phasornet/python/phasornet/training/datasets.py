@@ -31,18 +31,36 @@ class Sample:
     gt: Path
 
 
+# The largest training disparity or image read: 2^26 pixels (8192 x 8192), far above any
+# stereo dataset's frames, so a corrupt header cannot ask for gigabytes.
+MAX_PIXELS = 1 << 26
+
+
+def _regular(path: Path) -> None:
+    """A FIFO or device would block or stream forever; only regular files are read."""
+    if not Path(path).is_file():
+        raise LayoutError(f"{path}: missing or not a regular file")
+
+
 def read_pfm(path: Path) -> np.ndarray:
     """A one-channel PFM as float32 [H, W], top row first; unknown values stay inf."""
+    _regular(path)
     with open(path, "rb") as f:
         kind = f.readline().strip()
         if kind != b"Pf":
             raise LayoutError(f"{path}: not a one-channel PFM (header {kind!r})")
-        dims = f.readline().split()
-        scale = float(f.readline())
-        w, h = int(dims[0]), int(dims[1])
-        data = np.frombuffer(f.read(), dtype="<f4" if scale < 0 else ">f4")
-    if data.size != w * h:
-        raise LayoutError(f"{path}: {data.size} values for {w}x{h}")
+        try:
+            dims = f.readline().split()
+            scale = float(f.readline())
+            w, h = int(dims[0]), int(dims[1])
+        except (ValueError, IndexError):
+            raise LayoutError(f"{path}: not a PFM file (its size or scale line is unreadable)") from None
+        if not (0 < w and 0 < h and w * h <= MAX_PIXELS and np.isfinite(scale) and scale != 0):
+            raise LayoutError(f"{path}: a PFM of {w}x{h} with scale {scale} is not a disparity this reads")
+        buf = f.read(4 * w * h + 4)  # one value more than the header declares shows a longer file
+    if len(buf) != 4 * w * h:
+        raise LayoutError(f"{path}: {len(buf) // 4} values for {w}x{h}")
+    data = np.frombuffer(buf, dtype="<f4" if scale < 0 else ">f4")
     return np.flipud(data.reshape(h, w)).astype(np.float32)
 
 
@@ -52,15 +70,31 @@ def write_pfm(path: Path, d: np.ndarray) -> None:
     atomic_write_bytes(path, b"Pf\n%d %d\n-1.0\n" % (w, h) + np.flipud(d).astype("<f4").tobytes())
 
 
+def _open_image(path: Path) -> Image.Image:
+    _regular(path)
+    try:
+        img = Image.open(path)
+    except (OSError, Image.DecompressionBombError) as e:
+        raise LayoutError(f"{path}: not a readable image ({e})") from None
+    if img.width * img.height > MAX_PIXELS:
+        raise LayoutError(f"{path}: {img.width}x{img.height} is over the {MAX_PIXELS} pixels this reads")
+    return img
+
+
 def read_kitti_png(path: Path) -> np.ndarray:
     """KITTI's 16-bit PNG: value / 256, 0 unknown (inf here)."""
-    raw = np.asarray(Image.open(path), dtype=np.float32)
+    img = _open_image(path)
+    if img.mode not in ("I;16", "I;16B", "I"):
+        raise LayoutError(
+            f"{path}: a KITTI disparity is a 16-bit grayscale PNG (disparity x 256); this one is {img.mode}"
+        )
+    raw = np.asarray(img, dtype=np.float32)
     return np.where(raw > 0, raw / 256.0, np.inf).astype(np.float32)
 
 
 def read_image(path: Path) -> np.ndarray:
     """RGB float32 [3, H, W] in 0..255 from any PNG or JPEG (16-bit scaled down, gray repeated)."""
-    img = Image.open(path)
+    img = _open_image(path)
     if img.mode in ("I;16", "I;16B", "I"):
         a = np.asarray(img, dtype=np.float32) / 257.0
         a = np.repeat(a[..., None], 3, axis=2)

@@ -421,6 +421,16 @@ class Trainer:
 
 
 def main(argv=None) -> int:
+    try:
+        return run(argv)
+    except (datasets.LayoutError, photos.PhotoError) as e:
+        fail(str(e))
+    except OSError as e:  # a full disk, a folder that went away, a file that cannot be read
+        where = f"{e.filename}: " if e.filename else ""
+        fail(f"{where}{e.strerror or e}")
+
+
+def run(argv=None) -> int:
     args = parser().parse_args(argv)
     if args.until is not None and args.until > args.steps:
         fail(f"--until {args.until}: at most --steps {args.steps}")
