@@ -5,7 +5,7 @@
 #                 third size: TEST DATA ONLY (tools/real_pairs.py)
 #   data/photos/  the photographs the training scenes are made from, split into train and held
 #                 out (phasornet/training/photos.json)
-# `scripts/fetch_data.sh real` fetches the pairs alone (scripts/setup.sh does, for the tests).
+# `scripts/fetch_data.sh real` fetches the pairs alone (scripts/setup.sh --dev does, for the tests).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}

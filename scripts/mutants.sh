@@ -9,7 +9,7 @@
 #
 # Usage: scripts/mutants.sh CRATE [cargo-mutants arguments: --in-diff FILE, --shard K/N, --file F]
 # Needs cargo-mutants and cargo-nextest (`cargo install cargo-mutants cargo-nextest`) and the
-# release build of scripts/setup.sh. The mutants are written into this checkout one at a time
+# release build of scripts/setup.sh --dev. The mutants are written into this checkout one at a time
 # (--in-place): do not edit or build here while it runs.
 set -uo pipefail
 cd "$(dirname "$0")/.."

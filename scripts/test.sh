@@ -5,8 +5,8 @@
 # earlier one fails; the exit status is non-zero if any failed.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-for v in .venv .venv-lint; do
-  [ -x $v/bin/python ] || { echo "test: $v is missing; run scripts/setup.sh first" >&2; exit 1; }
+for v in .venv .venv-ort120 .venv-lint; do
+  [ -x $v/bin/python ] || { echo "test: $v is missing; run scripts/setup.sh --dev first" >&2; exit 1; }
 done
 set -e
 cargo build --release --locked --workspace

@@ -30,7 +30,7 @@ assert e1 < 1e-5 and e2 < 1e-5
 
 def test_plugin_runs_in_onnxruntime_1_20(zoo):
     py = OLD_VENV / "bin" / "python"
-    assert py.exists(), f"{py} is missing: scripts/setup.sh creates it"
+    assert py.exists(), f"{py} is missing: scripts/setup.sh --dev creates it"
     r = subprocess.run([str(py), "-c", SCRIPT, str(PLUGIN), str(zoo)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr[-3000:]
     assert r.stdout.startswith("1.20")

@@ -35,7 +35,7 @@ def run(args):
 @pytest.fixture(scope="module")
 def pairs():
     assert (REAL / "pairs.json").is_file(), (
-        f"{REAL} is missing: scripts/setup.sh fetches it (scripts/fetch_data.sh real)"
+        f"{REAL} is missing: scripts/setup.sh --dev fetches it (scripts/fetch_data.sh real)"
     )
     return REAL
 

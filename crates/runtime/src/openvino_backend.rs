@@ -37,7 +37,7 @@ pub fn find_library() -> Result<PathBuf> {
             p.display()
         ))),
         Lookup::NotFound(looked) => Err(err(format!(
-            "the OpenVINO C library (libopenvino_c.so) was not found; run `scripts/setup.sh`, which \
+            "the OpenVINO C library (libopenvino_c.so) was not found; run `scripts/setup.sh --dev`, which \
              installs the openvino wheel into .venv, or set {ENV_VAR}. Looked in: {}",
             looked
                 .iter()

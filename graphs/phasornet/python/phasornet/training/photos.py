@@ -66,7 +66,7 @@ def _wheel_data(module: str, *parts: str) -> Path:
     try:
         base = Path(importlib.import_module(module).__file__).parent
     except ImportError as e:
-        raise PhotoError(f"{module} is not installed (scripts/setup.sh installs it): {e}") from None
+        raise PhotoError(f"{module} is not installed (scripts/setup.sh --dev installs it): {e}") from None
     return base.joinpath(*parts)
 
 
