@@ -45,7 +45,7 @@ class WaveletQueryAttention(nn.Module):
         self.temperature = nn.Parameter(torch.ones(heads, 1, 1))
         self.project_out = conv(channels, channels, 1, bias=False)
 
-    def branch(self, name: str, x: torch.Tensor, bands) -> torch.Tensor:
+    def wavelet_branch(self, name: str, x: torch.Tensor, bands) -> torch.Tensor:
         processed = tuple(getattr(self, f"{name}_{band}")(b) for band, b in zip(BANDS, bands, strict=True))
         return idwt2(processed, self.wavelet)[..., : x.shape[2], : x.shape[3]]
 
@@ -54,9 +54,9 @@ class WaveletQueryAttention(nn.Module):
             q, k, v = self.qkv_dwconv(self.qkv(x)).chunk(3, 1)
         else:
             bands = dwt2(x, self.wavelet)
-            q = self.branch("q", x, bands)
+            q = self.wavelet_branch("q", x, bands)
             if self.form == "symmetric":
-                k, v = self.branch("k", x, bands), self.branch("v", x, bands)
+                k, v = self.wavelet_branch("k", x, bands), self.wavelet_branch("v", x, bands)
             else:
                 k, v = self.kv_dwconv(self.kv(x)).chunk(2, 1)
         a = attention_weights(q, k, self.heads, self.temperature)

@@ -41,29 +41,19 @@ def export(model, path: Path, dynamo: bool, example) -> dict:
     try:
         if dynamo:
             n, h, w = (torch.export.Dim(s, min=1 if s == "N" else 64, max=4096) for s in "NHW")
-            shapes = {"left": {0: n, 2: h, 3: w}, "right": {0: n, 2: h, 3: w}}
-            torch.onnx.export(
-                model,
-                (left, right),
-                str(path),
-                dynamo=True,
-                opset_version=20,
-                input_names=["left", "right"],
-                output_names=list(OUTPUTS),
-                dynamic_shapes=shapes,
-            )
+            shapes = {"dynamic_shapes": {"left": {0: n, 2: h, 3: w}, "right": {0: n, 2: h, 3: w}}}
         else:
-            axes = {"left": {0: "N", 2: "H", 3: "W"}, "right": {0: "N", 2: "H", 3: "W"}}
-            torch.onnx.export(
-                model,
-                (left, right),
-                str(path),
-                dynamo=False,
-                opset_version=20,
-                input_names=["left", "right"],
-                output_names=list(OUTPUTS),
-                dynamic_axes=axes,
-            )
+            shapes = {"dynamic_axes": {"left": {0: "N", 2: "H", 3: "W"}, "right": {0: "N", 2: "H", 3: "W"}}}
+        torch.onnx.export(
+            model,
+            (left, right),
+            str(path),
+            dynamo=dynamo,
+            opset_version=20,
+            input_names=["left", "right"],
+            output_names=list(OUTPUTS),
+            **shapes,
+        )
     except Exception as e:  # the report records whatever the exporter raised
         return {
             "exported": False,
