@@ -519,8 +519,16 @@ def test_export_refuses_repeated_keys_and_unusable_weights(files, tmp_path):
     t = load_file(str(w))
     t["refine.output.bias"] = torch.tensor([float("nan")])
     save_file(t, str(w))
-    refused([EXPORT, tmp_path / "m.onnx", "--variant", "lite", "--weights", w], "`refine.output.bias`: 1 of 1 values")
+    refused(
+        [EXPORT, tmp_path / "m.onnx", "--variant", "lite", "--weights", w],
+        "`refine.output.bias`: 1 of 1 values NaN or infinite",
+    )
     assert not (tmp_path / "m.onnx").exists()
+    # a finite value beyond 1e15 exports, with a warning naming the tensor
+    t["refine.output.bias"] = torch.tensor([1e30])
+    save_file(t, str(w))
+    rc, _, err, _ = run([EXPORT, tmp_path / "m.onnx", "--variant", "lite", "--weights", w])
+    assert rc == 0 and "warning: `refine.output.bias`: 1 of 1 values beyond ±1e15" in err, err
 
 
 def test_an_export_killed_mid_write_leaves_nothing_behind_the_next(tmp_path):

@@ -368,3 +368,42 @@ def test_a_failed_write_is_one_line_naming_the_file(tiny, tmp_path):
     assert f"phasor-train: {out / 'checkpoint.pt'}: File too large" in r.stderr, r.stderr
     assert not (out / "checkpoint.pt").exists()
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+
+
+def test_random_argument_vectors_end_cleanly(tiny, tmp_path):
+    """A property over argument vectors: 1 to 3 flags drawn from the trainer's numeric and path
+    flags, each with a hostile or ordinary value. Every run must end with exit 0 (it trained one
+    step) or 2 (a one-line refusal), never a traceback. Seeded, so a failure replays."""
+    import random
+
+    rng = random.Random(20261217)
+    flags = [
+        "--lr", "--warmup", "--weight-decay", "--threads", "--checkpoint-every", "--until",
+        "--cost-volume-loss", "--steps", "--batch", "--seed", "--crop", "--stage", "--data",
+        "--camera-effects", "--photo-max-disp", "--data-max-disp", "--init", "--config",
+    ]  # fmt: skip
+    values = ["-1", "0", "1", "2", "nan", "inf", "1e309", "", "x", "0.5", "64x64", "63x64", "99999999999",
+              "procedural", "photo-warp:/nonexistent", str(tmp_path), "/dev/null"]  # fmt: skip
+    for case in range(12):
+        extra = []
+        for flag in rng.sample(flags, rng.randint(1, 3)):
+            extra += [flag, rng.choice(values)]
+        r = train(tmp_path / f"r{case}", tiny / "tiny.json", "--steps", "1", *extra)
+        assert r.returncode in (0, 2), (extra, r.stderr[-2000:])
+        assert "Traceback" not in r.stderr, (extra, r.stderr[-2000:])
+
+
+def test_init_with_non_finite_weights_names_the_tensors(tiny, tmp_path):
+    from safetensors.torch import save_file
+
+    r = train(tmp_path / "o", tiny / "tiny.json", "--steps", "1", "--lr", "1e-12")
+    assert r.returncode == 0, r.stderr
+    state = load_file(str(tmp_path / "o" / "weights.safetensors"))
+    state["refine.output.weight"][0, 0] = float("nan")
+    state["feature.stem.bias"][:2] = float("inf")
+    bad = tmp_path / "bad.safetensors"
+    save_file(state, str(bad))
+    r = train(tmp_path / "t", tiny / "tiny.json", "--steps", "1", "--init", str(bad))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"--init {bad}: 2 tensors hold NaN or infinite values" in r.stderr, r.stderr
+    assert "feature.stem.bias (2 of 8)" in r.stderr and "refine.output.weight (1 of" in r.stderr, r.stderr

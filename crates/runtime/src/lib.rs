@@ -122,6 +122,9 @@ impl Session {
                 path: path.to_path_buf(),
                 message: if path.is_dir() {
                     "is a directory".into()
+                } else if path.exists() {
+                    // a FIFO would block the runtime's reader; a device would stream
+                    "is not a regular file (a FIFO, socket or device)".into()
                 } else {
                     "no such file".into()
                 },

@@ -25,19 +25,18 @@ fn ignorable(name: &str) -> bool {
     name.ends_with(".num_batches_tracked")
 }
 
-/// The largest magnitude a weight may have. Three layers of weights beyond it overflow float32
-/// (1e15^3 x a fan-in of 1e3 > 3.4e38), and a trained network's weights are below 1e4; so a
-/// larger value is a corrupt or wrongly cast file, whose export would output inf or NaN.
+/// The magnitude beyond which a weight draws a warning. Three layers of such weights overflow
+/// float32 (1e15^3 x a fan-in of 1e3 > 3.4e38), and a trained network's weights are below 1e4;
+/// so a larger value is most likely a corrupt or wrongly cast file.
 pub const MAX_WEIGHT_MAGNITUDE: f32 = 1e15;
 
-/// Why `values` cannot be used, naming the tensor: NaN or infinite values, or values beyond
-/// [`MAX_WEIGHT_MAGNITUDE`] (a float64 beyond float32's range is infinite once cast).
-fn unusable_values(name: &str, values: &[f32]) -> Option<String> {
-    let bad = |v: &f32| !v.is_finite() || v.abs() > MAX_WEIGHT_MAGNITUDE;
-    let first = values.iter().position(bad)?;
-    let count = values.iter().filter(|v| bad(v)).count();
+/// `name`'s values that are `what`, counted, with the first: `None` when there are none. (A
+/// float64 beyond float32's range is infinite once cast, so it counts as infinite.)
+fn count_of(name: &str, values: &[f32], what: &str, bad: impl Fn(f32) -> bool) -> Option<String> {
+    let first = values.iter().position(|&v| bad(v))?;
+    let count = values.iter().filter(|&&v| bad(v)).count();
     Some(format!(
-        "`{name}`: {count} of {} values NaN, infinite or beyond ±{MAX_WEIGHT_MAGNITUDE:e} (the first at index {first}: {})",
+        "`{name}`: {count} of {} values {what} (the first at index {first}: {})",
         values.len(),
         values[first]
     ))
@@ -176,17 +175,33 @@ impl Weights {
         if cast > 0 {
             notes.push(format!("cast {cast} float64 tensors to float32"));
         }
-        let unusable: Vec<String> = tensors
-            .iter()
-            .filter_map(|(name, t)| unusable_values(name, &t.as_ref().ok()?.1))
+        let values = || {
+            tensors
+                .iter()
+                .filter_map(|(n, t)| Some((n, &t.as_ref().ok()?.1)))
+        };
+        let unusable: Vec<String> = values()
+            .filter_map(|(name, v)| count_of(name, v, "NaN or infinite", |x| !x.is_finite()))
             .collect();
         if !unusable.is_empty() {
             return Err(read_err(format!(
-                "{} tensors hold values no float32 network can compute with:\n  {}",
+                "{} tensors hold NaN or infinite values:\n  {}",
                 unusable.len(),
                 unusable.join("\n  ")
             )));
         }
+        let huge = format!("beyond ±{MAX_WEIGHT_MAGNITUDE:e}");
+        notes.extend(
+            values()
+                .filter_map(|(name, v)| {
+                    count_of(name, v, &huge, |x| x.abs() > MAX_WEIGHT_MAGNITUDE)
+                })
+                .map(|c| {
+                    format!(
+                        "warning: {c}; the model's float32 arithmetic may overflow to inf or NaN"
+                    )
+                }),
+        );
         Ok(Weights {
             source: Source::File {
                 path: path.to_path_buf(),

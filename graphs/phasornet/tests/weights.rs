@@ -391,7 +391,7 @@ fn seeded_weights_take_pytorchs_default_bound_from_each_layers_shape() {
 }
 
 #[test]
-fn non_finite_or_overflowing_weights_are_refused_naming_each_tensor() {
+fn non_finite_weights_are_refused_and_huge_ones_warned_of_naming_each_tensor() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("w.safetensors");
     let mut p = seeded();
@@ -399,8 +399,6 @@ fn non_finite_or_overflowing_weights_are_refused_naming_each_tensor() {
     let v = &mut p.get_mut("refine.output.weight").unwrap().1;
     v[0] = f32::INFINITY;
     v[2] = -f32::INFINITY;
-    // finite but beyond the bound: the export would overflow within a few layers
-    p.get_mut("c2f.cvr1.0.bias").unwrap().1[1] = 3.0e38;
     write(&path, &p, false);
     let e = Weights::from_file(&path)
         .err()
@@ -408,27 +406,35 @@ fn non_finite_or_overflowing_weights_are_refused_naming_each_tensor() {
         .to_string();
     assert!(
         e.starts_with(&format!(
-            "cannot read weights {}: 3 tensors hold values",
+            "cannot read weights {}: 2 tensors hold NaN or infinite values",
             path.display()
         )),
         "{e}"
     );
-    assert!(e.contains("`feature.stem.weight`: 1 of 864 values NaN, infinite or beyond ±1e15 (the first at index 5: NaN)"), "{e}");
-    assert!(e.contains("`refine.output.weight`: 2 of 48 values"), "{e}");
-    assert!(e.contains("(the first at index 0: inf)"), "{e}");
-    assert!(e.contains("`c2f.cvr1.0.bias`: 1 of"), "{e}");
-    // a float64 beyond float32's range becomes infinite when cast, and is refused the same way
+    assert!(
+        e.contains(
+            "`feature.stem.weight`: 1 of 864 values NaN or infinite (the first at index 5: NaN)"
+        ),
+        "{e}"
+    );
+    assert!(
+        e.contains(
+            "`refine.output.weight`: 2 of 48 values NaN or infinite (the first at index 0: inf)"
+        ),
+        "{e}"
+    );
+    // finite but beyond 1e15: loaded, with a warning naming the tensor; the bound itself is quiet
     let mut p = seeded();
-    p.get_mut("feature.stem.bias").unwrap().1[0] = f32::MAX;
-    write(&path, &p, true);
-    let e = Weights::from_file(&path)
-        .err()
-        .expect("refused")
-        .to_string();
-    assert!(e.contains("`feature.stem.bias`: 1 of 32 values"), "{e}");
-    // the bound itself is allowed
-    let mut p = seeded();
+    p.get_mut("c2f.cvr1.0.bias").unwrap().1[1] = 3.0e38;
     p.get_mut("feature.stem.bias").unwrap().1[0] = 1e15;
     write(&path, &p, false);
-    assert!(Weights::from_file(&path).is_ok());
+    let w = Weights::from_file(&path).unwrap();
+    assert_eq!(w.notes().len(), 1, "{:?}", w.notes());
+    assert!(
+        w.notes()[0].starts_with(
+            "warning: `c2f.cvr1.0.bias`: 1 of 32 values beyond ±1e15 (the first at index 1: "
+        ),
+        "{:?}",
+        w.notes()
+    );
 }

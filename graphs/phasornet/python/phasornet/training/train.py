@@ -196,6 +196,7 @@ def parser() -> argparse.ArgumentParser:
         "without training (the label gives the step reached and the steps planned)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar (logs still written)")
+    p.add_argument("--debug", action="store_true", help="show the Python traceback of an unexpected error")
     return p
 
 
@@ -213,11 +214,18 @@ def atomic_save(obj, path: Path) -> None:
 def load_weights(model: PhasorNet, path: Path) -> None:
     from safetensors.torch import load_file
 
+    if not Path(path).is_file():  # a FIFO would block the read
+        fail(f"--init {path}: missing or not a regular file")
     try:
         state = load_file(str(path))
     except Exception as e:  # safetensors raises its own error types
         fail(f"--init {path}: cannot read safetensors: {e}")
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
+    bad = [(k, int((~torch.isfinite(v)).sum())) for k, v in state.items() if v.is_floating_point()]
+    bad = [(k, n) for k, n in bad if n]
+    if bad:
+        listed = ", ".join(f"{k} ({n} of {state[k].numel()})" for k, n in bad[:5])
+        fail(f"--init {path}: {len(bad)} tensors hold NaN or infinite values: {listed}")
     own = model.state_dict()
     for name, value in state.items():  # load_state_dict would raise on the first misfit, unnamed
         if name in own and value.shape != own[name].shape:
@@ -421,13 +429,21 @@ class Trainer:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv
     try:
         return run(argv)
     except (datasets.LayoutError, photos.PhotoError) as e:
         fail(str(e))
     except OSError as e:  # a full disk, a folder that went away, a file that cannot be read
+        if debug:
+            raise
         where = f"{e.filename}: " if e.filename else ""
         fail(f"{where}{e.strerror or e}")
+    except Exception as e:  # anything else is a bug or an environment problem: one line, unless --debug
+        if debug:
+            raise
+        fail(f"{type(e).__name__}: {e} (run again with --debug for the traceback)")
 
 
 def run(argv=None) -> int:
