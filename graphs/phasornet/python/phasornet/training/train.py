@@ -474,10 +474,7 @@ def run(argv=None) -> int:
         cfg = Config.load(args.config, args.variant) if args.config else Config.variant(args.variant or "default")
     except ValueError as e:
         fail(str(e))
-    try:
-        uses_photos = any(name in datasets.PHOTO_SOURCES for name, _ in datasets.parse_sources(args.data))
-    except datasets.LayoutError as e:
-        fail(str(e))
+    uses_photos = any(name in datasets.PHOTO_SOURCES for name, _ in datasets.parse_sources(args.data))
     if uses_photos and not 0 < args.photo_max_disp < min(args.crop[1], cfg.max_disp):
         fail(
             f"--photo-max-disp {args.photo_max_disp}: must be above 0 and below both the crop width "
@@ -493,10 +490,7 @@ def run(argv=None) -> int:
     if world_size > 1:
         distributed.start(args.device)
     writer = rank == 0  # every rank holds the same state; one writes it
-    try:
-        trainer = Trainer(args, cfg, rank, world_size)
-    except (datasets.LayoutError, photos.PhotoError) as e:
-        fail(str(e))
+    trainer = Trainer(args, cfg, rank, world_size)  # a bad dataset or photo folder: main's one line
     ckpt = args.out / CHECKPOINT
     if ckpt.exists():
         try:
