@@ -15,7 +15,8 @@ if ! apt-cache show opencv-doc >/dev/null 2>&1; then
   if [ "$(id -u)" = 0 ]; then apt-get update -qq; else
     echo "fetch_data: apt has no package lists; run 'apt-get update' as root once" >&2; exit 1; fi
 fi
-if [ ! -f data/real/pairs.json ]; then
+# calib.txt and the chessboards came later than the pairs: an older fetch is redone
+if [ ! -f data/real/pairs.json ] || [ ! -f data/real/full/motorcycle/calib.txt ] || [ ! -f data/real/chessboard/intrinsics.yml ]; then
   .venv/bin/python graphs/phasornet/python/tools/real_pairs.py fetch data/real
 fi
 if [ "$what" = all ] && [ ! -f data/photos/manifest.json ]; then

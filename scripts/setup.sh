@@ -7,7 +7,8 @@
 #   scripts/setup.sh --dev   also the test and training side: torch (the PhasorNet twin and
 #                            phasor-train), OpenVINO, OpenCV, onnxscript, PyWavelets, pytest and
 #                            the rest in .venv, .venv-ort120 (the oldest onnxruntime tested),
-#                            .venv-lint (ruff), the real test pairs, and the whole workspace.
+#                            .venv-lint (ruff), the real test pairs, Chromium and the browser
+#                            demo's npm packages, and the whole workspace.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -44,10 +45,10 @@ RUNTIME="onnxruntime==1.32.0 numpy==2.4.6"
 # torch.onnx's dynamo exporter, for graphs/phasornet/python/tools/torch_onnx_report.py. OpenVINO
 # runs the standard-op export in tests/python/test_twin.py. scikit-image segments the photos the
 # training scenes are made from, and it and scikit-learn carry some of those photos (and
-# Middlebury's Motorcycle, a test pair).
+# Middlebury's Motorcycle, a test pair). plyfile reads the point clouds in the tests.
 DEV="onnx==1.23.2 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0 torch==2.15.0 safetensors==0.8.0 \
 tqdm==4.70.1 opencv-python-headless==5.1.0.95 onnxscript==0.7.2 openvino==2026.5.0 \
-scikit-image==0.26.0 scikit-learn==1.9.1"
+scikit-image==0.26.0 scikit-learn==1.9.1 plyfile==1.1.5"
 
 if [ "$dev" = 1 ]; then
   # shellcheck disable=SC2086 # the lists are words
@@ -70,8 +71,22 @@ if ! ls .venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.* >/
 fi
 
 if [ "$dev" = 1 ]; then
-  # The real stereo pairs the tests re-score the shipped checkpoints on (test data only).
+  # The real stereo pairs the tests re-score the shipped checkpoints on (test data only), and
+  # the chessboard pairs of the rectification tests.
   scripts/fetch_data.sh real
+  # The browser test (tests/python/test_web.py): Debian's Chromium, and the page's npm packages
+  # (onnxruntime-web, playwright-core) as package-lock.json pins them.
+  if ! command -v chromium >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ]; then
+      echo "setup: installing chromium (apt)"
+      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    else
+      echo "setup: chromium is missing and this is not root: tests/python/test_web.py will be skipped" >&2
+    fi
+  fi
+  if [ ! -d examples/web/node_modules/playwright-core ] || [ examples/web/package-lock.json -nt examples/web/node_modules ]; then
+    npm ci --prefix examples/web --no-audit --no-fund --loglevel=error
+  fi
   cargo build --release --locked --workspace
 else
   # phasor-export, phasor, and the plugin library for onnxruntime hosts

@@ -110,3 +110,72 @@ def test_a_smaller_truth_is_unknown_across_depth_edges():
     img = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
     assert real_pairs.shrink_image(img, 3).shape == (1, 2, 3)
     assert real_pairs.shrink_image(img, 2)[0, 0, 0] == round(img[:2, :2, 0].mean())
+
+
+def test_motorcycle_calibration_is_scikit_images_at_each_size(pairs):
+    """calib.txt at full size is scikit-image's documented camera (tests/python/test_depth.py
+    checks the scaling to the smaller sizes)."""
+    full = (pairs / "full" / "motorcycle" / "calib.txt").read_text()
+    assert "cam0=[994.978000 0 311.193000; 0 994.978000 254.877000; 0 0 1]" in full
+    assert "doffs=31.086000" in full and "baseline=193.001" in full and "width=741" in full
+
+
+def test_each_size_sees_the_same_depths(pairs, tmp_path):
+    """Each size's calib.txt turns its own truth into the same depths: a half-size pixel's depth
+    is that of the full-size 2x2 block it was made from. The half-size truth is the block's mean
+    disparity halved, with f and doffs halved too, so its depth is exactly the harmonic mean of
+    the block's depths; float32 files leave a few roundings (measured: at most 2.1e-7)."""
+    z = {}
+    for size in ("full", "half"):
+        pair = pairs / size / "motorcycle"
+        out = tmp_path / f"{size}.pfm"
+        o = run([RELEASE / "phasor", "depth", pair / "disp0GT.pfm", "--calib", pair / "calib.txt", "--depth", out])
+        assert o.returncode == 0, o.stderr
+        z[size] = read_pfm(out).astype(np.float64)
+    h, w = z["half"].shape
+    blocks = z["full"][: 2 * h, : 2 * w].reshape(h, 2, w, 2)
+    # unknown depths are inf, whose reciprocal 0 would pass for a depth: those blocks drop out
+    whole = np.isfinite(blocks).all((1, 3))
+    harmonic = np.where(whole, 1 / np.where(whole[:, None, :, None], 1 / blocks, 1).mean((1, 3)), np.inf)
+    known = np.isfinite(z["half"]) & whole
+    relative = np.abs(z["half"][known] - harmonic[known]) / harmonic[known]
+    assert known.sum() > 0.5 * h * w
+    assert relative.max() < 1e-6, relative.max()
+
+
+def test_a_real_point_cloud(pairs, tmp_path):
+    """`phasor infer --calib --ply` on half-size Motorcycle with the shipped default, against the
+    cloud of the truth (`phasor depth`)."""
+    pair = pairs / "half" / "motorcycle"
+    model = tmp_path / "model.onnx"
+    o = run([RELEASE / "phasor-export", model])
+    assert o.returncode == 0, o.stderr
+    o = run(
+        [RELEASE / "phasor", "infer", "--model", model, pair / "im0.png", pair / "im1.png", "-o", tmp_path / "d.pfm"]
+        + ["--calib", pair / "calib.txt", "--depth", tmp_path / "z.pfm", "--ply", tmp_path / "p.ply", "--threads", "2"]
+    )
+    assert o.returncode == 0, o.stderr
+    o = run(
+        [RELEASE / "phasor", "depth", pair / "disp0GT.pfm", "--calib", pair / "calib.txt", "--left", pair / "im0.png"]
+        + ["--depth", tmp_path / "z_truth.pfm", "--ply", tmp_path / "truth.ply"]
+    )
+    assert o.returncode == 0, o.stderr
+    from plyfile import PlyData
+
+    truth_z = read_pfm(tmp_path / "z_truth.pfm")
+    known = np.isfinite(truth_z)
+    z = read_pfm(tmp_path / "z.pfm")
+    vertices = PlyData.read(str(tmp_path / "p.ply"))["vertex"]
+    assert len(vertices) == np.isfinite(z).sum() == z.size
+    assert len(PlyData.read(str(tmp_path / "truth.ply"))["vertex"]) == known.sum()
+    # the truth's depths: 2.1 m to 5.0 m, as the scene (a motorcycle before a workshop wall) is
+    assert 2.0 < truth_z[known].min() and truth_z[known].max() < 5.5
+    # relative depth error is about the disparity's error over d + doffs: the shipped default's
+    # median is 0.76 px of a median 35.5 px here (2.1%), measured 2.4% in depth; 4% bounds it
+    # with room for another checkpoint, and a wrong focal length, baseline or doffs moves it by
+    # far more (measured: doffs left out, 84%; a baseline 10% long, 12%)
+    relative = np.abs(z - truth_z)[known] / truth_z[known]
+    assert np.median(relative) < 0.04, np.median(relative)
+    # the cloud holds the depth file's points, in the image's order
+    zs = np.asarray(vertices["z"])
+    np.testing.assert_allclose(zs, z.reshape(-1), rtol=1e-7)

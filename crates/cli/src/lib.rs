@@ -54,6 +54,8 @@ pub struct Stereo {
     session: Session,
     model: PathBuf,
     output: usize,
+    /// Seconds spent in the runtime so far, decoding and writing excluded.
+    pub model_seconds: f64,
 }
 
 impl Stereo {
@@ -72,6 +74,7 @@ impl Stereo {
             session,
             model: model.to_path_buf(),
             output,
+            model_seconds: 0.0,
         })
     }
 
@@ -115,6 +118,15 @@ impl Stereo {
 
     /// The full-resolution disparity of a pair of images.
     pub fn run_files(&mut self, left: &Path, right: &Path) -> anyhow::Result<Disparity> {
+        Ok(self.run_files_keeping_left(left, right)?.0)
+    }
+
+    /// [`Stereo::run_files`], also giving back the left image as the model read it.
+    pub fn run_files_keeping_left(
+        &mut self,
+        left: &Path,
+        right: &Path,
+    ) -> anyhow::Result<(Disparity, Array4<f32>)> {
         let (l, r) = (read_rgb(left)?, read_rgb(right)?);
         if l.shape() != r.shape() {
             bail!(
@@ -127,7 +139,8 @@ impl Stereo {
                 r.shape()[2]
             );
         }
-        self.run(&l.into_dyn(), &r.into_dyn())
+        let d = self.run(&l.clone().into_dyn(), &r.into_dyn())?;
+        Ok((d, l))
     }
 
     /// The disparity of one pair given as [1, 3, H, W] arrays.
@@ -140,16 +153,16 @@ impl Stereo {
             );
         }
         limits::check_model_input("the input", shape[2], shape[3])?;
-        let mut out = self
-            .session
-            .run(&[left.view(), right.view()])
-            .with_context(|| {
-                format!(
-                    "running {} with {}",
-                    self.model.display(),
-                    self.session.backend()
-                )
-            })?;
+        let started = std::time::Instant::now();
+        let out = self.session.run(&[left.view(), right.view()]);
+        self.model_seconds += started.elapsed().as_secs_f64();
+        let mut out = out.with_context(|| {
+            format!(
+                "running {} with {}",
+                self.model.display(),
+                self.session.backend()
+            )
+        })?;
         let d = out.swap_remove(self.output).1;
         Self::check_disparity_shape(&self.model, &shape, d.shape())?;
         let (h, w) = (d.shape()[2], d.shape()[3]);

@@ -321,8 +321,14 @@ fn infer_writes_every_format_for_any_image_kind() {
         "--format",
         "npy",
     ]);
-    assert!(o.status.success(), "{}", text(&o).1);
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
     assert!(od.join("a.npy").exists() && od.join("b.npy").exists());
+    // a sequence reports its rate
+    assert!(
+        err.contains("wrote 2 disparities in") && err.contains("frames per second"),
+        "{err}"
+    );
     let list = dir.join("list.txt");
     std::fs::write(
         &list,

@@ -8,6 +8,9 @@
 //!   infinity mark unknown values.
 //!
 //! Writers are atomic (temporary file, then rename).
+//!
+//! Depth maps ([`encode_depth`]) use the same float formats, in metres with infinity for unknown,
+//! or a 16-bit PNG in millimetres with 0 for unknown (the convention of depth cameras' PNGs).
 
 use std::path::{Path, PathBuf};
 
@@ -97,6 +100,56 @@ pub fn encode_disparity(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatErr
         _ => Err(FormatError::UnknownFormat {
             path: path.to_path_buf(),
         }),
+    }
+}
+
+/// The bytes of a depth map (metres, `None` unknown) in the format `path`'s extension names:
+/// `.pfm` or `.npy` float32 with infinity for unknown, or `.png` 16-bit millimetres (rounded)
+/// with 0 for unknown. Also returns how many known depths a PNG could not hold (beyond 65.535 m,
+/// or below 0.5 mm), which it stores as unknown.
+pub fn encode_depth(
+    path: &Path,
+    width: usize,
+    height: usize,
+    depth: &[Option<f64>],
+) -> Result<(Vec<u8>, usize), FormatError> {
+    assert_eq!(
+        depth.len(),
+        width * height,
+        "the depth map fills {width}x{height}"
+    );
+    let metres = || {
+        Disparity::new(
+            width,
+            height,
+            depth
+                .iter()
+                .map(|z| z.map_or(f32::INFINITY, |z| z as f32))
+                .collect(),
+        )
+    };
+    match ext(path).as_str() {
+        "pfm" => Ok((encode_pfm(&metres()), 0)),
+        "npy" => Ok((encode_npy(&metres()), 0)),
+        "png" => {
+            let mut lost = 0;
+            let raw: Vec<u16> = depth
+                .iter()
+                .map(|z| match z.map(|z| (z * 1000.0).round()) {
+                    Some(mm) if (1.0..=65535.0).contains(&mm) => mm as u16,
+                    Some(_) => {
+                        lost += 1;
+                        0
+                    }
+                    None => 0,
+                })
+                .collect();
+            Ok((encode_png16(path, width, height, raw)?, lost))
+        }
+        _ => Err(invalid(
+            path,
+            "unknown depth format; use .pfm or .npy (metres) or .png (16-bit millimetres)",
+        )),
     }
 }
 
@@ -292,9 +345,17 @@ fn encode_kitti_png(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> 
             }
         })
         .collect();
-    let img =
-        image::ImageBuffer::<image::Luma<u16>, _>::from_raw(d.width as u32, d.height as u32, raw)
-            .expect("buffer fits");
+    encode_png16(path, d.width, d.height, raw)
+}
+
+fn encode_png16(
+    path: &Path,
+    width: usize,
+    height: usize,
+    raw: Vec<u16>,
+) -> Result<Vec<u8>, FormatError> {
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width as u32, height as u32, raw)
+        .expect("buffer fits");
     let mut bytes = Vec::new();
     img.write_to(
         &mut std::io::Cursor::new(&mut bytes),

@@ -4,13 +4,13 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use phasor_cli::commands::{bench, check, color, eval, infer, synth};
+use phasor_cli::commands::{bench, check, color, depth, eval, infer, rectify, synth};
 use phasor_cli::limits;
 
 #[derive(Parser)]
 #[command(
     version,
-    about = "PhasorNet tools: inference on image pairs, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
+    about = "PhasorNet tools: inference on image pairs, depth and point clouds, rectification, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
     after_help = limits::help()
 )]
 struct Cli {
@@ -41,6 +41,13 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Colour a disparity file (a prediction or a ground truth) with `infer --color`'s turbo map.
     Color(color::ColorArgs),
+    /// Turn a disparity file into depth in metres and a coloured point cloud (as `infer --calib
+    /// ... --depth/--ply` does for the pair it runs on).
+    #[command(after_help = limits::help())]
+    Depth(depth::DepthArgs),
+    /// Rectify a pair from a calibrated rig (OpenCV's stereoCalibrate output): undistortion and
+    /// Bouguet's rectification, as OpenCV's stereoRectify and remap, so that rows match.
+    Rectify(rectify::RectifyArgs),
     /// Measure latency, peak memory and the time per op kind, per backend.
     ///
     /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
@@ -59,6 +66,8 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Synth(s) => synth::run(s),
         Command::Color(a) => color::run(a),
+        Command::Depth(a) => depth::run(a),
+        Command::Rectify(a) => rectify::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

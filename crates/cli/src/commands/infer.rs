@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
+use super::depth::{self, CameraArgs};
 use super::{say_colour_range, BackendArg, ThreadArgs};
 
 #[derive(clap::Args)]
@@ -29,7 +30,9 @@ pub struct InferArgs {
     #[arg(long, value_name = "LO:HI", requires = "color", allow_hyphen_values = true,
           value_parser = crate::parse_colour_range)]
     color_range: Option<(f32, f32)>,
-    /// Batch: left images; the right image of the same name is read from --right-dir
+    /// Batch or a video's frames: the left images, in name order (a numbered sequence); the right
+    /// image of the same name is read from --right-dir. One session runs them all and the frames
+    /// per second are reported
     #[arg(long, requires_all = ["right_dir", "output"])]
     left_dir: Option<PathBuf>,
     #[arg(long)]
@@ -40,6 +43,8 @@ pub struct InferArgs {
     /// Batch: the extension of the outputs
     #[arg(long, default_value = "pfm", value_parser = ["pfm", "png", "npy"])]
     format: String,
+    #[command(flatten)]
+    camera: CameraArgs,
 }
 
 /// Writes the disparity, and its colour view if asked, all or nothing.
@@ -50,10 +55,22 @@ fn write_output(
     out: &Path,
     colour: Option<&Path>,
     colour_range: Option<(f32, f32)>,
+    camera: &CameraArgs,
 ) -> anyhow::Result<()> {
-    let d = stereo.run_files(left, right)?;
+    let (d, left_image) = stereo.run_files_keeping_left(left, right)?;
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
+    let geometry = if camera.wanted() {
+        let rgb = camera
+            .wants_colours()
+            .then(|| depth::rgb_bytes(&left_image));
+        Some(camera.encode(&d, rgb.as_deref())?)
+    } else {
+        None
+    };
+    for (p, b) in geometry.iter().flat_map(|g| &g.files) {
+        files.push((p, b));
+    }
     let view = colour
         .map(|_| crate::encode_colour(&d, colour_range))
         .transpose()?;
@@ -74,11 +91,15 @@ fn write_output(
     if let (Some(c), Some((_, lo, hi))) = (colour, view) {
         say_colour_range(c, lo, hi);
     }
+    for n in geometry.iter().flat_map(|g| &g.notes) {
+        eprintln!("{n}");
+    }
     Ok(())
 }
 
 pub fn run(a: InferArgs) -> anyhow::Result<()> {
     let threads = a.threads.checked()?;
+    a.camera.check()?;
     let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
         jobs.push((l.clone(), r.clone(), o.clone()));
@@ -145,19 +166,43 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     if let Some(c) = &a.color {
         outputs.push(c);
     }
+    if a.camera.wanted() && jobs.len() != 1 {
+        bail!("--depth and --ply write one pair's; give LEFT RIGHT -o OUT");
+    }
+    inputs.extend(a.camera.inputs());
+    outputs.extend(a.camera.outputs());
     crate::refuse_overwriting(&inputs, &outputs)?;
     let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
     if jobs.len() == 1 {
         let (l, r, o) = &jobs[0];
-        return write_output(&mut stereo, l, r, o, a.color.as_deref(), a.color_range);
+        return write_output(
+            &mut stereo,
+            l,
+            r,
+            o,
+            a.color.as_deref(),
+            a.color_range,
+            &a.camera,
+        );
     }
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    let started = std::time::Instant::now();
     for (l, r, o) in &jobs {
         bar.set_message(l.display().to_string());
-        write_output(&mut stereo, l, r, o, None, None)?;
+        write_output(&mut stereo, l, r, o, None, None, &a.camera)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    eprintln!("wrote {} disparities", jobs.len());
+    let wall = started.elapsed().as_secs_f64();
+    let n = jobs.len() as f64;
+    // one session for the whole sequence: the first frame's warm-up is in the figures
+    eprintln!(
+        "wrote {} disparities in {wall:.2} s: {:.2} frames per second ({:.2} counting the model \
+         alone, {:.3} s a frame; the rest is decoding and writing)",
+        jobs.len(),
+        n / wall,
+        n / stereo.model_seconds.max(1e-9),
+        stereo.model_seconds / n
+    );
     Ok(())
 }

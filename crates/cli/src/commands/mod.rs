@@ -10,8 +10,10 @@ use crate::limits;
 pub mod bench;
 pub mod check;
 pub mod color;
+pub mod depth;
 pub mod eval;
 pub mod infer;
+pub mod rectify;
 pub mod synth;
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -12,10 +12,15 @@ checkpoint or a setting.
   motorcycle_right.png, motorcycle_disp.npz: 741x500, a quarter of the original; inf = unknown).
 
 `fetch` writes DEST/{full,half,third}/{aloe,motorcycle}/ in `phasor eval --dataset middlebury`'s
-layout (im0.png, im1.png, disp0GT.pfm). Smaller sizes are box-filtered by 2 or 3 (the remainder
-rows and columns cropped first). A smaller truth pixel is the mean of its k x k block divided by
-k, and unknown unless every pixel of the block is known and they span at most k px: a block across
-a depth edge has no single disparity.
+layout (im0.png, im1.png, disp0GT.pfm), and Motorcycle's calib.txt at each size (`phasor infer
+--calib`): scikit-image's docstring gives the camera of its 741x500 images (focal length 994.978
+px, principal point (311.193, 254.877), dx 31.086 px, baseline 193.001 mm), and a smaller size's
+is that scaled about pixel centres (c' = (c + 0.5) / k - 0.5, f' = f / k). Aloe's package ships no
+calibration. It also copies opencv-doc's stereo_calib data, 13 unrectified chessboard pairs and
+intrinsics.yml, to DEST/chessboard/ for the tests of `phasor rectify`. Smaller sizes are
+box-filtered by 2 or 3 (the remainder rows and columns cropped first). A smaller truth pixel is
+the mean of its k x k block divided by k, and unknown unless every pixel of the block is known and
+they span at most k px: a block across a depth edge has no single disparity.
 
 `score` runs `phasor eval` on the model at each size, and SGBM (tools/sgbm_baseline.py, the
 row-filled baseline, numDisparities the next multiple of 16 above each size's largest truth)
@@ -78,9 +83,41 @@ def shrink_truth(d: np.ndarray, k: int) -> np.ndarray:
     return np.where(keep, safe.mean((1, 3)) / k, np.inf).astype(np.float32)
 
 
+# Motorcycle's camera at 741x500, as scikit-image's stereo_motorcycle() documents it
+MOTORCYCLE_CAMERA = {"focal": 994.978, "cx": 311.193, "cy": 254.877, "doffs": 31.086, "baseline_mm": 193.001}
+
+
+def middlebury_calib(camera: dict, k: int, width: int, height: int) -> str:
+    """calib.txt of `camera` for its images shrunk k times to width x height."""
+    f = camera["focal"] / k
+    cx, cy = (camera["cx"] + 0.5) / k - 0.5, (camera["cy"] + 0.5) / k - 0.5
+    doffs = camera["doffs"] / k
+    return (
+        f"cam0=[{f:.6f} 0 {cx:.6f}; 0 {f:.6f} {cy:.6f}; 0 0 1]\n"
+        f"cam1=[{f:.6f} 0 {cx + doffs:.6f}; 0 {f:.6f} {cy:.6f}; 0 0 1]\n"
+        f"doffs={doffs:.6f}\nbaseline={camera['baseline_mm']}\nwidth={width}\nheight={height}\n"
+    )
+
+
+# OpenCV's stereo_calib sample data: 13 unrectified chessboard pairs (9x6 inner corners) and the
+# two cameras' intrinsics; the tests of `phasor rectify` calibrate the rig from them
+CHESSBOARD_PAIRS = [f"{n:02d}" for n in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
+
+
+def copy_chessboard(packages: Path, dest: Path) -> None:
+    data = packages / "opencv-doc" / "root" / "usr/share/doc/opencv-doc/examples/data"
+    dest.mkdir(parents=True, exist_ok=True)
+    names = [f"{side}{n}.jpg" for n in CHESSBOARD_PAIRS for side in ("left", "right")] + ["intrinsics.yml"]
+    for name in names:
+        if not (data / name).is_file():
+            raise PhotoError(f"opencv-doc has no examples/data/{name}")
+        atomic_write_bytes(dest / name, (data / name).read_bytes())
+
+
 def fetch(dest: Path) -> None:
     with tempfile.TemporaryDirectory(prefix=".real-") as tmp:
         pairs = read_pairs(Path(tmp))
+        copy_chessboard(Path(tmp), dest / "chessboard")
     for size, k in SIZES.items():
         for name, (left, right, truth) in pairs.items():
             d = dest / size / name
@@ -93,6 +130,9 @@ def fetch(dest: Path) -> None:
             atomic_write_png(d / "im0.png", small[0])
             atomic_write_png(d / "im1.png", small[1])
             write_pfm(d / "disp0GT.pfm", small[2])
+            if name == "motorcycle":
+                h, w = small[2].shape
+                atomic_write_bytes(d / "calib.txt", middlebury_calib(MOTORCYCLE_CAMERA, k, w, h).encode())
     note = {
         "sizes": SIZES,
         "pairs": sorted(pairs),

@@ -1,0 +1,377 @@
+//! Depth maps and point clouds: the camera arguments `phasor infer` and `phasor depth` share, and
+//! `phasor depth`, which turns a disparity file into them.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use phasor_eval::Disparity;
+use phasor_geometry::calib::{self, LengthUnit, Source};
+use phasor_geometry::cloud::{self, DepthRange};
+use phasor_geometry::Rig;
+
+/// A calibration file is a few kilobytes; 1 MiB leaves room for comments and refuses a wrong
+/// file (an image) at once.
+const MAX_CALIB_BYTES: u64 = 1 << 20;
+
+#[derive(clap::Args)]
+pub struct CameraArgs {
+    /// Depth: the rectified rig's calibration: Middlebury's calib.txt, KITTI's
+    /// calib_cam_to_cam.txt (the colour pair, P_rect_02/03) or odometry calib.txt, or OpenCV's
+    /// stereoRectify output as FileStorage YAML/XML (P1 and P2, or Q). Give OpenCV's
+    /// intrinsics.yml and extrinsics.yml as two --calib. The format is read from the contents.
+    #[arg(long, value_name = "FILE", conflicts_with = "focal")]
+    calib: Vec<PathBuf>,
+    /// The length unit of an OpenCV calibration's translation (the square size's unit): OpenCV
+    /// stores none. Middlebury's are millimetres and KITTI's metres, as their files say.
+    #[arg(long, value_name = "UNIT", value_parser = ["m", "cm", "mm"])]
+    calib_unit: Option<String>,
+    /// The image size the calibration was made at, where its file does not record it
+    /// (Middlebury's width/height, KITTI's S_rect_02 and OpenCV's image_width/image_height do).
+    /// When the pair is smaller or larger by a uniform factor, the focal length, principal point
+    /// and doffs are scaled to it and the baseline is kept; a crop is refused.
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    calib_size: Option<(usize, usize)>,
+    /// Depth without a file: the focal length in pixels (at the pair's size)
+    #[arg(long, value_name = "PX", requires = "baseline")]
+    focal: Option<f64>,
+    /// With --focal: the baseline in metres
+    #[arg(long, value_name = "M", requires = "focal")]
+    baseline: Option<f64>,
+    /// With --focal: the right principal point's x minus the left's, in pixels
+    #[arg(
+        long,
+        value_name = "PX",
+        requires = "focal",
+        default_value_t = 0.0,
+        allow_hyphen_values = true
+    )]
+    doffs: f64,
+    /// With --focal: the principal point (default: the image centre)
+    #[arg(long, value_name = "CX,CY", requires = "focal", value_parser = parse_point)]
+    principal: Option<(f64, f64)>,
+    /// Write the depth in metres: .pfm or .npy (float32, inf where unknown) or .png (16-bit
+    /// millimetres, 0 where unknown or beyond 65.535 m)
+    #[arg(long, value_name = "FILE")]
+    depth: Option<PathBuf>,
+    /// Write the points as a binary little-endian PLY (float x, y, z in metres in the left
+    /// camera's frame: x right, y down, z forward; uchar red, green, blue from the left image)
+    #[arg(long, value_name = "FILE.ply")]
+    ply: Option<PathBuf>,
+    /// Drop pixels farther than this many metres (from --depth and --ply, as the two options
+    /// below)
+    #[arg(long, value_name = "M", allow_hyphen_values = true)]
+    max_depth: Option<f64>,
+    /// Drop pixels whose disparity plus doffs is below this many pixels, where one pixel of
+    /// error more than doubles the depth
+    #[arg(
+        long,
+        value_name = "PX",
+        default_value_t = 1.0,
+        allow_hyphen_values = true
+    )]
+    min_disparity: f64,
+    /// Drop pixels whose disparity differs from a neighbour's by more than this many pixels:
+    /// the blended disparities at depth edges, which land between the two surfaces
+    #[arg(long, value_name = "PX", allow_hyphen_values = true)]
+    max_jump: Option<f32>,
+}
+
+fn parse_size(text: &str) -> Result<(usize, usize), String> {
+    let (w, h) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, got `{text}`"))?;
+    let side = |t: &str| {
+        t.parse::<usize>()
+            .ok()
+            .filter(|v| (1..=1 << 20).contains(v))
+            .ok_or_else(|| format!("`{t}` is not an image side (1 to 2^20 pixels)"))
+    };
+    Ok((side(w)?, side(h)?))
+}
+
+fn parse_point(text: &str) -> Result<(f64, f64), String> {
+    let (x, y) = text
+        .split_once(',')
+        .ok_or_else(|| format!("expected CX,CY, got `{text}`"))?;
+    let v = |t: &str| {
+        t.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("`{t}` is not a number"))
+    };
+    Ok((v(x)?, v(y)?))
+}
+
+/// The files depth and point-cloud output write, encoded, with what to tell the user.
+pub struct Encoded {
+    pub files: Vec<(PathBuf, Vec<u8>)>,
+    pub notes: Vec<String>,
+}
+
+impl CameraArgs {
+    /// Whether any depth output is asked for.
+    pub fn wanted(&self) -> bool {
+        self.depth.is_some() || self.ply.is_some()
+    }
+
+    pub fn wants_colours(&self) -> bool {
+        self.ply.is_some()
+    }
+
+    pub fn inputs(&self) -> Vec<&Path> {
+        self.calib.iter().map(PathBuf::as_path).collect()
+    }
+
+    pub fn outputs(&self) -> Vec<&Path> {
+        self.depth
+            .iter()
+            .chain(&self.ply)
+            .map(PathBuf::as_path)
+            .collect()
+    }
+
+    /// Refuses a camera given without an output, an output without a camera, and bad ranges,
+    /// before any work is done.
+    pub fn check(&self) -> anyhow::Result<()> {
+        let camera = !self.calib.is_empty() || self.focal.is_some();
+        if self.wanted() && !camera {
+            bail!("--depth and --ply need the camera: --calib FILE, or --focal and --baseline");
+        }
+        if camera && !self.wanted() {
+            bail!("a camera (--calib or --focal) is given but no --depth or --ply to write");
+        }
+        if let Some(p) = &self.ply {
+            if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("ply")) {
+                bail!(
+                    "{}: the point cloud is a PLY file; give a name ending in .ply",
+                    p.display()
+                );
+            }
+        }
+        if let Some(d) = &self.depth {
+            let ext = d.extension().and_then(|e| e.to_str()).unwrap_or("");
+            if !["pfm", "npy", "png"].contains(&ext.to_ascii_lowercase().as_str()) {
+                bail!(
+                    "{}: --depth writes .pfm or .npy (metres) or .png (16-bit millimetres)",
+                    d.display()
+                );
+            }
+        }
+        if let Some(m) = self.max_depth {
+            if !(m.is_finite() && m > 0.0) {
+                bail!("--max-depth must be a positive number of metres, got {m}");
+            }
+        }
+        if !(self.min_disparity.is_finite() && self.min_disparity > 0.0) {
+            bail!(
+                "--min-disparity must be a positive number of pixels, got {}",
+                self.min_disparity
+            );
+        }
+        if let Some(j) = self.max_jump {
+            if !(j.is_finite() && j > 0.0) {
+                bail!("--max-jump must be a positive number of pixels, got {j}");
+            }
+        }
+        if self.calib_unit.is_some() && self.calib.is_empty() {
+            bail!("--calib-unit applies to an OpenCV --calib file");
+        }
+        Ok(())
+    }
+
+    /// The rig for a pair of `width` x `height`, with a line saying where it came from.
+    pub fn rig(&self, width: usize, height: usize) -> anyhow::Result<(Rig, String)> {
+        if let (Some(f), Some(b)) = (self.focal, self.baseline) {
+            let rig = calib::from_numbers(f, b, self.doffs, self.principal, (width, height))?;
+            return Ok((rig, "--focal/--baseline".to_string()));
+        }
+        let texts = self
+            .calib
+            .iter()
+            .map(|p| {
+                phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
+                    .with_context(|| format!("cannot read calibration {}", p.display()))
+            })
+            .collect::<anyhow::Result<Vec<String>>>()?;
+        let names: Vec<String> = self.calib.iter().map(|p| p.display().to_string()).collect();
+        let sources: Vec<Source> = names
+            .iter()
+            .zip(&texts)
+            .map(|(name, text)| Source { name, text })
+            .collect();
+        let unit = self.calib_unit.as_deref().and_then(LengthUnit::parse);
+        let (rig, format) = calib::parse(&sources, unit)?;
+        if let (Some(given), Some(recorded)) = (self.calib_size, rig.size) {
+            if given != recorded {
+                bail!(
+                    "{}: the file records {}x{} but --calib-size says {}x{}",
+                    names.join(" + "),
+                    recorded.0,
+                    recorded.1,
+                    given.0,
+                    given.1
+                );
+            }
+        }
+        let from = self.calib_size.or(rig.size);
+        let scaled = rig.for_image(width, height, self.calib_size, &names.join(" + "))?;
+        let how = match from {
+            Some((w, h)) if (w, h) != (width, height) => {
+                format!("{format}, scaled from {w}x{h} to {width}x{height}")
+            }
+            Some(_) => format!("{format}, at its size"),
+            None => format!("{format}, taken to be at the pair's size"),
+        };
+        Ok((scaled, format!("{} ({how})", names.join(" + "))))
+    }
+
+    /// Encodes the asked-for depth map and point cloud of `disparity`, coloured by `left_rgb`
+    /// (8-bit RGB, row-major, the disparity's size) when a PLY is asked for.
+    pub fn encode(
+        &self,
+        disparity: &Disparity,
+        left_rgb: Option<&[u8]>,
+    ) -> anyhow::Result<Encoded> {
+        let (rig, from) = self.rig(disparity.width, disparity.height)?;
+        let range = DepthRange {
+            min_disparity: self.min_disparity,
+            max_depth: self.max_depth.unwrap_or(f64::INFINITY),
+        };
+        let mut depth = cloud::depth_map(&rig, &disparity.data, range);
+        let mut notes = Vec::new();
+        if let Some(jump) = self.max_jump {
+            let dropped = cloud::drop_jumps(&mut depth, &disparity.data, disparity.width, jump);
+            notes.push(format!(
+                "--max-jump {jump}: dropped {dropped} pixels at depth edges"
+            ));
+        }
+        let known: Vec<f64> = depth.iter().flatten().copied().collect();
+        notes.insert(
+            0,
+            format!(
+            "camera: fx {:.3} px, fy {:.3} px, principal point ({:.2}, {:.2}), baseline {:.6} m, \
+             doffs {:.3} px, from {from}",
+            rig.fx, rig.fy, rig.cx, rig.cy, rig.baseline, rig.doffs
+        ),
+        );
+        let (lo, hi) = known.iter().fold((f64::INFINITY, 0f64), |(lo, hi), z| {
+            (lo.min(*z), hi.max(*z))
+        });
+        notes.push(if known.is_empty() {
+            "no pixel has a depth in range".to_string()
+        } else {
+            format!(
+                "{:.1}% of pixels have a depth, {lo:.3} m to {hi:.3} m",
+                100.0 * known.len() as f64 / depth.len() as f64
+            )
+        });
+        let mut files = Vec::new();
+        if let Some(path) = &self.depth {
+            let (bytes, lost) = phasor_eval::formats::encode_depth(
+                path,
+                disparity.width,
+                disparity.height,
+                &depth,
+            )?;
+            if lost > 0 {
+                notes.push(format!(
+                    "{}: {lost} depths outside 1..65535 mm are stored as unknown (0); .pfm or .npy \
+                     keep them",
+                    path.display()
+                ));
+            }
+            files.push((path.clone(), bytes));
+        }
+        if let Some(path) = &self.ply {
+            let rgb = left_rgb.context("a point cloud needs the left image's colours")?;
+            let points = cloud::points(&rig, disparity.width, &depth, rgb);
+            let comment = format!(
+                "phasor: fx {} fy {} cx {} cy {} baseline {} m doffs {}",
+                rig.fx, rig.fy, rig.cx, rig.cy, rig.baseline, rig.doffs
+            );
+            notes.push(format!("{}: {} points", path.display(), points.len()));
+            files.push((path.clone(), cloud::encode_ply(&points, &comment)));
+        }
+        Ok(Encoded { files, notes })
+    }
+}
+
+/// The left image as 8-bit RGB, row-major, from the [1, 3, H, W] array the model reads.
+pub fn rgb_bytes(image: &ndarray::Array4<f32>) -> Vec<u8> {
+    let (h, w) = (image.shape()[2], image.shape()[3]);
+    let mut out = Vec::with_capacity(h * w * 3);
+    for y in 0..h {
+        for x in 0..w {
+            for c in 0..3 {
+                out.push(image[[0, c, y, x]].round().clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    out
+}
+
+#[derive(clap::Args)]
+pub struct DepthArgs {
+    /// A disparity: .pfm (inf for unknown), KITTI .png (0 for unknown) or .npy, in pixels of the
+    /// left image
+    disparity: PathBuf,
+    /// The left image, for the point cloud's colours (its size must be the disparity's)
+    #[arg(long, value_name = "IMAGE")]
+    left: Option<PathBuf>,
+    #[command(flatten)]
+    camera: CameraArgs,
+}
+
+pub fn run(a: DepthArgs) -> anyhow::Result<()> {
+    a.camera.check()?;
+    if !a.camera.wanted() {
+        bail!("give --depth FILE or --ply FILE.ply to write, with --calib or --focal/--baseline");
+    }
+    if a.camera.wants_colours() && a.left.is_none() {
+        bail!("--ply needs --left IMAGE for the points' colours");
+    }
+    let mut inputs: Vec<&Path> = vec![&a.disparity];
+    inputs.extend(a.left.as_deref());
+    inputs.extend(a.camera.inputs());
+    crate::refuse_overwriting(&inputs, &a.camera.outputs())?;
+    let d = phasor_eval::formats::read_disparity(&a.disparity)?;
+    let rgb = match (&a.left, a.camera.wants_colours()) {
+        (Some(left), true) => {
+            let image = crate::read_rgb(left)?;
+            let (h, w) = (image.shape()[2], image.shape()[3]);
+            if (w, h) != (d.width, d.height) {
+                bail!(
+                    "{} is {w}x{h} but the disparity {} is {}x{}",
+                    left.display(),
+                    a.disparity.display(),
+                    d.width,
+                    d.height
+                );
+            }
+            Some(rgb_bytes(&image))
+        }
+        _ => None,
+    };
+    let encoded = a
+        .camera
+        .encode(&d, rgb.as_deref())
+        .with_context(|| format!("depth of {}", a.disparity.display()))?;
+    write_all(&encoded)
+}
+
+/// Writes every encoded file or none, then says what was written.
+pub fn write_all(encoded: &Encoded) -> anyhow::Result<()> {
+    let files: Vec<(&Path, &[u8])> = encoded
+        .files
+        .iter()
+        .map(|(p, b)| (p.as_path(), b.as_slice()))
+        .collect();
+    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
+        anyhow::anyhow!("cannot write {}: {e} (nothing was written)", p.display())
+    })?;
+    for n in &encoded.notes {
+        eprintln!("{n}");
+    }
+    Ok(())
+}

@@ -1,0 +1,408 @@
+//! Calibration files, each format read into one [`Rig`].
+//!
+//! | format | recognised by | lengths in |
+//! |---|---|---|
+//! | Middlebury `calib.txt` | a `cam0=` line | millimetres |
+//! | KITTI `calib_cam_to_cam.txt` (`P_rect_02`/`P_rect_03`), odometry `calib.txt` (`P2`/`P3`) | a `P_rect_0N:` or `PN:` line | metres |
+//! | OpenCV FileStorage YAML or XML with `P1` and `P2` (or `Q`) from `stereoRectify` | `%YAML` or `<opencv_storage>` | the calibration's own, stated by the caller |
+//!
+//! The caller reads the files (so that size limits and special files are its policy) and hands
+//! over their text with a name for the messages.
+
+mod kitti;
+mod middlebury;
+mod opencv;
+
+pub use opencv::stereo_rig;
+
+use crate::{GeometryError, Rig};
+
+/// A length unit for calibrations that do not state theirs (OpenCV's).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LengthUnit {
+    Metre,
+    Centimetre,
+    Millimetre,
+}
+
+impl LengthUnit {
+    pub fn metres(self) -> f64 {
+        match self {
+            LengthUnit::Metre => 1.0,
+            LengthUnit::Centimetre => 0.01,
+            LengthUnit::Millimetre => 0.001,
+        }
+    }
+
+    pub fn symbol(self) -> &'static str {
+        match self {
+            LengthUnit::Metre => "m",
+            LengthUnit::Centimetre => "cm",
+            LengthUnit::Millimetre => "mm",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<LengthUnit> {
+        match text {
+            "m" => Some(LengthUnit::Metre),
+            "cm" => Some(LengthUnit::Centimetre),
+            "mm" => Some(LengthUnit::Millimetre),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Middlebury,
+    Kitti,
+    OpenCv,
+}
+
+impl std::fmt::Display for Format {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Format::Middlebury => "Middlebury calib.txt",
+            Format::Kitti => "KITTI calibration",
+            Format::OpenCv => "OpenCV stereo calibration",
+        })
+    }
+}
+
+/// One calibration file's name (for messages) and text.
+pub struct Source<'a> {
+    pub name: &'a str,
+    pub text: &'a str,
+}
+
+/// Which format a file's text is in, or None.
+pub fn detect(text: &str) -> Option<Format> {
+    let start = text.trim_start_matches('\u{feff}').trim_start();
+    if start.starts_with("%YAML") || start.starts_with("<?xml") || text.contains("<opencv_storage")
+    {
+        return Some(Format::OpenCv);
+    }
+    for line in text.lines().map(str::trim) {
+        let key = line.split(['=', ':']).next().unwrap_or("").trim();
+        if line.contains('=') && key == "cam0" {
+            return Some(Format::Middlebury);
+        }
+        if line.contains(':') && kitti::is_projection_key(key) {
+            return Some(Format::Kitti);
+        }
+    }
+    None
+}
+
+/// Reads a calibration from one file, or from OpenCV's pair of files (`intrinsics.yml` and
+/// `extrinsics.yml`, merged). `unit` is the unit of an OpenCV calibration's translation (the
+/// square size's); the other formats state theirs, and giving one for them is an error.
+pub fn parse(sources: &[Source], unit: Option<LengthUnit>) -> Result<(Rig, Format), GeometryError> {
+    let Some(first) = sources.first() else {
+        return Err(GeometryError::format(
+            "--calib",
+            "no calibration file given",
+        ));
+    };
+    let formats: Vec<Format> = sources
+        .iter()
+        .map(|s| {
+            detect(s.text).ok_or_else(|| {
+                GeometryError::format(
+                    s.name,
+                    "not a calibration this tool reads: expected Middlebury's calib.txt (a \
+                     `cam0=` line), KITTI's calib_cam_to_cam.txt (`P_rect_02:`) or calib.txt \
+                     (`P2:`), or an OpenCV YAML or XML file from stereoRectify (P1 and P2, or Q)",
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let format = formats[0];
+    if sources.len() > 1 && formats.iter().any(|f| *f != Format::OpenCv) {
+        let odd = sources
+            .iter()
+            .zip(&formats)
+            .find(|(_, f)| **f != Format::OpenCv)
+            .map(|(s, _)| s.name)
+            .unwrap_or(first.name);
+        return Err(GeometryError::format(
+            odd,
+            "several calibration files are merged only for OpenCV (intrinsics.yml and \
+             extrinsics.yml); give one Middlebury or KITTI file",
+        ));
+    }
+    if format != Format::OpenCv {
+        if let Some(u) = unit {
+            return Err(GeometryError::format(
+                first.name,
+                format!(
+                    "--calib-unit {} applies to OpenCV calibrations only: a {format} states \
+                     its unit ({})",
+                    u.symbol(),
+                    if format == Format::Middlebury {
+                        "millimetres"
+                    } else {
+                        "metres"
+                    }
+                ),
+            ));
+        }
+    }
+    let rig = match format {
+        Format::Middlebury => middlebury::parse(first.name, first.text)?,
+        Format::Kitti => kitti::parse(first.name, first.text)?,
+        Format::OpenCv => {
+            let names: Vec<&str> = sources.iter().map(|s| s.name).collect();
+            let Some(unit) = unit else {
+                return Err(GeometryError::format(
+                    &names.join(" + "),
+                    "OpenCV calibrations carry no length unit: give --calib-unit m, cm or mm, \
+                     the unit of the square size the rig was calibrated with",
+                ));
+            };
+            opencv::parse(sources, unit)?
+        }
+    };
+    let name = sources
+        .iter()
+        .map(|s| s.name)
+        .collect::<Vec<_>>()
+        .join(" + ");
+    Ok((rig.validated(&name)?, format))
+}
+
+/// A rig from plain numbers: focal length and principal point in pixels, baseline in metres.
+/// Without a principal point the image centre is used (`(W - 1) / 2`, `(H - 1) / 2`).
+pub fn from_numbers(
+    focal: f64,
+    baseline: f64,
+    doffs: f64,
+    principal: Option<(f64, f64)>,
+    image: (usize, usize),
+) -> Result<Rig, GeometryError> {
+    let (cx, cy) =
+        principal.unwrap_or(((image.0 as f64 - 1.0) / 2.0, (image.1 as f64 - 1.0) / 2.0));
+    Rig {
+        fx: focal,
+        fy: focal,
+        cx,
+        cy,
+        baseline,
+        doffs,
+        size: None,
+    }
+    .validated("--focal/--baseline")
+}
+
+/// Parses one number of field `field`, naming the file and the field when it is not one.
+pub(crate) fn number(source: &str, field: &str, text: &str) -> Result<f64, GeometryError> {
+    let t = text.trim();
+    let v: f64 = t
+        .parse()
+        .map_err(|_| GeometryError::field(source, field, format!("`{t}` is not a number")))?;
+    if !v.is_finite() {
+        return Err(GeometryError::field(
+            source,
+            field,
+            format!("{t} is not finite"),
+        ));
+    }
+    Ok(v)
+}
+
+/// Parses whitespace-separated numbers, expecting exactly `count`.
+pub(crate) fn numbers(
+    source: &str,
+    field: &str,
+    text: &str,
+    count: usize,
+) -> Result<Vec<f64>, GeometryError> {
+    let values = text
+        .split_whitespace()
+        .map(|t| number(source, field, t))
+        .collect::<Result<Vec<f64>, _>>()?;
+    if values.len() != count {
+        return Err(GeometryError::field(
+            source,
+            field,
+            format!("expected {count} numbers, found {}", values.len()),
+        ));
+    }
+    Ok(values)
+}
+
+/// An image side stored as a number: a positive whole number below 2^20.
+pub(crate) fn side(source: &str, field: &str, v: f64) -> Result<usize, GeometryError> {
+    if v.fract() != 0.0 || !(1.0..=1_048_576.0).contains(&v) {
+        return Err(GeometryError::field(
+            source,
+            field,
+            format!("an image side must be a whole number of pixels from 1 to 2^20, got {v}"),
+        ));
+    }
+    Ok(v as usize)
+}
+
+/// The rig of two rectified 3x4 projection matrices `P = K [I | t]` (row-major), the right one's
+/// `P[0][3] = -fx * baseline` in `length` units: KITTI's and OpenCV's convention. The caller
+/// names the fields `left` and `right` for messages.
+pub(crate) fn from_projections(
+    source: &str,
+    (left_name, left): (&str, &[f64]),
+    (right_name, right): (&str, &[f64]),
+    metres_per_unit: f64,
+) -> Result<Rig, GeometryError> {
+    let fx = left[0];
+    if fx <= 0.0 {
+        return Err(GeometryError::field(
+            source,
+            left_name,
+            format!("the focal length P[0][0] must be positive, got {fx}"),
+        ));
+    }
+    if (right[0] - fx).abs() > 1e-6 * fx || (right[5] - left[5]).abs() > 1e-6 * fx {
+        return Err(GeometryError::field(
+            source,
+            right_name,
+            format!(
+                "its focal lengths ({}, {}) differ from {left_name}'s ({fx}, {}): not a \
+                 rectified pair",
+                right[0], right[5], left[5]
+            ),
+        ));
+    }
+    if (right[6] - left[6]).abs() > 1e-3 {
+        return Err(GeometryError::field(
+            source,
+            right_name,
+            format!(
+                "its principal point's y ({}) differs from {left_name}'s ({}): not a rectified \
+                 pair (rows would not match)",
+                right[6], left[6]
+            ),
+        ));
+    }
+    let (tx, ty) = (right[3] - left[3], right[7] - left[7]);
+    if ty.abs() > tx.abs() {
+        return Err(GeometryError::field(
+            source,
+            right_name,
+            "the cameras are one above the other (P[1][3] is the larger offset): a vertical rig; \
+             rotate the pair by 90 degrees and calibrate it as a horizontal one",
+        ));
+    }
+    Ok(Rig {
+        fx,
+        fy: left[5],
+        cx: left[2],
+        cy: left[6],
+        baseline: -tx / fx * metres_per_unit,
+        doffs: right[2] - left[2],
+        size: None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_are_recognised_by_content() {
+        assert_eq!(
+            detect("cam0=[1 0 0; 0 1 0; 0 0 1]\n"),
+            Some(Format::Middlebury)
+        );
+        assert_eq!(
+            detect("calib_time: x\nP_rect_02: 1 2\n"),
+            Some(Format::Kitti)
+        );
+        assert_eq!(detect("P0: 1 2 3\n"), Some(Format::Kitti));
+        assert_eq!(detect("%YAML:1.0\nM1: 3\n"), Some(Format::OpenCv));
+        assert_eq!(
+            detect("<?xml version=\"1.0\"?>\n<opencv_storage>"),
+            Some(Format::OpenCv)
+        );
+        assert_eq!(detect("focal 1000\n"), None);
+    }
+
+    #[test]
+    fn an_unknown_file_is_named() {
+        let e = parse(
+            &[Source {
+                name: "x.txt",
+                text: "hello",
+            }],
+            None,
+        )
+        .unwrap_err();
+        assert!(e.to_string().starts_with("x.txt: not a calibration"), "{e}");
+    }
+
+    #[test]
+    fn units_are_stated_once() {
+        let mb = "cam0=[1000 0 10; 0 1000 10; 0 0 1]\nbaseline=100\n";
+        let e = parse(
+            &[Source {
+                name: "calib.txt",
+                text: mb,
+            }],
+            Some(LengthUnit::Metre),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("millimetres"), "{e}");
+        let cv = "%YAML:1.0\nQ: !!opencv-matrix\n  rows: 4\n  cols: 4\n  dt: d\n  data: [1, 0, 0, \
+                  -10, 0, 1, 0, -10, 0, 0, 0, 1000, 0, 0, 10, 0]\n";
+        let e = parse(
+            &[Source {
+                name: "q.yml",
+                text: cv,
+            }],
+            None,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("--calib-unit"), "{e}");
+        let (rig, _) = parse(
+            &[Source {
+                name: "q.yml",
+                text: cv,
+            }],
+            Some(LengthUnit::Centimetre),
+        )
+        .unwrap();
+        // Q[3][2] = -1/Tx = 10: Tx = -0.1 cm
+        assert!((rig.baseline - 0.001).abs() < 1e-15, "{}", rig.baseline);
+    }
+
+    #[test]
+    fn two_files_only_for_opencv() {
+        let mb = "cam0=[1000 0 10; 0 1000 10; 0 0 1]\nbaseline=100\n";
+        let e = parse(
+            &[
+                Source {
+                    name: "a.txt",
+                    text: mb,
+                },
+                Source {
+                    name: "b.txt",
+                    text: mb,
+                },
+            ],
+            None,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("only for OpenCV"), "{e}");
+    }
+
+    #[test]
+    fn numbers_name_their_field() {
+        let e = numbers("k.txt", "P_rect_02", "1 2 x", 3).unwrap_err();
+        assert_eq!(e.to_string(), "k.txt: P_rect_02: `x` is not a number");
+        let e = numbers("k.txt", "P_rect_02", "1 2", 3).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "k.txt: P_rect_02: expected 3 numbers, found 2"
+        );
+        assert!(number("k.txt", "f", "inf").is_err());
+        assert!(side("k.txt", "width", 12.5).is_err());
+    }
+}

@@ -1,0 +1,211 @@
+//! Depth maps and coloured point clouds from a disparity map and a rig.
+
+use crate::Rig;
+
+/// Which pixels get a depth.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthRange {
+    /// Pixels whose `d + doffs` is below this are dropped (pixels).
+    pub min_disparity: f64,
+    /// Pixels farther than this are dropped (metres).
+    pub max_depth: f64,
+}
+
+impl Default for DepthRange {
+    /// Below 1 px of disparity a one-pixel error more than doubles the depth, so those pixels
+    /// carry no usable depth; no far limit beyond that.
+    fn default() -> DepthRange {
+        DepthRange {
+            min_disparity: 1.0,
+            max_depth: f64::INFINITY,
+        }
+    }
+}
+
+/// The depth in metres of each pixel of a row-major `width` x `height` disparity map, `None`
+/// where the disparity is unknown or outside `range`.
+pub fn depth_map(rig: &Rig, disparity: &[f32], range: DepthRange) -> Vec<Option<f64>> {
+    disparity
+        .iter()
+        .map(|&d| {
+            rig.depth(d, range.min_disparity)
+                .filter(|z| *z <= range.max_depth)
+        })
+        .collect()
+}
+
+/// Marks unknown the pixels whose disparity differs from one of its 8 neighbours' by more than
+/// `max_jump` px: at a depth edge a network blends the two sides, and such pixels land between
+/// the surfaces ("flying pixels"). An unknown neighbour does not count. Returns how many were
+/// dropped.
+pub fn drop_jumps(
+    depth: &mut [Option<f64>],
+    disparity: &[f32],
+    width: usize,
+    max_jump: f32,
+) -> usize {
+    let height = disparity.len() / width;
+    let mut drop = vec![false; disparity.len()];
+    for y in 0..height {
+        for x in 0..width {
+            let d = disparity[y * width + x];
+            if !d.is_finite() {
+                continue;
+            }
+            'neighbours: for ny in y.saturating_sub(1)..(y + 2).min(height) {
+                for nx in x.saturating_sub(1)..(x + 2).min(width) {
+                    let n = disparity[ny * width + nx];
+                    if n.is_finite() && (n - d).abs() > max_jump {
+                        drop[y * width + x] = true;
+                        break 'neighbours;
+                    }
+                }
+            }
+        }
+    }
+    let mut dropped = 0;
+    for (z, gone) in depth.iter_mut().zip(drop) {
+        if gone && z.is_some() {
+            *z = None;
+            dropped += 1;
+        }
+    }
+    dropped
+}
+
+/// A point with its colour.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Point {
+    pub xyz: [f32; 3],
+    pub rgb: [u8; 3],
+}
+
+/// The points of every pixel with a depth, row by row; `rgb` is the left image, row-major RGB,
+/// the disparity's size.
+pub fn points(rig: &Rig, width: usize, depth: &[Option<f64>], rgb: &[u8]) -> Vec<Point> {
+    assert_eq!(
+        rgb.len(),
+        depth.len() * 3,
+        "the colours must cover the depth map"
+    );
+    depth
+        .iter()
+        .enumerate()
+        .filter_map(|(i, z)| {
+            let z = (*z)?;
+            let p = rig.point((i % width) as f64, (i / width) as f64, z);
+            Some(Point {
+                xyz: p.map(|v| v as f32),
+                rgb: [rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]],
+            })
+        })
+        .collect()
+}
+
+/// A binary little-endian PLY file of the points: `float x, y, z` (metres, the left camera's
+/// frame: x right, y down, z forward) and `uchar red, green, blue`, 15 bytes a vertex.
+pub fn encode_ply(points: &[Point], comment: &str) -> Vec<u8> {
+    let comment: String = comment
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect();
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment {comment}\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+        points.len()
+    );
+    let mut out = Vec::with_capacity(header.len() + points.len() * 15);
+    out.extend_from_slice(header.as_bytes());
+    for p in points {
+        for v in p.xyz {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&p.rgb);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rig() -> Rig {
+        Rig {
+            fx: 100.0,
+            fy: 100.0,
+            cx: 1.0,
+            cy: 0.0,
+            baseline: 0.5,
+            doffs: 0.0,
+            size: None,
+        }
+    }
+
+    #[test]
+    fn a_plane_by_hand() {
+        // 3x2 pixels at 10 px: Z = 100 * 0.5 / 10 = 5 m everywhere, one pixel unknown
+        let d = [10.0, 10.0, 10.0, 10.0, f32::INFINITY, 0.5];
+        let z = depth_map(&rig(), &d, DepthRange::default());
+        assert_eq!(z, [Some(5.0), Some(5.0), Some(5.0), Some(5.0), None, None]);
+        let rgb: Vec<u8> = (0..18).collect();
+        let p = points(&rig(), 3, &z, &rgb);
+        assert_eq!(p.len(), 4);
+        // pixel (0, 1): X = (0 - 1) * 5 / 100, Y = 1 * 5 / 100
+        assert_eq!(p[3].xyz, [-0.05, 0.05, 5.0]);
+        assert_eq!(p[3].rgb, [9, 10, 11]);
+        let far = DepthRange {
+            max_depth: 4.0,
+            ..DepthRange::default()
+        };
+        assert!(depth_map(&rig(), &d, far).iter().all(Option::is_none));
+    }
+
+    #[test]
+    fn jumps_drop_both_sides_of_an_edge() {
+        // a 4x3 map with a 10 px step between columns 1 and 2, and one unknown pixel
+        let d = [
+            5.0,
+            5.0,
+            15.0,
+            15.0, //
+            5.0,
+            5.2,
+            15.0,
+            f32::INFINITY, //
+            5.0,
+            5.0,
+            5.5,
+            5.0,
+        ];
+        let mut z: Vec<Option<f64>> = d.iter().map(|v| v.is_finite().then_some(1.0)).collect();
+        let dropped = drop_jumps(&mut z, &d, 4, 1.0);
+        let kept: Vec<bool> = z.iter().map(Option::is_some).collect();
+        assert_eq!(
+            kept,
+            [
+                true, false, false, true, // 15 beside 15 and an unknown pixel: kept
+                true, false, false, false, //
+                true, false, false, false, // each touches a 15
+            ]
+        );
+        assert_eq!(dropped, 7);
+    }
+
+    #[test]
+    fn ply_layout() {
+        let p = [Point {
+            xyz: [1.0, -2.0, 3.5],
+            rgb: [1, 2, 3],
+        }];
+        let bytes = encode_ply(&p, "from\nx");
+        let text = String::from_utf8_lossy(&bytes);
+        let end = text.find("end_header\n").unwrap() + "end_header\n".len();
+        assert!(text.starts_with("ply\nformat binary_little_endian 1.0\ncomment from x\n"));
+        assert!(text.contains("element vertex 1\n"));
+        assert_eq!(bytes.len(), end + 15);
+        assert_eq!(&bytes[end..end + 4], &1.0f32.to_le_bytes());
+        assert_eq!(&bytes[end + 8..end + 12], &3.5f32.to_le_bytes());
+        assert_eq!(&bytes[end + 12..], &[1, 2, 3]);
+    }
+}

@@ -1,0 +1,251 @@
+"""`phasor rectify` (Rust, Bouguet's method) against OpenCV's stereoRectify, initUndistortRectifyMap
+and remap; and on a real rig, OpenCV's stereo_calib chessboards (opencv-doc, fetched by
+scripts/fetch_data.sh real): after rectification a chessboard corner has one row in both views."""
+
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+from conftest import RELEASE, ROOT
+
+CHESSBOARD = ROOT / "data" / "real" / "chessboard"
+PAIRS = ["01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14"]
+W, H = 320, 240
+
+
+def run(args):
+    return subprocess.run([str(a) for a in args], capture_output=True, text=True)
+
+
+def write_storage(path, nodes):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    for name, value in nodes.items():
+        fs.write(name, value)
+    fs.release()
+
+
+def read_storage(path, names):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    out = {n: fs.getNode(n).mat() for n in names}
+    fs.release()
+    return out
+
+
+# a rig with unequal cameras, both distortions, toe-in and roll; T in centimetres
+K1 = np.array([[300.0, 0, 165.0], [0, 302.0, 118.0], [0, 0, 1]])
+K2 = np.array([[305.0, 0, 158.0], [0, 304.0, 123.0], [0, 0, 1]])
+D1 = np.array([[-0.25, 0.08, 0.001, -0.0015, -0.01]])
+D2 = np.array([[0.1, -0.2, -0.002, 0.001, 0.03]])
+R = cv2.Rodrigues(np.array([0.02, -0.04, 0.01]))[0]
+T = np.array([[-6.2], [0.15], [0.3]])
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rig")
+    write_storage(d / "intrinsics.yml", {"M1": K1, "D1": D1, "M2": K2, "D2": D2})
+    write_storage(d / "extrinsics.xml", {"R": R, "T": T})
+    rng = np.random.default_rng(0)
+    texture = cv2.resize(
+        rng.integers(0, 255, (H // 8, W // 8, 3), dtype=np.uint8), (W, H), interpolation=cv2.INTER_CUBIC
+    )
+    cv2.imwrite(str(d / "l.png"), texture)
+    cv2.imwrite(str(d / "r.png"), texture[::-1].copy())
+    return d
+
+
+@pytest.mark.parametrize("alpha", [-1, 0, 0.5, 1])
+def test_matches_opencv(rig, tmp_path, alpha):
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", rig / "intrinsics.yml", "--calib", rig / "extrinsics.xml"]
+        + [rig / "l.png", rig / "r.png", "-o", *out, "--alpha", alpha, "--rectified-calib", tmp_path / "rect.yml"]
+    )
+    assert o.returncode == 0, o.stderr
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (W, H), R, T, alpha=alpha)
+    mine = read_storage(tmp_path / "rect.yml", ["R1", "R2", "P1", "P2", "Q"])
+    # rotations: double precision throughout, both sides
+    np.testing.assert_allclose(mine["R1"], r1, atol=1e-12)
+    np.testing.assert_allclose(mine["R2"], r2, atol=1e-12)
+    # OpenCV keeps the undistorted corners in float32 (2^-24 of a few hundred pixels is 2e-5 px
+    # a point); measured: at most 1.5e-5 px, on P2's -f T_x of 1880
+    for name, ref in [("P1", p1), ("P2", p2), ("Q", q)]:
+        np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
+    # the images: OpenCV's remap interpolates with 1/32-step fixed-point weights, which moves a
+    # pixel by at most one grey level from exact bilinear sampling (measured: max 1, mean 0.0)
+    for got, k, d, rr, pp, src in [(out[0], K1, D1, r1, p1, "l.png"), (out[1], K2, D2, r2, p2, "r.png")]:
+        mx, my = cv2.initUndistortRectifyMap(k, d, rr, pp, (W, H), cv2.CV_32FC1)
+        ref = cv2.remap(cv2.imread(str(rig / src)), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        diff = np.abs(ref.astype(int) - cv2.imread(str(got)).astype(int))
+        assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
+
+
+def test_the_rectified_cameras_give_depth(rig, tmp_path):
+    """The rectified calibration feeds `phasor depth`: a constant disparity comes back at
+    f b / d with OpenCV's f and b."""
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", rig / "intrinsics.yml", "--calib", rig / "extrinsics.xml"]
+        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml"]
+    )
+    assert o.returncode == 0, o.stderr
+    d = np.full((H, W), 20.0, np.float32)
+    np.save(tmp_path / "d.npy", d)
+    o = run(
+        [RELEASE / "phasor", "depth", tmp_path / "d.npy", "--calib", tmp_path / "rect.yml", "--calib-unit", "cm"]
+        + ["--depth", tmp_path / "z.npy"]
+    )
+    assert o.returncode == 0, o.stderr
+    _, _, p1, p2, _, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (W, H), R, T, alpha=-1)
+    baseline_m = -p2[0, 3] / p2[0, 0] / 100
+    np.testing.assert_allclose(np.load(tmp_path / "z.npy"), p1[0, 0] * baseline_m / 20.0, rtol=1e-6)
+
+
+# the flags of OpenCV's stereo_calib sample, which intrinsics.yml came from
+SAMPLE_FLAGS = (
+    cv2.CALIB_FIX_ASPECT_RATIO
+    + cv2.CALIB_ZERO_TANGENT_DIST
+    + cv2.CALIB_USE_INTRINSIC_GUESS
+    + cv2.CALIB_SAME_FOCAL_LENGTH
+    + cv2.CALIB_RATIONAL_MODEL
+    + cv2.CALIB_FIX_K3
+    + cv2.CALIB_FIX_K4
+    + cv2.CALIB_FIX_K5
+)
+
+
+@pytest.fixture(scope="module")
+def chessboard_rig(tmp_path_factory):
+    """The rig of OpenCV's stereo_calib sample, calibrated here as the sample does from its 13
+    chessboard pairs, starting from its intrinsics.yml: 14 distortion coefficients (the rational
+    model, tilt zero) and T in squares."""
+    assert (CHESSBOARD / "intrinsics.yml").is_file(), f"{CHESSBOARD}: run scripts/fetch_data.sh real"
+    guess = read_storage(CHESSBOARD / "intrinsics.yml", ["M1", "D1", "M2", "D2"])
+    board = np.zeros((54, 3), np.float32)
+    board[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2)
+    objects, lefts, rights = [], [], []
+    for n in PAIRS:
+        found = []
+        for side in ("left", "right"):
+            gray = cv2.imread(str(CHESSBOARD / f"{side}{n}.jpg"), cv2.IMREAD_GRAYSCALE)
+            ok, corners = cv2.findChessboardCorners(gray, (9, 6))
+            if ok:
+                corners = cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), (3, 30, 0.01))
+            found.append(corners if ok else None)
+        if all(c is not None for c in found):
+            objects.append(board)
+            lefts.append(found[0])
+            rights.append(found[1])
+    assert len(objects) >= 10
+    size = cv2.imread(str(CHESSBOARD / "left01.jpg")).shape[1::-1]
+    rms, m1, d1, m2, d2, r, t, _, _ = cv2.stereoCalibrate(
+        objects,
+        lefts,
+        rights,
+        guess["M1"],
+        guess["D1"],
+        guess["M2"],
+        guess["D2"],
+        size,
+        flags=SAMPLE_FLAGS,
+        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-5),
+    )
+    # measured: 0.47 px reprojection error; a board found in the wrong corner order is pixels off
+    assert rms < 1.0, rms
+    assert d1.size == 14
+    d = tmp_path_factory.mktemp("chessboard")
+    write_storage(d / "intrinsics.yml", {"M1": m1, "D1": d1, "M2": m2, "D2": d2})
+    write_storage(d / "extrinsics.yml", {"R": r, "T": t})
+    return d, {"M1": m1, "D1": d1, "M2": m2, "D2": d2}, r, t, size
+
+
+def corners(gray):
+    ok, c = cv2.findChessboardCorners(gray, (9, 6))
+    assert ok, "no chessboard found"
+    return cv2.cornerSubPix(gray, c, (11, 11), (-1, -1), (3, 30, 0.01)).reshape(-1, 2)
+
+
+def test_chessboard_rows_match_after_rectification(chessboard_rig, tmp_path):
+    """Every pair of the sample, rectified with alpha 0: a corner's rows agree in the two views
+    as well as after OpenCV's own rectification (stereoRectify + initUndistortRectifyMap +
+    remap), and far better than before."""
+    d, intr, r, t, size = chessboard_rig
+    r1, r2, p1, p2, *_ = cv2.stereoRectify(intr["M1"], intr["D1"], intr["M2"], intr["D2"], size, r, t, alpha=0)
+    maps = [
+        cv2.initUndistortRectifyMap(intr["M1"], intr["D1"], r1, p1, size, cv2.CV_32FC1),
+        cv2.initUndistortRectifyMap(intr["M2"], intr["D2"], r2, p2, size, cv2.CV_32FC1),
+    ]
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    means = []
+    for pair in PAIRS:
+        o = run(
+            [RELEASE / "phasor", "rectify", "--calib", d / "intrinsics.yml", "--calib", d / "extrinsics.yml"]
+            + [CHESSBOARD / f"left{pair}.jpg", CHESSBOARD / f"right{pair}.jpg", "-o", *out, "--alpha", "0"]
+        )
+        assert o.returncode == 0, o.stderr
+        images = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in out]
+        sources = [
+            cv2.imread(str(CHESSBOARD / f"{side}{pair}.jpg"), cv2.IMREAD_GRAYSCALE) for side in ("left", "right")
+        ]
+        references = [cv2.remap(g, *m, cv2.INTER_LINEAR) for g, m in zip(sources, maps, strict=True)]
+        # the same images as OpenCV's rectification: at alpha 0 and with this strongly distorted
+        # lens OpenCV 5.1's scale differs from ours by 2e-5 (f 510.776 against 510.786 px), which
+        # moves a pixel by at most 0.01 px, and OpenCV's 1/32-step weights add a grey level
+        # (measured: means of 0.024 to 0.032 grey levels, at most 2)
+        for ours, theirs in zip(images, references, strict=True):
+            diff = np.abs(ours.astype(int) - theirs.astype(int))
+            assert diff.mean() < 0.1 and diff.max() <= 3, (pair, diff.mean(), diff.max())
+        ours, theirs, raw = (
+            [corners(g) for g in images],
+            [corners(g) for g in references],
+            [corners(g) for g in sources],
+        )
+        rows = np.abs(ours[0][:, 1] - ours[1][:, 1])
+        their_rows = np.abs(theirs[0][:, 1] - theirs[1][:, 1])
+        assert abs(rows.max() - their_rows.max()) < 0.05, (pair, rows.max(), their_rows.max())
+        # before: rows apart by pixels
+        assert np.abs(raw[0][:, 1] - raw[1][:, 1]).mean() > 2.0, pair
+        means.append(rows.mean())
+    # after, measured: a mean row difference of 0.10 to 0.29 px per pair, and at most 0.43 to
+    # 0.78 px but for one pair, 2.6 px, where OpenCV's own gives the same: the residual of the
+    # calibration (0.47 px), not of the rectification
+    assert max(means) < 0.5, means
+
+
+BAD = [
+    ({"M1": K1, "D1": D1, "M2": K2, "D2": D2, "R": R}, "T: missing"),
+    ({"M1": K1, "D1": D1, "M2": K2, "D2": D2, "R": R * 1.01, "T": T}, "R: not a rotation"),
+    ({"M1": K1, "D1": np.zeros((1, 6)), "M2": K2, "D2": D2, "R": R, "T": T}, "D1: OpenCV has 4, 5, 8, 12 or 14"),
+    ({"M1": K1, "D1": D1, "M2": K2, "D2": D2, "R": R, "T": np.array([[0.1], [-6.0], [0.0]])}, "vertical rig"),
+    ({"M1": np.eye(3) * -1, "D1": D1, "M2": K2, "D2": D2, "R": R, "T": T}, "M1: not a camera matrix"),
+]
+
+
+@pytest.mark.parametrize("nodes,message", BAD, ids=[m.split(":")[0] for _, m in BAD])
+def test_bad_rigs_name_the_field(rig, tmp_path, nodes, message):
+    write_storage(tmp_path / "rig.yml", nodes)
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    o = run([RELEASE / "phasor", "rectify", "--calib", tmp_path / "rig.yml", rig / "l.png", rig / "r.png", "-o", *out])
+    assert o.returncode == 1 and message in o.stderr, o.stderr
+    assert "panicked" not in o.stderr
+    assert not any(p.exists() for p in out)
+
+
+def test_bad_arguments(rig, tmp_path):
+    calib = ["--calib", rig / "intrinsics.yml", "--calib", rig / "extrinsics.xml"]
+    cases = [
+        ([rig / "l.png", rig / "r.png", "-o", tmp_path / "a.jpg", tmp_path / "b.png"], "names ending in .png"),
+        ([rig / "l.png", rig / "r.png", "-o", tmp_path / "a.png", tmp_path / "a.png"], "twice"),
+        ([rig / "l.png", rig / "r.png", "-o", rig / "l.png", tmp_path / "b.png"], "l.png"),
+        ([rig / "l.png", rig / "r.png", "-o", tmp_path / "a.png", tmp_path / "b.png", "--alpha", "2"], "--alpha"),
+    ]
+    for args, message in cases:
+        o = run([RELEASE / "phasor", "rectify", *calib, *args])
+        assert o.returncode != 0 and message in o.stderr, (args, o.stderr)
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", ROOT / "README.md", rig / "l.png", rig / "r.png"]
+        + ["-o", tmp_path / "a.png", tmp_path / "b.png"]
+    )
+    assert o.returncode == 1 and "README.md: rectification reads OpenCV" in o.stderr, o.stderr
+    assert not any(tmp_path.iterdir())
