@@ -76,6 +76,22 @@ pub struct CameraArgs {
     max_jump: Option<f32>,
 }
 
+/// The calibration files' names (for messages) and texts, each a regular file within
+/// [`MAX_CALIB_BYTES`].
+pub fn read_calibrations(paths: &[PathBuf]) -> anyhow::Result<(Vec<String>, Vec<String>)> {
+    let texts = paths
+        .iter()
+        .map(|p| {
+            phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
+                .with_context(|| format!("cannot read calibration {}", p.display()))
+        })
+        .collect::<anyhow::Result<Vec<String>>>()?;
+    Ok((
+        paths.iter().map(|p| p.display().to_string()).collect(),
+        texts,
+    ))
+}
+
 fn parse_size(text: &str) -> Result<(usize, usize), String> {
     let (w, h) = text
         .split_once(['x', 'X'])
@@ -186,15 +202,7 @@ impl CameraArgs {
             let rig = calib::from_numbers(f, b, self.doffs, self.principal, (width, height))?;
             return Ok((rig, "--focal/--baseline".to_string()));
         }
-        let texts = self
-            .calib
-            .iter()
-            .map(|p| {
-                phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
-                    .with_context(|| format!("cannot read calibration {}", p.display()))
-            })
-            .collect::<anyhow::Result<Vec<String>>>()?;
-        let names: Vec<String> = self.calib.iter().map(|p| p.display().to_string()).collect();
+        let (names, texts) = read_calibrations(&self.calib)?;
         let sources: Vec<Source> = names
             .iter()
             .zip(&texts)

@@ -7,9 +7,6 @@ use anyhow::{bail, Context};
 use phasor_geometry::calib::{self, Source};
 use phasor_geometry::rectify::{self, Rectification};
 
-/// As for `phasor infer --calib`: a calibration is a few kilobytes.
-const MAX_CALIB_BYTES: u64 = 1 << 20;
-
 #[derive(clap::Args)]
 pub struct RectifyArgs {
     /// The rig as OpenCV's stereoCalibrate gives it, FileStorage YAML or XML: M1, D1, M2, D2
@@ -94,15 +91,7 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
     inputs.extend(a.calib.iter().map(PathBuf::as_path));
     crate::refuse_overwriting(&inputs, &outputs)?;
 
-    let texts = a
-        .calib
-        .iter()
-        .map(|p| {
-            phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
-                .with_context(|| format!("cannot read calibration {}", p.display()))
-        })
-        .collect::<anyhow::Result<Vec<String>>>()?;
-    let names: Vec<String> = a.calib.iter().map(|p| p.display().to_string()).collect();
+    let (names, texts) = super::depth::read_calibrations(&a.calib)?;
     for (name, text) in names.iter().zip(&texts) {
         if calib::detect(text) != Some(calib::Format::OpenCv) {
             bail!(

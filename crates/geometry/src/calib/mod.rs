@@ -152,10 +152,9 @@ pub fn parse(sources: &[Source], unit: Option<LengthUnit>) -> Result<(Rig, Forma
         Format::Middlebury => middlebury::parse(first.name, first.text)?,
         Format::Kitti => kitti::parse(first.name, first.text)?,
         Format::OpenCv => {
-            let names: Vec<&str> = sources.iter().map(|s| s.name).collect();
             let Some(unit) = unit else {
                 return Err(GeometryError::format(
-                    &names.join(" + "),
+                    &names(sources),
                     "OpenCV calibrations carry no length unit: give --calib-unit m, cm or mm, \
                      the unit of the square size the rig was calibrated with",
                 ));
@@ -163,12 +162,16 @@ pub fn parse(sources: &[Source], unit: Option<LengthUnit>) -> Result<(Rig, Forma
             opencv::parse(sources, unit)?
         }
     };
-    let name = sources
+    Ok((rig.validated(&names(sources))?, format))
+}
+
+/// The files' names as messages give them: `intrinsics.yml + extrinsics.yml`.
+pub(crate) fn names(sources: &[Source]) -> String {
+    sources
         .iter()
         .map(|s| s.name)
         .collect::<Vec<_>>()
-        .join(" + ");
-    Ok((rig.validated(&name)?, format))
+        .join(" + ")
 }
 
 /// A rig from plain numbers: focal length and principal point in pixels, baseline in metres.

@@ -238,11 +238,7 @@ fn mat3(data: &[f64]) -> Mat3 {
 /// rotation vector. Lengths stay in the file's unit: rectification does not need them.
 pub fn stereo_rig(sources: &[Source]) -> Result<StereoRig, GeometryError> {
     let nodes = read_all(sources)?;
-    let names = sources
-        .iter()
-        .map(|s| s.name)
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let names = super::names(sources);
     let missing = |key: &str| {
         GeometryError::field(
             &names,
@@ -300,11 +296,7 @@ pub fn stereo_rig(sources: &[Source]) -> Result<StereoRig, GeometryError> {
 
 pub(super) fn parse(sources: &[Source], unit: LengthUnit) -> Result<Rig, GeometryError> {
     let nodes = read_all(sources)?;
-    let names = sources
-        .iter()
-        .map(|s| s.name)
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let names = super::names(sources);
     let metres = unit.metres();
     let mut rig = match (matrix(&nodes, "P1", 3, 4)?, matrix(&nodes, "P2", 3, 4)?) {
         (Some((source, p1)), Some((_, p2))) => {
