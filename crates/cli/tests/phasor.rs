@@ -301,6 +301,8 @@ fn infer_writes_every_format_for_any_image_kind() {
     }
     // batch: folders and a list
     let (ld, rd, od) = (dir.join("left"), dir.join("right"), dir.join("out"));
+    let calib = dir.join("calib.txt");
+    std::fs::write(&calib, "cam0=[100 0 40; 0 100 30; 0 0 1]\nbaseline=50\n").unwrap();
     for d in [&ld, &rd] {
         std::fs::create_dir_all(d).unwrap();
         rgb.save(d.join("a.png")).unwrap();
@@ -320,10 +322,26 @@ fn infer_writes_every_format_for_any_image_kind() {
         od.to_str().unwrap(),
         "--format",
         "npy",
+        "--calib",
+        calib.to_str().unwrap(),
+        "--depth",
+        dir.join("depth").to_str().unwrap(),
+        "--depth-format",
+        "png",
+        "--ply",
+        dir.join("clouds").to_str().unwrap(),
     ]);
     let (_, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(od.join("a.npy").exists() && od.join("b.npy").exists());
+    // each pair's depth and cloud, named as its disparity; the camera said once
+    for stem in ["a", "b"] {
+        let mm = image::open(dir.join("depth").join(format!("{stem}.png"))).unwrap();
+        assert_eq!(mm.color(), image::ColorType::L16);
+        let ply = std::fs::read(dir.join("clouds").join(format!("{stem}.ply"))).unwrap();
+        assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+    }
+    assert_eq!(err.matches("camera: fx").count(), 1, "{err}");
     // a sequence reports its rate
     assert!(
         err.contains("wrote 2 disparities in") && err.contains("frames per second"),

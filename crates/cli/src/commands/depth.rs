@@ -50,12 +50,17 @@ pub struct CameraArgs {
     #[arg(long, value_name = "CX,CY", requires = "focal", value_parser = parse_point)]
     principal: Option<(f64, f64)>,
     /// Write the depth in metres: .pfm or .npy (float32, inf where unknown) or .png (16-bit
-    /// millimetres, 0 where unknown or beyond 65.535 m)
-    #[arg(long, value_name = "FILE")]
+    /// millimetres, 0 where unknown or beyond 65.535 m). In batch mode (`infer --left-dir` or
+    /// `--list`), a folder of one file per pair, named as its disparity, in --depth-format
+    #[arg(long, value_name = "FILE|DIR")]
     depth: Option<PathBuf>,
+    /// Batch mode: the depth files' format
+    #[arg(long, default_value = "pfm", value_parser = ["pfm", "npy", "png"], requires = "depth")]
+    depth_format: String,
     /// Write the points as a binary little-endian PLY (float x, y, z in metres in the left
-    /// camera's frame: x right, y down, z forward; uchar red, green, blue from the left image)
-    #[arg(long, value_name = "FILE.ply")]
+    /// camera's frame: x right, y down, z forward; uchar red, green, blue from the left image).
+    /// In batch mode, a folder of one .ply per pair
+    #[arg(long, value_name = "FILE.ply|DIR")]
     ply: Option<PathBuf>,
     /// Drop pixels farther than this many metres (from --depth and --ply, as the two options
     /// below)
@@ -119,6 +124,18 @@ fn parse_point(text: &str) -> Result<(f64, f64), String> {
     Ok((v(x)?, v(y)?))
 }
 
+/// Where one pair's depth map and point cloud go.
+pub struct Targets {
+    pub depth: Option<PathBuf>,
+    pub ply: Option<PathBuf>,
+}
+
+impl Targets {
+    pub fn paths(&self) -> impl Iterator<Item = &Path> {
+        self.depth.iter().chain(&self.ply).map(PathBuf::as_path)
+    }
+}
+
 /// The files depth and point-cloud output write, encoded, with what to tell the user.
 pub struct Encoded {
     pub files: Vec<(PathBuf, Vec<u8>)>,
@@ -139,17 +156,35 @@ impl CameraArgs {
         self.calib.iter().map(PathBuf::as_path).collect()
     }
 
-    pub fn outputs(&self) -> Vec<&Path> {
-        self.depth
-            .iter()
-            .chain(&self.ply)
-            .map(PathBuf::as_path)
-            .collect()
+    /// The depth and PLY files of one pair: the files given, or in batch mode the files named
+    /// `stem` in the folders given.
+    pub fn targets(&self, batch: Option<&str>) -> Targets {
+        match batch {
+            None => Targets {
+                depth: self.depth.clone(),
+                ply: self.ply.clone(),
+            },
+            Some(stem) => Targets {
+                depth: self
+                    .depth
+                    .as_ref()
+                    .map(|d| d.join(format!("{stem}.{}", self.depth_format))),
+                ply: self.ply.as_ref().map(|d| d.join(format!("{stem}.ply"))),
+            },
+        }
+    }
+
+    /// In batch mode, makes the output folders.
+    pub fn create_folders(&self) -> anyhow::Result<()> {
+        for d in self.depth.iter().chain(&self.ply) {
+            std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+        }
+        Ok(())
     }
 
     /// Refuses a camera given without an output, an output without a camera, and bad ranges,
-    /// before any work is done.
-    pub fn check(&self) -> anyhow::Result<()> {
+    /// before any work is done. In batch mode --depth and --ply name folders.
+    pub fn check(&self, batch: bool) -> anyhow::Result<()> {
         let camera = !self.calib.is_empty() || self.focal.is_some();
         if self.wanted() && !camera {
             bail!("--depth and --ply need the camera: --calib FILE, or --focal and --baseline");
@@ -157,7 +192,7 @@ impl CameraArgs {
         if camera && !self.wanted() {
             bail!("a camera (--calib or --focal) is given but no --depth or --ply to write");
         }
-        if let Some(p) = &self.ply {
+        if let Some(p) = self.ply.as_ref().filter(|_| !batch) {
             if !p.extension().is_some_and(|e| e.eq_ignore_ascii_case("ply")) {
                 bail!(
                     "{}: the point cloud is a PLY file; give a name ending in .ply",
@@ -165,7 +200,7 @@ impl CameraArgs {
                 );
             }
         }
-        if let Some(d) = &self.depth {
+        if let Some(d) = self.depth.as_ref().filter(|_| !batch) {
             let ext = d.extension().and_then(|e| e.to_str()).unwrap_or("");
             if !["pfm", "npy", "png"].contains(&ext.to_ascii_lowercase().as_str()) {
                 bail!(
@@ -240,6 +275,7 @@ impl CameraArgs {
         &self,
         disparity: &Disparity,
         left_rgb: Option<&[u8]>,
+        targets: &Targets,
     ) -> anyhow::Result<Encoded> {
         let (rig, from) = self.rig(disparity.width, disparity.height)?;
         let range = DepthRange {
@@ -275,7 +311,7 @@ impl CameraArgs {
             )
         });
         let mut files = Vec::new();
-        if let Some(path) = &self.depth {
+        if let Some(path) = &targets.depth {
             let (bytes, lost) = phasor_eval::formats::encode_depth(
                 path,
                 disparity.width,
@@ -291,7 +327,7 @@ impl CameraArgs {
             }
             files.push((path.clone(), bytes));
         }
-        if let Some(path) = &self.ply {
+        if let Some(path) = &targets.ply {
             let rgb = left_rgb.context("a point cloud needs the left image's colours")?;
             let points = cloud::points(&rig, disparity.width, &depth, rgb);
             let comment = format!(
@@ -332,7 +368,7 @@ pub struct DepthArgs {
 }
 
 pub fn run(a: DepthArgs) -> anyhow::Result<()> {
-    a.camera.check()?;
+    a.camera.check(false)?;
     if !a.camera.wanted() {
         bail!("give --depth FILE or --ply FILE.ply to write, with --calib or --focal/--baseline");
     }
@@ -342,7 +378,8 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
     let mut inputs: Vec<&Path> = vec![&a.disparity];
     inputs.extend(a.left.as_deref());
     inputs.extend(a.camera.inputs());
-    crate::refuse_overwriting(&inputs, &a.camera.outputs())?;
+    let targets = a.camera.targets(None);
+    crate::refuse_overwriting(&inputs, &targets.paths().collect::<Vec<_>>())?;
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
     let rgb = match (&a.left, a.camera.wants_colours()) {
         (Some(left), true) => {
@@ -363,7 +400,7 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
     };
     let encoded = a
         .camera
-        .encode(&d, rgb.as_deref())
+        .encode(&d, rgb.as_deref(), &targets)
         .with_context(|| format!("depth of {}", a.disparity.display()))?;
     write_all(&encoded)
 }

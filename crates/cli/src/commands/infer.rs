@@ -22,8 +22,8 @@ pub struct InferArgs {
     /// Output file, or the output folder in batch mode
     #[arg(short = 'o', long = "output")]
     output: Option<PathBuf>,
-    /// Also write a turbo-coloured PNG of the disparity (its range is printed)
-    #[arg(long, value_name = "FILE.png")]
+    /// Also write a turbo-coloured PNG of the disparity (its range is printed); one pair only
+    #[arg(long, value_name = "FILE.png", conflicts_with_all = ["left_dir", "list"])]
     color: Option<PathBuf>,
     /// The disparities --color spans, blue to red, instead of the map's own range (to compare
     /// maps, or a map with its ground truth through `phasor color`)
@@ -47,16 +47,29 @@ pub struct InferArgs {
     camera: CameraArgs,
 }
 
-/// Writes the disparity, and its colour view if asked, all or nothing.
+/// What one pair writes besides its disparity.
+struct Extras<'a> {
+    colour: Option<&'a Path>,
+    colour_range: Option<(f32, f32)>,
+    camera: &'a CameraArgs,
+    targets: &'a depth::Targets,
+    /// Whether to say the camera used (once a sequence is enough).
+    say: bool,
+}
+
+/// Writes the disparity, and its colour view, depth and cloud if asked, all or nothing.
 fn write_output(
     stereo: &mut crate::Stereo,
-    left: &Path,
-    right: &Path,
-    out: &Path,
-    colour: Option<&Path>,
-    colour_range: Option<(f32, f32)>,
-    camera: &CameraArgs,
+    (left, right, out): (&Path, &Path, &Path),
+    extras: Extras,
 ) -> anyhow::Result<()> {
+    let Extras {
+        colour,
+        colour_range,
+        camera,
+        targets,
+        say,
+    } = extras;
     let (d, left_image) = stereo.run_files_keeping_left(left, right)?;
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
@@ -64,7 +77,7 @@ fn write_output(
         let rgb = camera
             .wants_colours()
             .then(|| depth::rgb_bytes(&left_image));
-        Some(camera.encode(&d, rgb.as_deref())?)
+        Some(camera.encode(&d, rgb.as_deref(), targets)?)
     } else {
         None
     };
@@ -91,7 +104,7 @@ fn write_output(
     if let (Some(c), Some((_, lo, hi))) = (colour, view) {
         say_colour_range(c, lo, hi);
     }
-    for n in geometry.iter().flat_map(|g| &g.notes) {
+    for n in geometry.iter().filter(|_| say).flat_map(|g| &g.notes) {
         eprintln!("{n}");
     }
     Ok(())
@@ -99,7 +112,8 @@ fn write_output(
 
 pub fn run(a: InferArgs) -> anyhow::Result<()> {
     let threads = a.threads.checked()?;
-    a.camera.check()?;
+    let batch = a.left.is_none();
+    a.camera.check(batch)?;
     let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
     if let (Some(l), Some(r), Some(o)) = (&a.left, &a.right, &a.output) {
         jobs.push((l.clone(), r.clone(), o.clone()));
@@ -166,30 +180,45 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     if let Some(c) = &a.color {
         outputs.push(c);
     }
-    if a.camera.wanted() && jobs.len() != 1 {
-        bail!("--depth and --ply write one pair's; give LEFT RIGHT -o OUT");
-    }
+    // each pair's depth and cloud, named as its disparity in batch mode
+    let targets: Vec<depth::Targets> = jobs
+        .iter()
+        .map(|(_, _, o)| {
+            let stem = o.file_stem().map(|s| s.to_string_lossy().to_string());
+            a.camera.targets(if batch { stem.as_deref() } else { None })
+        })
+        .collect();
     inputs.extend(a.camera.inputs());
-    outputs.extend(a.camera.outputs());
+    outputs.extend(targets.iter().flat_map(depth::Targets::paths));
     crate::refuse_overwriting(&inputs, &outputs)?;
     let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
-    if jobs.len() == 1 {
+    if batch {
+        a.camera.create_folders()?;
+    }
+    if !batch {
         let (l, r, o) = &jobs[0];
-        return write_output(
-            &mut stereo,
-            l,
-            r,
-            o,
-            a.color.as_deref(),
-            a.color_range,
-            &a.camera,
-        );
+        let extras = Extras {
+            colour: a.color.as_deref(),
+            colour_range: a.color_range,
+            camera: &a.camera,
+            targets: &targets[0],
+            say: true,
+        };
+        return write_output(&mut stereo, (l, r, o), extras);
     }
     let bar = indicatif::ProgressBar::new(jobs.len() as u64);
     let started = std::time::Instant::now();
-    for (l, r, o) in &jobs {
+    for (i, ((l, r, o), t)) in jobs.iter().zip(&targets).enumerate() {
         bar.set_message(l.display().to_string());
-        write_output(&mut stereo, l, r, o, None, None, &a.camera)?;
+        // the camera is said once, for the first pair
+        let extras = Extras {
+            colour: None,
+            colour_range: None,
+            camera: &a.camera,
+            targets: t,
+            say: i == 0,
+        };
+        bar.suspend(|| write_output(&mut stereo, (l, r, o), extras))?;
         bar.inc(1);
     }
     bar.finish_and_clear();
