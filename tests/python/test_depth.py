@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 from conftest import RELEASE, read_pfm
+from phasornet.training.datasets import write_pfm
 from PIL import Image
 from plyfile import PlyData
 
@@ -81,11 +82,6 @@ def ply_camera(path):
     """The camera the PLY's header comment records: full precision, unlike the stderr line."""
     comment = PlyData.read(str(path)).comments[0]
     return {k: float(v) for k, v in re.findall(r"(\w+) (-?[\d.e+-]+)", comment)}
-
-
-def write_pfm(path, d):
-    h, w = d.shape
-    path.write_bytes(f"Pf\n{w} {h}\n-1\n".encode() + np.flipud(d).astype("<f4").tobytes())
 
 
 @pytest.fixture(scope="module")

@@ -49,6 +49,18 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
     Ok(out)
 }
 
+/// Writes every file atomically or none of them, with an error naming the file that failed.
+pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
+    phasor_graph::write_atomic_all(files).map_err(|(p, e)| {
+        let none = if files.len() > 1 {
+            " (nothing was written)"
+        } else {
+            ""
+        };
+        anyhow::anyhow!("cannot write {}: {e}{none}", p.display())
+    })
+}
+
 /// A PhasorNet export loaded in one runtime, run on image pairs.
 pub struct Stereo {
     session: Session,
@@ -139,7 +151,9 @@ impl Stereo {
                 r.shape()[2]
             );
         }
-        let d = self.run(&l.clone().into_dyn(), &r.into_dyn())?;
+        let l = l.into_dyn();
+        let d = self.run(&l, &r.into_dyn())?;
+        let l = l.into_dimensionality().expect("read_rgb gives a 4-D array");
         Ok((d, l))
     }
 

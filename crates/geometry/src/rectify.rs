@@ -322,6 +322,11 @@ pub fn stereo_rectify(
     Ok(Rectification { r1, r2, p1, p2, q })
 }
 
+/// The 3x3 camera part of a projection `P = K [I | t]`.
+fn camera_part(p: &[[f64; 4]; 3]) -> Mat3 {
+    p.map(|row| [row[0], row[1], row[2]])
+}
+
 /// The rectangles inside and around the image of a 9x9 grid over the source image, undistorted
 /// and projected by (r, p): `[x0, y0, x1, y1]` each, as OpenCV's `getRectangles`.
 fn rectangles(
@@ -333,14 +338,7 @@ fn rectangles(
     const N: usize = 9;
     let mut inner = [f64::MIN, f64::MIN, f64::MAX, f64::MAX];
     let mut outer = [f64::MAX, f64::MAX, f64::MIN, f64::MIN];
-    let pr = mul(
-        &[
-            [p[0][0], p[0][1], p[0][2]],
-            [p[1][0], p[1][1], p[1][2]],
-            [p[2][0], p[2][1], p[2][2]],
-        ],
-        r,
-    );
+    let pr = mul(&camera_part(p), r);
     for y in 0..N {
         for x in 0..N {
             // from the first pixel's centre to one past the last, as OpenCV samples it
@@ -380,14 +378,7 @@ pub fn rectify_map(
     p: &[[f64; 4]; 3],
     size: (usize, usize),
 ) -> (Vec<f32>, Vec<f32>) {
-    let pr = mul(
-        &[
-            [p[0][0], p[0][1], p[0][2]],
-            [p[1][0], p[1][1], p[1][2]],
-            [p[2][0], p[2][1], p[2][2]],
-        ],
-        r,
-    );
+    let pr = mul(&camera_part(p), r);
     let ir = inverse(&pr).expect("a rectified camera with a rotation is invertible");
     let (w, h) = size;
     let mut map_x = Vec::with_capacity(w * h);

@@ -81,22 +81,6 @@ pub struct CameraArgs {
     max_jump: Option<f32>,
 }
 
-/// The calibration files' names (for messages) and texts, each a regular file within
-/// [`MAX_CALIB_BYTES`].
-pub fn read_calibrations(paths: &[PathBuf]) -> anyhow::Result<(Vec<String>, Vec<String>)> {
-    let texts = paths
-        .iter()
-        .map(|p| {
-            phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
-                .with_context(|| format!("cannot read calibration {}", p.display()))
-        })
-        .collect::<anyhow::Result<Vec<String>>>()?;
-    Ok((
-        paths.iter().map(|p| p.display().to_string()).collect(),
-        texts,
-    ))
-}
-
 fn parse_size(text: &str) -> Result<(usize, usize), String> {
     let (w, h) = text
         .split_once(['x', 'X'])
@@ -231,25 +215,22 @@ impl CameraArgs {
         Ok(())
     }
 
-    /// The rig for a pair of `width` x `height`, with a line saying where it came from.
-    pub fn rig(&self, width: usize, height: usize) -> anyhow::Result<(Rig, String)> {
-        if let (Some(f), Some(b)) = (self.focal, self.baseline) {
-            let rig = calib::from_numbers(f, b, self.doffs, self.principal, (width, height))?;
-            return Ok((rig, "--focal/--baseline".to_string()));
+    /// Reads and checks the calibration, once for a whole run.
+    pub fn load(&self) -> anyhow::Result<Camera<'_>> {
+        if self.focal.is_some() {
+            return Ok(Camera {
+                args: self,
+                file: None,
+            });
         }
-        let (names, texts) = read_calibrations(&self.calib)?;
-        let sources: Vec<Source> = names
-            .iter()
-            .zip(&texts)
-            .map(|(name, text)| Source { name, text })
-            .collect();
+        let files = CalibrationFiles::read(&self.calib)?;
         let unit = self.calib_unit.as_deref().and_then(LengthUnit::parse);
-        let (rig, format) = calib::parse(&sources, unit)?;
+        let (rig, format) = calib::parse(&files.sources(), unit)?;
+        let names = files.joined_names();
         if let (Some(given), Some(recorded)) = (self.calib_size, rig.size) {
             if given != recorded {
                 bail!(
-                    "{}: the file records {}x{} but --calib-size says {}x{}",
-                    names.join(" + "),
+                    "{names}: the file records {}x{} but --calib-size says {}x{}",
                     recorded.0,
                     recorded.1,
                     given.0,
@@ -257,16 +238,83 @@ impl CameraArgs {
                 );
             }
         }
-        let from = self.calib_size.or(rig.size);
-        let scaled = rig.for_image(width, height, self.calib_size, &names.join(" + "))?;
-        let how = match from {
+        Ok(Camera {
+            args: self,
+            file: Some(CalibrationRig { rig, format, names }),
+        })
+    }
+}
+
+/// The calibration files of a run as read: their names (for messages) and texts.
+pub struct CalibrationFiles {
+    names: Vec<String>,
+    texts: Vec<String>,
+}
+
+impl CalibrationFiles {
+    /// Each a regular file within [`MAX_CALIB_BYTES`].
+    pub fn read(paths: &[PathBuf]) -> anyhow::Result<CalibrationFiles> {
+        let texts = paths
+            .iter()
+            .map(|p| {
+                phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
+                    .with_context(|| format!("cannot read calibration {}", p.display()))
+            })
+            .collect::<anyhow::Result<Vec<String>>>()?;
+        let names = paths.iter().map(|p| p.display().to_string()).collect();
+        Ok(CalibrationFiles { names, texts })
+    }
+
+    pub fn sources(&self) -> Vec<Source<'_>> {
+        self.names
+            .iter()
+            .zip(&self.texts)
+            .map(|(name, text)| Source { name, text })
+            .collect()
+    }
+
+    /// `intrinsics.yml + extrinsics.yml`, as messages name the files together.
+    pub fn joined_names(&self) -> String {
+        self.names.join(" + ")
+    }
+}
+
+/// A calibration file's rig, at the size the file is for.
+struct CalibrationRig {
+    rig: Rig,
+    format: calib::Format,
+    names: String,
+}
+
+/// The camera arguments with their calibration read, ready for every pair of a run.
+pub struct Camera<'a> {
+    args: &'a CameraArgs,
+    /// None for --focal/--baseline, whose principal point depends on the pair's size.
+    file: Option<CalibrationRig>,
+}
+
+impl Camera<'_> {
+    pub fn wants_colours(&self) -> bool {
+        self.args.wants_colours()
+    }
+
+    /// The rig for a pair of `width` x `height`, with a line saying where it came from.
+    fn rig(&self, width: usize, height: usize) -> anyhow::Result<(Rig, String)> {
+        let a = self.args;
+        let Some(CalibrationRig { rig, format, names }) = &self.file else {
+            let (f, b) = (a.focal.unwrap_or_default(), a.baseline.unwrap_or_default());
+            let rig = calib::from_numbers(f, b, a.doffs, a.principal, (width, height))?;
+            return Ok((rig, "--focal/--baseline".to_string()));
+        };
+        let scaled = rig.for_image(width, height, a.calib_size, names)?;
+        let how = match a.calib_size.or(rig.size) {
             Some((w, h)) if (w, h) != (width, height) => {
                 format!("{format}, scaled from {w}x{h} to {width}x{height}")
             }
             Some(_) => format!("{format}, at its size"),
             None => format!("{format}, taken to be at the pair's size"),
         };
-        Ok((scaled, format!("{} ({how})", names.join(" + "))))
+        Ok((scaled, format!("{names} ({how})")))
     }
 
     /// Encodes the asked-for depth map and point cloud of `disparity`, coloured by `left_rgb`
@@ -277,37 +325,36 @@ impl CameraArgs {
         left_rgb: Option<&[u8]>,
         targets: &Targets,
     ) -> anyhow::Result<Encoded> {
+        let a = self.args;
         let (rig, from) = self.rig(disparity.width, disparity.height)?;
         let range = DepthRange {
-            min_disparity: self.min_disparity,
-            max_depth: self.max_depth.unwrap_or(f64::INFINITY),
+            min_disparity: a.min_disparity,
+            max_depth: a.max_depth.unwrap_or(f64::INFINITY),
         };
         let mut depth = cloud::depth_map(&rig, &disparity.data, range);
-        let mut notes = Vec::new();
-        if let Some(jump) = self.max_jump {
+        let mut notes = vec![format!(
+            "camera: fx {:.3} px, fy {:.3} px, principal point ({:.2}, {:.2}), baseline {:.6} m, \
+             doffs {:.3} px, from {from}",
+            rig.fx, rig.fy, rig.cx, rig.cy, rig.baseline, rig.doffs
+        )];
+        if let Some(jump) = a.max_jump {
             let dropped = cloud::drop_jumps(&mut depth, &disparity.data, disparity.width, jump);
             notes.push(format!(
                 "--max-jump {jump}: dropped {dropped} pixels at depth edges"
             ));
         }
-        let known: Vec<f64> = depth.iter().flatten().copied().collect();
-        notes.insert(
-            0,
-            format!(
-            "camera: fx {:.3} px, fy {:.3} px, principal point ({:.2}, {:.2}), baseline {:.6} m, \
-             doffs {:.3} px, from {from}",
-            rig.fx, rig.fy, rig.cx, rig.cy, rig.baseline, rig.doffs
-        ),
-        );
-        let (lo, hi) = known.iter().fold((f64::INFINITY, 0f64), |(lo, hi), z| {
-            (lo.min(*z), hi.max(*z))
-        });
-        notes.push(if known.is_empty() {
+        let (known, lo, hi) = depth
+            .iter()
+            .flatten()
+            .fold((0usize, f64::INFINITY, 0f64), |(n, lo, hi), z| {
+                (n + 1, lo.min(*z), hi.max(*z))
+            });
+        notes.push(if known == 0 {
             "no pixel has a depth in range".to_string()
         } else {
             format!(
                 "{:.1}% of pixels have a depth, {lo:.3} m to {hi:.3} m",
-                100.0 * known.len() as f64 / depth.len() as f64
+                100.0 * known as f64 / depth.len() as f64
             )
         });
         let mut files = Vec::new();
@@ -380,6 +427,7 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
     inputs.extend(a.camera.inputs());
     let targets = a.camera.targets(None);
     crate::refuse_overwriting(&inputs, &targets.paths().collect::<Vec<_>>())?;
+    let camera = a.camera.load()?;
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
     let rgb = match (&a.left, a.camera.wants_colours()) {
         (Some(left), true) => {
@@ -398,8 +446,7 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
         }
         _ => None,
     };
-    let encoded = a
-        .camera
+    let encoded = camera
         .encode(&d, rgb.as_deref(), &targets)
         .with_context(|| format!("depth of {}", a.disparity.display()))?;
     write_all(&encoded)
@@ -412,9 +459,7 @@ pub fn write_all(encoded: &Encoded) -> anyhow::Result<()> {
         .iter()
         .map(|(p, b)| (p.as_path(), b.as_slice()))
         .collect();
-    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
-        anyhow::anyhow!("cannot write {}: {e} (nothing was written)", p.display())
-    })?;
+    crate::write_all_or_nothing(&files)?;
     for n in &encoded.notes {
         eprintln!("{n}");
     }

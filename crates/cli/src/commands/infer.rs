@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use super::depth::{self, CameraArgs};
+use super::depth::{self, Camera, CameraArgs};
 use super::{say_colour_range, BackendArg, ThreadArgs};
 
 #[derive(clap::Args)]
@@ -51,7 +51,8 @@ pub struct InferArgs {
 struct Extras<'a> {
     colour: Option<&'a Path>,
     colour_range: Option<(f32, f32)>,
-    camera: &'a CameraArgs,
+    /// The camera, where depth or a cloud is asked for.
+    camera: Option<&'a Camera<'a>>,
     targets: &'a depth::Targets,
     /// Whether to say the camera used (once a sequence is enough).
     say: bool,
@@ -73,14 +74,14 @@ fn write_output(
     let (d, left_image) = stereo.run_files_keeping_left(left, right)?;
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
-    let geometry = if camera.wanted() {
-        let rgb = camera
-            .wants_colours()
-            .then(|| depth::rgb_bytes(&left_image));
-        Some(camera.encode(&d, rgb.as_deref(), targets)?)
-    } else {
-        None
-    };
+    let geometry = camera
+        .map(|camera| {
+            let rgb = camera
+                .wants_colours()
+                .then(|| depth::rgb_bytes(&left_image));
+            camera.encode(&d, rgb.as_deref(), targets)
+        })
+        .transpose()?;
     for (p, b) in geometry.iter().flat_map(|g| &g.files) {
         files.push((p, b));
     }
@@ -90,17 +91,7 @@ fn write_output(
     if let (Some(c), Some((png, _, _))) = (colour, &view) {
         files.push((c, png));
     }
-    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
-        anyhow::anyhow!(
-            "cannot write {}: {e}{}",
-            p.display(),
-            if files.len() > 1 {
-                " (nothing was written)"
-            } else {
-                ""
-            }
-        )
-    })?;
+    crate::write_all_or_nothing(&files)?;
     if let (Some(c), Some((_, lo, hi))) = (colour, view) {
         say_colour_range(c, lo, hi);
     }
@@ -191,6 +182,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     inputs.extend(a.camera.inputs());
     outputs.extend(targets.iter().flat_map(depth::Targets::paths));
     crate::refuse_overwriting(&inputs, &outputs)?;
+    let camera = a.camera.wanted().then(|| a.camera.load()).transpose()?;
     let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
     if batch {
         a.camera.create_folders()?;
@@ -200,7 +192,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         let extras = Extras {
             colour: a.color.as_deref(),
             colour_range: a.color_range,
-            camera: &a.camera,
+            camera: camera.as_ref(),
             targets: &targets[0],
             say: true,
         };
@@ -214,7 +206,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         let extras = Extras {
             colour: None,
             colour_range: None,
-            camera: &a.camera,
+            camera: camera.as_ref(),
             targets: t,
             say: i == 0,
         };

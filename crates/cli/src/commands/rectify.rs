@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use phasor_geometry::calib::{self, Source};
+use phasor_geometry::calib;
+
+use super::depth::CalibrationFiles;
 use phasor_geometry::rectify::{self, Rectification};
 
 #[derive(clap::Args)]
@@ -91,19 +93,16 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
     inputs.extend(a.calib.iter().map(PathBuf::as_path));
     crate::refuse_overwriting(&inputs, &outputs)?;
 
-    let (names, texts) = super::depth::read_calibrations(&a.calib)?;
-    for (name, text) in names.iter().zip(&texts) {
-        if calib::detect(text) != Some(calib::Format::OpenCv) {
+    let files = CalibrationFiles::read(&a.calib)?;
+    let sources = files.sources();
+    for s in &sources {
+        if calib::detect(s.text) != Some(calib::Format::OpenCv) {
             bail!(
-                "{name}: rectification reads OpenCV FileStorage YAML or XML (M1, D1, M2, D2, R, T)"
+                "{}: rectification reads OpenCV FileStorage YAML or XML (M1, D1, M2, D2, R, T)",
+                s.name
             );
         }
     }
-    let sources: Vec<Source> = names
-        .iter()
-        .zip(&texts)
-        .map(|(name, text)| Source { name, text })
-        .collect();
     let rig = calib::stereo_rig(&sources)?;
 
     let (left, right) = (read_rgb8(&a.left)?, read_rgb8(&a.right)?);
@@ -140,9 +139,7 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
     if let Some(c) = &a.rectified_calib {
         files.push((c, yaml.as_bytes()));
     }
-    phasor_graph::write_atomic_all(&files).map_err(|(p, e)| {
-        anyhow::anyhow!("cannot write {}: {e} (nothing was written)", p.display())
-    })?;
+    crate::write_all_or_nothing(&files)?;
     let baseline = -rect.p2[0][3] / rect.p2[0][0];
     eprintln!(
         "rectified {}x{}: f {:.3} px, principal point ({:.2}, {:.2}), baseline {baseline:.6} (the calibration's unit)",

@@ -4,9 +4,7 @@
 //! metres. The colour pair (cameras 2 and 3, the benchmarks' `image_2`/`image_3`) is used where
 //! the file has it, else the grey pair (0 and 1).
 
-use std::collections::HashMap;
-
-use super::{from_projections, numbers, side};
+use super::{from_projections, key_values, numbers, side, OtherLines};
 use crate::{GeometryError, Rig};
 
 pub(super) fn is_projection_key(key: &str) -> bool {
@@ -17,20 +15,7 @@ pub(super) fn is_projection_key(key: &str) -> bool {
 }
 
 pub(super) fn parse(source: &str, text: &str) -> Result<Rig, GeometryError> {
-    let mut fields: HashMap<&str, (usize, &str)> = HashMap::new();
-    for (i, line) in text.lines().enumerate() {
-        let Some((key, value)) = line.split_once(':') else {
-            continue;
-        };
-        let key = key.trim();
-        if let Some((first, _)) = fields.insert(key, (i + 1, value)) {
-            return Err(GeometryError::field(
-                source,
-                key,
-                format!("given twice (lines {first} and {})", i + 1),
-            ));
-        }
-    }
+    let fields = key_values(source, text, ':', OtherLines::Skip)?;
     let pairs = [
         ("P_rect_02", "P_rect_03", "S_rect_02"),
         ("P_rect_00", "P_rect_01", "S_rect_00"),

@@ -12,9 +12,7 @@
 //! The baseline is in millimetres and `doffs` is `cam1`'s cx minus `cam0`'s; other keys (ndisp,
 //! isint, vmin, vmax, dyavg, dymax) are not needed for depth and are ignored.
 
-use std::collections::HashMap;
-
-use super::{number, side};
+use super::{key_values, number, side, OtherLines};
 use crate::{GeometryError, Rig};
 
 /// The 3x3 matrix `[a b c; d e f; g h i]`, row-major.
@@ -62,26 +60,7 @@ fn matrix(source: &str, field: &str, text: &str) -> Result<[f64; 9], GeometryErr
 }
 
 pub(super) fn parse(source: &str, text: &str) -> Result<Rig, GeometryError> {
-    let mut fields: HashMap<&str, (usize, &str)> = HashMap::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let Some((key, value)) = line.split_once('=') else {
-            return Err(GeometryError::format(
-                &format!("{source}:{}", i + 1),
-                format!("expected `key=value`, got `{line}`"),
-            ));
-        };
-        if let Some((first, _)) = fields.insert(key.trim(), (i + 1, value)) {
-            return Err(GeometryError::field(
-                source,
-                key.trim(),
-                format!("given twice (lines {first} and {})", i + 1),
-            ));
-        }
-    }
+    let fields = key_values(source, text, '=', OtherLines::Refuse)?;
     let get = |key: &str| fields.get(key).map(|(_, v)| *v);
     let required = |key: &str| get(key).ok_or_else(|| GeometryError::field(source, key, "missing"));
     let cam0 = matrix(source, "cam0", required("cam0")?)?;

@@ -15,6 +15,8 @@ mod opencv;
 
 pub use opencv::stereo_rig;
 
+use std::collections::HashMap;
+
 use crate::{GeometryError, Rig};
 
 /// A length unit for calibrations that do not state theirs (OpenCV's).
@@ -195,6 +197,55 @@ pub fn from_numbers(
         size: None,
     }
     .validated("--focal/--baseline")
+}
+
+/// How [`key_values`] treats a line without the separator.
+pub(crate) enum OtherLines {
+    /// Blank lines and `#` comments are skipped, any other such line is an error (Middlebury).
+    Refuse,
+    /// Every such line is skipped (KITTI's `calib_time: ...` has the separator, notes do not).
+    Skip,
+}
+
+/// The `key SEP value` lines of a file, by key, with the line each came from; a key given twice
+/// is refused naming both lines.
+pub(crate) fn key_values<'t>(
+    source: &str,
+    text: &'t str,
+    separator: char,
+    other: OtherLines,
+) -> Result<HashMap<&'t str, (usize, &'t str)>, GeometryError> {
+    let mut fields = HashMap::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = match other {
+            OtherLines::Refuse => line.trim(),
+            OtherLines::Skip => line,
+        };
+        let Some((key, value)) = line.split_once(separator) else {
+            match other {
+                OtherLines::Skip => continue,
+                OtherLines::Refuse if line.is_empty() || line.starts_with('#') => continue,
+                OtherLines::Refuse => {
+                    return Err(GeometryError::format(
+                        &format!("{source}:{}", i + 1),
+                        format!("expected `key{separator}value`, got `{line}`"),
+                    ))
+                }
+            }
+        };
+        if matches!(other, OtherLines::Refuse) && line.starts_with('#') {
+            continue;
+        }
+        let key = key.trim();
+        if let Some((first, _)) = fields.insert(key, (i + 1, value)) {
+            return Err(GeometryError::field(
+                source,
+                key,
+                format!("given twice (lines {first} and {})", i + 1),
+            ));
+        }
+    }
+    Ok(fields)
 }
 
 /// Parses one number of field `field`, naming the file and the field when it is not one.

@@ -37,14 +37,12 @@ def view(xyz, rgb, centre, yaw, pitch, width, height, focal):
     u = np.round(focal * p[:, 0] / p[:, 2] + width / 2).astype(int)
     v = np.round(focal * p[:, 1] / p[:, 2] + height / 2).astype(int)
     image = np.full((height, width, 3), 255, np.uint8)
-    depth = np.full((height, width), np.inf)
     order = np.argsort(-p[:, 2])  # far first, so near points overwrite
     for du in (0, 1):
         for dv in (0, 1):
             uu, vv = u[order] + du, v[order] + dv
             inside = (uu >= 0) & (uu < width) & (vv >= 0) & (vv < height)
             image[vv[inside], uu[inside]] = c[order][inside]
-            depth[vv[inside], uu[inside]] = p[order][inside, 2]
     return image
 
 

@@ -48,11 +48,16 @@ ROOT = Path(__file__).resolve().parents[4]
 PHASOR = ROOT / "target" / "release" / "phasor"
 
 
-def read_pairs(packages: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """{name: (left uint8 [H, W, 3], right, truth float32 [H, W] with inf unknown)}."""
+def opencv_examples(packages: Path) -> Path:
+    """opencv-doc's examples/data, unpacked under `packages`."""
+    return debian_package("opencv-doc", packages / "opencv-doc") / "usr/share/doc/opencv-doc/examples/data"
+
+
+def read_pairs(data: Path) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """{name: (left uint8 [H, W, 3], right, truth float32 [H, W] with inf unknown)}, Aloe from
+    opencv-doc's examples/data (`data`) and Motorcycle from the scikit-image wheel."""
     import skimage
 
-    data = debian_package("opencv-doc", packages / "opencv-doc") / "usr/share/doc/opencv-doc/examples/data"
     rgb = lambda p: np.asarray(Image.open(p).convert("RGB"))  # noqa: E731
     gt = np.asarray(Image.open(data / "aloeGT.png").convert("L"), np.float32)
     pairs = {"aloe": (rgb(data / "aloeL.jpg"), rgb(data / "aloeR.jpg"), np.where(gt > 0, gt, np.inf))}
@@ -104,8 +109,7 @@ def middlebury_calib(camera: dict, k: int, width: int, height: int) -> str:
 CHESSBOARD_PAIRS = [f"{n:02d}" for n in (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13, 14)]
 
 
-def copy_chessboard(packages: Path, dest: Path) -> None:
-    data = packages / "opencv-doc" / "root" / "usr/share/doc/opencv-doc/examples/data"
+def copy_chessboard(data: Path, dest: Path) -> None:
     dest.mkdir(parents=True, exist_ok=True)
     names = [f"{side}{n}.jpg" for n in CHESSBOARD_PAIRS for side in ("left", "right")] + ["intrinsics.yml"]
     for name in names:
@@ -116,8 +120,9 @@ def copy_chessboard(packages: Path, dest: Path) -> None:
 
 def fetch(dest: Path) -> None:
     with tempfile.TemporaryDirectory(prefix=".real-") as tmp:
-        pairs = read_pairs(Path(tmp))
-        copy_chessboard(Path(tmp), dest / "chessboard")
+        examples = opencv_examples(Path(tmp))
+        pairs = read_pairs(examples)
+        copy_chessboard(examples, dest / "chessboard")
     for size, k in SIZES.items():
         for name, (left, right, truth) in pairs.items():
             d = dest / size / name
