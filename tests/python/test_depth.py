@@ -166,25 +166,27 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     seen[:, 32:] = True
     err = np.abs(pred - truth)[seen]
     # the disparity first, so that what follows is about a plane that was found: the shipped
-    # default, trained on procedural scenes only, measured a median of 0.65 px and a 95th
-    # percentile of 1.68 px here (a real-scenes checkpoint at step 350: 0.29 and 0.88); the
-    # bounds leave room for another checkpoint, and a lost plane is off by many pixels
+    # default (phasornet-real-v1) measured a median of 0.25 px and a 95th percentile of 0.83 px
+    # here (the procedural checkpoint before it: 0.65 and 1.68); the bounds leave room for
+    # another checkpoint, and a lost plane is off by many pixels
     assert np.median(err) < 1.0 and np.percentile(err, 95) < 2.5, (np.median(err), np.percentile(err, 95))
     # the depth file is the depth of the model's own disparity (float32 rounding)
     z = read_pfm(tmp_path / "z.pfm")
     np.testing.assert_allclose(z, FOCAL * BASELINE_M / (pred.astype(np.float64) + DOFFS), rtol=4e-7)
-    # every point lies on the true plane within what the disparity's error moves it: a point at
-    # disparity error e moves along its ray by Z e / (d + doffs), and the plane meets the rays at
-    # a slant, so its distance is at most that much
+    # every point is as far from the true plane as its disparity error puts it: the point is
+    # Z r with r = ((x - cx) / f, (y - cy) / f, 1), and n . r = d_true + doffs, so its distance
+    # |n . Z r - f b| / |n| is exactly Z |d - d_true| / |n|. The PLY's float32 coordinates round
+    # n . P (about f b = 60) by a few 1e-6, which is the absolute tolerance
     points, _ = read_ply(tmp_path / "p.ply")
     assert len(points) == H * W
     n, offset = true_plane()
     distance = np.abs(points @ n - offset) / np.linalg.norm(n)
-    ray_shift = (z * np.abs(pred - truth) / (pred + DOFFS)).reshape(-1)
-    assert np.all(distance <= ray_shift * 1.0001 + 1e-6)
-    # and as a whole the cloud is that plane: the shipped default's median disparity error,
-    # 0.65 px, is 2.8% of the median d + doffs (23 px), which bounds how far a point moves along
-    # its ray; measured here: a median distance of 2.0% of the median depth
+    expected = (z * np.abs(pred - truth)).reshape(-1) / np.linalg.norm(n)
+    np.testing.assert_allclose(distance, expected, rtol=1e-5, atol=2e-6)
+    # and as a whole the cloud is that plane: a median disparity error of 0.65 px (the
+    # procedural checkpoint's) is 2.8% of the median d + doffs (23 px), which bounds how far a
+    # point moves along its ray; measured here: a median distance of 0.76% of the median depth
+    # (the procedural checkpoint: 2.0%)
     relative = np.median(distance[seen.reshape(-1)]) / np.median(points[:, 2])
     assert relative < 0.035, relative
 

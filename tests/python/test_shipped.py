@@ -17,7 +17,7 @@ from conftest import RELEASE, ROOT
 
 WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
 # each checkpoint, and the phasor-export arguments whose architecture it was trained for
-CHECKPOINTS = {"phasornet-procedural-v1": [], "phasornet-lite-procedural-v1": ["--variant", "lite"]}
+CHECKPOINTS = {"phasornet-real-v1": [], "phasornet-lite-procedural-v1": ["--variant", "lite"]}
 EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.02
 

@@ -26,7 +26,7 @@ macro_rules! shipped {
 
 /// The default architecture's checkpoint, then `lite`'s.
 pub static CHECKPOINTS: [Shipped; 2] = [
-    shipped!("phasornet-procedural-v1"),
+    shipped!("phasornet-real-v1"),
     shipped!("phasornet-lite-procedural-v1"),
 ];
 
