@@ -12,6 +12,9 @@ use serde::{Deserialize, Serialize};
 /// What one backend measured.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Report {
+    /// The machine it ran on: figures from different hosts are never compared.
+    #[serde(default)]
+    pub host: Option<crate::host::Host>,
     pub backend: String,
     /// The threads asked for (0: the backend's default).
     pub threads: usize,
@@ -346,6 +349,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     };
     let gflops = flops.map(|f| f * (pad(h) * pad(w)) as f64 / 1e9);
     Ok(Report {
+        host: Some(crate::host::Host::this()),
         backend: p.backend.name().into(),
         threads: p.threads,
         height: h,
@@ -385,6 +389,10 @@ pub fn render(r: &Report) -> String {
         r.warmup,
         r.runs_ms.len()
     );
+    match &r.host {
+        Some(h) => s += &format!("  host: {}\n", h.line()),
+        None => s += "  host: not recorded\n",
+    }
     if let Some(f) = r.first_run_ms {
         s += &format!("  first run (plan, allocations): {f:.1} ms\n");
     }

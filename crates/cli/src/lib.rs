@@ -9,6 +9,7 @@ use phasor_runtime::{Backend, Options, Session};
 
 pub mod bench;
 pub mod commands;
+pub mod host;
 pub mod limits;
 
 /// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA

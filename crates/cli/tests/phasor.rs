@@ -580,6 +580,17 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
             "{re}"
         );
         assert!(re["median_ms"].as_f64().unwrap() > 0.0, "{re}");
+        // the host rides along, so that no figure is read against another machine's
+        let host = &r["host"];
+        assert_eq!(
+            host["arch"].as_str(),
+            Some(std::env::consts::ARCH),
+            "{host}"
+        );
+        assert!(host["logical_cpus"].as_u64().unwrap() >= 1, "{host}");
+        let cpu = host["cpu"].as_str().unwrap();
+        assert!(!cpu.is_empty(), "{host}");
+        assert!(out.contains(&format!("  host: {cpu}")), "{out}");
     }
     assert!(out.contains("(the reference conv stack: "), "{out}");
     // progress goes to stderr as each run ends, so the JSON on the children's stdout stays clean
