@@ -3,19 +3,19 @@
 # 8 held-out-photo scenes), then scores both on the real pairs (with SGBM, scripts/real_benchmark.sh),
 # on the other held-out-photo scenes, and times both in onnxruntime at 384x1248 with 2 threads.
 # Stop training first: the timings share the CPU.
-#   scripts/int8_benchmark.sh MODEL.onnx OUTDIR
+#   scripts/int8_benchmark.sh MODEL.onnx OUTDIR [quantize_int8.py options, e.g. --activations uint8]
 # A custom-op export is quantized with the plugin (target/release/libphasornet_ops.so).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -eq 2 ] || { echo "usage: scripts/int8_benchmark.sh MODEL.onnx OUTDIR" >&2; exit 2; }
-model=$1 out=$2
+[ $# -ge 2 ] || { echo "usage: scripts/int8_benchmark.sh MODEL.onnx OUTDIR [quantize_int8.py options]" >&2; exit 2; }
+model=$1 out=$2; shift 2
 [ -f "$model" ] || { echo "int8_benchmark: $model: no such file" >&2; exit 2; }
 [ -d data/val-photo ] || { echo "int8_benchmark: data/val-photo missing: run scripts/fetch_data.sh" >&2; exit 2; }
 mkdir -p "$out"
 name=$(basename "${model%.onnx}")
 cp "$model" "$out/$name.onnx"
 .venv/bin/python graphs/phasornet/python/tools/quantize_int8.py "$model" "$out/$name-int8.onnx" \
-  --calibration data/val-photo --scenes 8 --plugin target/release/libphasornet_ops.so
+  --calibration data/val-photo --scenes 8 --plugin target/release/libphasornet_ops.so "$@"
 # the scenes the calibration did not see
 rm -rf "$out/held-out" && mkdir "$out/held-out"
 for s in $(ls data/val-photo | grep '^scene_' | sort | tail -n +9); do

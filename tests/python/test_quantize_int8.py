@@ -127,3 +127,18 @@ def test_errors_name_the_argument(setup, tmp_path):
     assert o.returncode == 2 and "would replace the input" in o.stderr, o.stderr
     assert not (tmp_path / "x.onnx").exists()
     assert "Traceback" not in o.stderr
+
+
+def test_uint8_activations_give_u8s8(setup, tmp_path):
+    d, models = setup
+    out = tmp_path / "u8.onnx"
+    o = run(models["standard"][0], out, "--calibration", d / "scenes", "--scenes", "1", "--activations", "uint8")
+    assert o.returncode == 0, o.stderr
+    m = onnx.load(str(out))
+    init = {i.name: i for i in m.graph.initializer}
+    zero_points = {
+        onnx.numpy_helper.to_array(init[n.input[2]]).dtype for n in m.graph.node if n.op_type == "QuantizeLinear"
+    }
+    assert zero_points == {np.dtype(np.uint8)}, zero_points
+    meta = {p.key: p.value for p in m.metadata_props}
+    assert json.loads(meta["phasornet.quantization"])["activations"].startswith("uint8")

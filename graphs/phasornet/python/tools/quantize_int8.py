@@ -5,7 +5,8 @@ that decide whether it ships:
         --calibration data/val-photo [--scenes 8] [--plugin target/release/libphasornet_ops.so]
 
 - QDQ format, int8 activations (asymmetric, per tensor, MinMax over the calibration scenes) and
-  int8 weights (symmetric, per output channel): onnxruntime's default pairing for x86 and Arm.
+  int8 weights (symmetric, per output channel): onnxruntime's default pairing (S8S8).
+  `--activations uint8` gives U8S8, the pairing x86's VNNI and AMX-INT8 multiply natively.
 - Only `Conv` is quantized, and not all of them. Kept in float, by node name:
   - the cost volume (`cost_volume/...`) and everything after it in `c2f` (the volume's
     refinement, the 192-hypothesis upsampling and the soft-argmin): a disparity is an
@@ -174,7 +175,7 @@ def quantize(a) -> dict:
                 quant_format=q.QuantFormat.QDQ,
                 op_types_to_quantize=["Conv"],
                 per_channel=True,
-                activation_type=q.QuantType.QInt8,
+                activation_type=q.QuantType.QUInt8 if a.activations == "uint8" else q.QuantType.QInt8,
                 weight_type=q.QuantType.QInt8,
                 nodes_to_exclude=keep,
                 calibrate_method=q.CalibrationMethod.MinMax,
@@ -184,7 +185,7 @@ def quantize(a) -> dict:
         out = onnx.load(str(Path(tmp) / "int8.onnx"))
         label = {
             "format": "QDQ",
-            "activations": "int8 per tensor, MinMax",
+            "activations": f"{a.activations} per tensor, MinMax",
             "weights": "int8 symmetric per channel",
             "convs_quantized": quantized,
             "convs_float": len(keep),
@@ -211,6 +212,12 @@ def main(argv=None) -> int:
     p.add_argument("--calibration", type=Path, required=True, help="a middlebury-layout folder of scenes")
     p.add_argument("--scenes", type=int, default=8)
     p.add_argument("--plugin", type=Path, help="libphasornet_ops.so, for a custom-op export")
+    p.add_argument(
+        "--activations",
+        choices=["int8", "uint8"],
+        default="int8",
+        help="int8 (onnxruntime's default, S8S8) or uint8 (U8S8, the pairing x86's VNNI multiplies natively)",
+    )
     a = p.parse_args(argv)
     if a.scenes < 1:
         p.error(f"--scenes {a.scenes}: expected at least 1")
