@@ -4,13 +4,19 @@
 # cost-volume CE, camera effects on 80% of the right views. The same command on a CPU or a GPU;
 # run it again to resume exactly (split a run across sittings with --until STEP).
 #   scripts/train_real.sh lite|default OUT [--device cuda] [--until STEP] [other phasor-train flags]
+# `default OUT --until 1100` is the third stage of the shipped phasornet-real-v1 (default-real-v1,
+# docs/training.md); `lite` is the recipe of lite-real-v1, which was not shipped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -ge 2 ] || { echo "usage: scripts/train_real.sh lite|default OUT [phasor-train flags]" >&2; exit 2; }
 variant=$1 out=$2; shift 2
+# lite: its own rate, procedural scenes a third of the mix; default: half the rate and half the
+# scenes procedural (a source listed twice is drawn twice as often)
 case "$variant" in
-  lite) init=graphs/phasornet/weights/phasornet-lite-procedural-v1.safetensors; steps=900 ;;
-  default) init=graphs/phasornet/weights/phasornet-procedural-v1.safetensors; steps=1800 ;;
+  lite) init=graphs/phasornet/weights/phasornet-lite-procedural-v1.safetensors; steps=900
+    recipe=(--data photo-layered:data/photos,photo-warp:data/photos,procedural --seed 11) ;;
+  default) init=graphs/phasornet/weights/phasornet-procedural-v1.safetensors; steps=1200
+    recipe=(--lr 1e-4 --data photo-layered:data/photos,photo-warp:data/photos,procedural,procedural --seed 12) ;;
   *) echo "train_real: variant $variant: lite or default" >&2; exit 2 ;;
 esac
 scripts/fetch_data.sh
@@ -20,6 +26,5 @@ if grep -qE 'amx_bf16|avx512_bf16' /proc/cpuinfo || [[ " $* " == *" --device cud
   fast=(--bf16 --channels-last)
 fi
 exec .venv/bin/phasor-train "$out" --variant "$variant" --stage 1 --cost-volume-loss 10 --init "$init" \
-  --steps "$steps" --batch 4 --crop 128x320 \
-  --data photo-layered:data/photos,photo-warp:data/photos,procedural --photo-max-disp 160 \
-  --camera-effects 0.8 --seed 11 --checkpoint-every 25 "${fast[@]}" "$@"
+  --steps "$steps" --batch 4 --crop 128x320 "${recipe[@]}" --photo-max-disp 160 \
+  --camera-effects 0.8 --checkpoint-every 25 "${fast[@]}" "$@"
