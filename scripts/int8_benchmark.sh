@@ -11,14 +11,15 @@ cd "$(dirname "$0")/.."
 model=$1 out=$2; shift 2
 [ -f "$model" ] || { echo "int8_benchmark: $model: no such file" >&2; exit 2; }
 [ -d data/val-photo ] || { echo "int8_benchmark: data/val-photo missing: run scripts/fetch_data.sh" >&2; exit 2; }
+calibration_scenes=8
 mkdir -p "$out"
 name=$(basename "${model%.onnx}")
 cp "$model" "$out/$name.onnx"
 .venv/bin/python graphs/phasornet/python/tools/quantize_int8.py "$model" "$out/$name-int8.onnx" \
-  --calibration data/val-photo --scenes 8 --plugin target/release/libphasornet_ops.so "$@"
+  --calibration data/val-photo --scenes "$calibration_scenes" --plugin target/release/libphasornet_ops.so "$@"
 # the scenes the calibration did not see
 rm -rf "$out/held-out" && mkdir "$out/held-out"
-for s in $(ls data/val-photo | grep '^scene_' | sort | tail -n +9); do
+for s in $(ls data/val-photo | grep '^scene_' | sort | tail -n +$((calibration_scenes + 1))); do
   ln -s "$(realpath data/val-photo/$s)" "$out/held-out/$s"
 done
 for m in "$name" "$name-int8"; do

@@ -221,10 +221,12 @@ pub(crate) fn key_values<'t>(
             OtherLines::Refuse => line.trim(),
             OtherLines::Skip => line,
         };
+        if matches!(other, OtherLines::Refuse) && (line.is_empty() || line.starts_with('#')) {
+            continue;
+        }
         let Some((key, value)) = line.split_once(separator) else {
             match other {
                 OtherLines::Skip => continue,
-                OtherLines::Refuse if line.is_empty() || line.starts_with('#') => continue,
                 OtherLines::Refuse => {
                     return Err(GeometryError::format(
                         &format!("{source}:{}", i + 1),
@@ -233,9 +235,6 @@ pub(crate) fn key_values<'t>(
                 }
             }
         };
-        if matches!(other, OtherLines::Refuse) && line.starts_with('#') {
-            continue;
-        }
         let key = key.trim();
         if let Some((first, _)) = fields.insert(key, (i + 1, value)) {
             return Err(GeometryError::field(

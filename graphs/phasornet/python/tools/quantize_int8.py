@@ -34,7 +34,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
+from phasornet.training import datasets
 from phasornet.training.files import atomic_write_bytes
 
 CUSTOM_DOMAIN = "ai.phasornet"
@@ -46,38 +46,37 @@ class QuantizeError(Exception):
     pass
 
 
-def read_rgb(path: Path) -> np.ndarray:
-    from PIL import Image
-
-    try:
-        img = np.asarray(Image.open(path).convert("RGB"), dtype=np.float32)
-    except OSError as e:
-        raise QuantizeError(f"{path}: not a readable image ({e})") from None
-    return np.ascontiguousarray(img.transpose(2, 0, 1)[None])
-
-
-def calibration_pairs(root: Path, count: int) -> list[tuple[Path, Path]]:
+def calibration_scenes(root: Path, count: int) -> list[datasets.Sample]:
     if not root.is_dir():
         raise QuantizeError(f"--calibration {root}: no such folder")
-    scenes = sorted(p for p in root.iterdir() if (p / "im0.png").is_file() and (p / "im1.png").is_file())
+    try:
+        scenes = datasets.samples("middlebury", root)
+    except datasets.LayoutError as e:
+        raise QuantizeError(f"--calibration {root}: {e}") from None
     if len(scenes) < count:
         raise QuantizeError(
             f"--calibration {root}: {len(scenes)} scenes with im0.png and im1.png, --scenes asks {count}"
         )
-    return [(s / "im0.png", s / "im1.png") for s in scenes[:count]]
+    return scenes[:count]
 
 
-def session_options(ort, plugin: Path | None):
-    so = ort.SessionOptions()
-    so.log_severity_level = 3
-    if plugin:
-        so.register_custom_ops_library(str(plugin))
-    return so
+def options_class(ort, plugin: Path | None):
+    """SessionOptions that know the plugin's ops. A class, not an instance: the quantizer's
+    calibration session calls a plain `SessionOptions()`, which this class stands in for."""
+
+    class PluginOptions(ort.SessionOptions):
+        def __init__(self):
+            super().__init__()
+            self.log_severity_level = 3
+            if plugin:
+                self.register_custom_ops_library(str(plugin))
+
+    return PluginOptions
 
 
-def fold_constants(ort, model: Path, out: Path, plugin: Path | None) -> None:
+def fold_constants(ort, model: Path, out: Path, options) -> None:
     """onnxruntime's basic (provider-independent) optimizations, constant folding among them."""
-    so = session_options(ort, plugin)
+    so = options()
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     so.optimized_model_filepath = str(out)
     try:
@@ -137,36 +136,33 @@ def quantize(a) -> dict:
         raise QuantizeError(f"{a.model} has {CUSTOM_DOMAIN} nodes: give --plugin (target/release/libphasornet_ops.so)")
     if a.plugin and not a.plugin.is_file():
         raise QuantizeError(f"--plugin {a.plugin}: no such file")
-    pairs = calibration_pairs(a.calibration, a.scenes)
+    scenes = calibration_scenes(a.calibration, a.scenes)
 
     class Reader(q.CalibrationDataReader):
         def __init__(self):
-            self.left = iter(pairs)
+            self.left = iter(scenes)
 
         def get_next(self):
-            nxt = next(self.left, None)
-            return None if nxt is None else {"left": read_rgb(nxt[0]), "right": read_rgb(nxt[1])}
+            scene = next(self.left, None)
+            if scene is None:
+                return None
+            try:
+                return {"left": datasets.read_image(scene.left)[None], "right": datasets.read_image(scene.right)[None]}
+            except datasets.LayoutError as e:
+                raise QuantizeError(f"--calibration: {e}") from None
 
-    # the quantizer's calibration session is a plain SessionOptions(): for the custom form it
-    # must know the plugin's ops, so the class it calls registers them
-    plugin = a.plugin
-
-    class PluginOptions(ort.SessionOptions):
-        def __init__(self):
-            super().__init__()
-            if plugin:
-                self.register_custom_ops_library(str(plugin))
+    options = options_class(ort, a.plugin)
 
     with tempfile.TemporaryDirectory(prefix="phasor-int8-") as tmp:
         folded = Path(tmp) / "folded.onnx"
-        fold_constants(ort, a.model, folded, a.plugin)
+        fold_constants(ort, a.model, folded, options)
         model = onnx.load(str(folded))
         typed = type_custom_outputs(model)
         onnx.save(model, str(folded))
         keep = float_nodes(model)
         quantized = sum(n.op_type == "Conv" for n in model.graph.node) - len(keep)
         real_options = ort.SessionOptions
-        ort.SessionOptions = PluginOptions
+        ort.SessionOptions = options
         try:
             q.quantize_static(
                 str(folded),
