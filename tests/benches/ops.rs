@@ -1,5 +1,6 @@
 //! `cargo bench -p phasor-tests --bench ops`: the custom ops against their standard-op lowering in
-//! onnxruntime, tract and OpenVINO (f32), and PhaseOnly against numpy's rfft2 path. Prints a
+//! onnxruntime, tract and OpenVINO (f32), and PhaseOnly against numpy's rfft2 path. Each op
+//! alone, without a runtime: `cargo bench -p phasor-ops --bench kernels`. Prints a
 //! markdown table.
 //!
 //! The runtimes run with `PHASOR_BENCH_THREADS` intra-op threads (default 2); the custom kernels
@@ -9,7 +10,7 @@ use std::time::Instant;
 
 use phasor_ops::OpForm;
 use phasor_runtime::{Backend, Options, Session};
-use phasor_tests::{phase_only_graph, save_temp, wavelet_graph, Rng};
+use phasor_tests::{channel_layer_norm_graph, phase_only_graph, save_temp, wavelet_graph, Rng};
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
     f();
@@ -31,6 +32,16 @@ fn time_graph(
     x: &ndarray::ArrayD<f32>,
     runs: usize,
 ) -> f64 {
+    time_graph_on(g, backend, threads, std::slice::from_ref(x), runs)
+}
+
+fn time_graph_on(
+    g: &phasor_graph::Graph,
+    backend: Backend,
+    threads: usize,
+    inputs: &[ndarray::ArrayD<f32>],
+    runs: usize,
+) -> f64 {
     let path = save_temp(g, "bench");
     let mut s = Session::load(
         &path,
@@ -41,7 +52,8 @@ fn time_graph(
         },
     )
     .unwrap();
-    median_ms(|| drop(s.run(&[x.view()]).unwrap()), runs)
+    let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
+    median_ms(|| drop(s.run(&views).unwrap()), runs)
 }
 
 fn numpy_rfft2_ms(shape: &[usize]) -> Option<f64> {
@@ -147,6 +159,22 @@ fn main() {
             println!(
                 "| Dwt2+Idwt2 (db3) | {s} | {name} | {:.1} |",
                 time_graph(g, b, threads, &x, 15)
+            );
+        }
+        let eps = phasor_ops::channel_layer_norm::DEFAULT_EPSILON;
+        let custom = channel_layer_norm_graph(OpForm::Custom, eps).unwrap();
+        let standard = channel_layer_norm_graph(OpForm::Standard, eps).unwrap();
+        let inputs = [x.clone(), rng.array(&[c], 1.0), rng.array(&[c], 1.0)];
+        for (name, g, b) in [
+            ("custom, onnxruntime", &custom, Backend::Ort),
+            ("custom, tract", &custom, Backend::Tract),
+            ("decomposition, onnxruntime", &standard, Backend::Ort),
+            ("decomposition, tract", &standard, Backend::Tract),
+            ("decomposition, OpenVINO", &standard, Backend::OpenVino),
+        ] {
+            println!(
+                "| ChannelLayerNorm | {s} | {name} | {:.1} |",
+                time_graph_on(g, b, threads, &inputs, 15)
             );
         }
     }

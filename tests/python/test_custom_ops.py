@@ -1,9 +1,9 @@
 """The ai.phasornet ops through Python onnxruntime: the plugin library and the standard-op form,
-against numpy's FFT and PyWavelets. Bad inputs raise errors and the process survives.
+against numpy's FFT, numpy's LayerNorm formula and PyWavelets. Bad inputs raise errors and the process survives.
 
 Tolerance 1e-5 of the output's scale (max |reference|) for both forms: float32 FFTs, float32
-DFT-matrix products (the standard PhaseOnly form) and filters of at most 8 taps per axis round to
-about 1e-6 of it (tests/rust/custom_ops.rs has the measurements).
+DFT-matrix products (the standard PhaseOnly form), filters of at most 8 taps per axis and sums over
+at most 192 channels round to about 1e-6 of it (tests/rust/custom_ops.rs has the measurements).
 """
 
 import os
@@ -51,6 +51,42 @@ def test_phase_only_epsilon_reaches_the_kernel(zoo, plugin, eps, form):
     y = s.run(None, {"x": x})[0]
     assert rel(y, phase_only_ref(x, eps)) < TOL
     assert rel(phase_only_ref(x), phase_only_ref(x, eps)) > 0.1
+
+
+def channel_layer_norm_ref(x, scale, bias, eps):
+    x = x.astype(np.float64)
+    m = x.mean(1, keepdims=True)
+    var = ((x - m) ** 2).mean(1, keepdims=True)
+    per_channel = (1, -1) + (1,) * (x.ndim - 2)
+    return (x - m) / np.sqrt(var + eps) * scale.reshape(per_channel) + bias.reshape(per_channel)
+
+
+@pytest.mark.parametrize("shape", [(1, 32, 96, 312), (2, 3, 37, 53), (1, 192, 5, 7)])
+@pytest.mark.parametrize("eps", [None, 1])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_channel_layer_norm_matches_numpy(zoo, plugin, shape, eps, form):
+    # per-channel offsets and a spread of 0.3: a wrong mean, variance or epsilon shows
+    rng = np.random.default_rng(3)
+    c = shape[1]
+    x = (rng.uniform(-0.3, 0.3, shape) + rng.uniform(-2, 2, (1, c, 1, 1))).astype(np.float32)
+    scale = rng.uniform(-1.5, 1.5, c).astype(np.float32)
+    bias = rng.uniform(-1, 1, c).astype(np.float32)
+    stem = "channel_layer_norm" if eps is None else f"channel_layer_norm_eps{eps}"
+    s = session(zoo / f"{stem}_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x, "scale": scale, "bias": bias})[0]
+    want = channel_layer_norm_ref(x, scale, bias, 1e-5 if eps is None else eps)
+    assert y.shape == x.shape
+    assert rel(y, want) < TOL
+    other = channel_layer_norm_ref(x, scale, bias, 1 if eps is None else 1e-5)
+    assert rel(other, want) > 0.05
+
+
+def test_channel_layer_norm_parameters_of_another_length_are_an_error(zoo):
+    expect_error(
+        zoo / "channel_layer_norm_custom.onnx",
+        '{"x": np.zeros((1,4,2,2),np.float32), "scale": np.zeros(4,np.float32), "bias": np.zeros(5,np.float32)}',
+        "ai.phasornet.ChannelLayerNorm: input Bias has shape [5]; [4] (X's channels) is required",
+    )
 
 
 @pytest.mark.parametrize("wavelet", ["haar", "db2", "db3", "db4"])

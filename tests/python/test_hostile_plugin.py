@@ -44,8 +44,6 @@ def f32(*shape, fill=None):
 # aborted the host here ("memory allocation of ... bytes failed").
 ALLOCATION_CASES = {
     "PhaseOnly 8192x8192": ({"op": "PhaseOnly", "expand": [[1, 1, 8192, 8192]]}, "spectrum of a plane"),
-    "Dwt2 8192x8192": ({"op": "Dwt2", "expand": [[1, 1, 8192, 8192]]}, "row-filtered plane"),
-    "Idwt2 to 8192x8192": ({"op": "Idwt2", "expand": [[1, 1, 4098, 4098]] * 4}, "column-synthesised plane"),
 }
 
 
@@ -56,6 +54,22 @@ def test_failed_scratch_allocation_is_an_error(plugin, name):
     assert not r["ok"]
     assert f"ai.phasornet.{case['op']}: cannot allocate the {what}" in r["error"], r["error"]
     assert "bytes)" in r["error"]
+
+
+# The wavelet kernels hold a few rows of scratch per plane (a ring of L filtered rows), not the
+# two 134 MB planes they once did: under the cap that fails PhaseOnly above, they run.
+STREAMING_CASES = {
+    "Dwt2 8192x8192": ({"op": "Dwt2", "expand": [[1, 1, 8192, 8192]]}, [1, 1, 4098, 4098]),
+    "Idwt2 to 8192x8192": ({"op": "Idwt2", "expand": [[1, 1, 4098, 4098]] * 4}, [1, 1, 8192, 8192]),
+}
+
+
+@pytest.mark.parametrize("name", list(STREAMING_CASES))
+def test_wavelets_need_no_plane_sized_scratch(plugin, name):
+    case, shape = STREAMING_CASES[name]
+    r = run_case(plugin, dict(case, as_limit=384 * MIB, warm_up=True))
+    assert r["ok"], r
+    assert r["shape"] == shape and r["finite"], r
 
 
 @pytest.mark.parametrize("op", ["PhaseOnly", "Dwt2"])

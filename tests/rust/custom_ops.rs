@@ -21,6 +21,15 @@ fn run_all(
     form: OpForm,
     x: &ArrayD<f32>,
 ) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
+    run_all_on(path, form, std::slice::from_ref(x))
+}
+
+fn run_all_on(
+    path: &std::path::Path,
+    form: OpForm,
+    inputs: &[ArrayD<f32>],
+) -> Vec<(Backend, Vec<ArrayD<f32>>)> {
+    let views: Vec<_> = inputs.iter().map(|a| a.view()).collect();
     let backends: &[Backend] = if form == OpForm::Standard {
         &[Backend::Tract, Backend::Ort, Backend::OpenVino]
     } else {
@@ -34,7 +43,7 @@ fn run_all(
                 .unwrap_or_else(|e| panic!("{b} {}: {e}", path.display()));
             (
                 b,
-                s.run(&[x.view()])
+                s.run(&views)
                     .unwrap_or_else(|e| panic!("{b}: {e}"))
                     .into_iter()
                     .map(|(_, a)| a)
@@ -166,6 +175,87 @@ fn wavelet_pair_custom_and_standard_agree_in_every_runtime() {
                 }
             }
         }
+    }
+}
+
+/// The contract's formula in float64: LayerNorm over axis 1 of `[N, C, H, W]`.
+fn channel_layer_norm_reference(
+    x: &ArrayD<f32>,
+    scale: &ArrayD<f32>,
+    bias: &ArrayD<f32>,
+    eps: f64,
+) -> ArrayD<f32> {
+    let x64 = x.mapv(f64::from);
+    let axis = ndarray::Axis(1);
+    let mean = x64.mean_axis(axis).unwrap().insert_axis(axis);
+    let d = &x64 - &mean;
+    let var = d.mapv(|v| v * v).mean_axis(axis).unwrap().insert_axis(axis);
+    let per_channel = |p: &ArrayD<f32>| {
+        p.mapv(f64::from)
+            .into_shape_with_order(vec![1, p.len(), 1, 1])
+            .unwrap()
+    };
+    let y = d / var.mapv(|v| (v + eps).sqrt()) * per_channel(scale) + per_channel(bias);
+    y.mapv(|v| v as f32)
+}
+
+#[test]
+fn channel_layer_norm_custom_and_standard_equal_the_formula_in_every_runtime() {
+    // Tolerance TOL of max |y| (a few units here): sums over at most 192 channels in float32
+    // round to about 1e-6 of it. Shapes: the model's 32 channels over several kernel blocks,
+    // odd sizes, and 192 channels (the block shrinks to 160 positions).
+    let mut rng = Rng::new(21);
+    for eps in [phasor_ops::channel_layer_norm::DEFAULT_EPSILON, 1.0] {
+        let custom = save_temp(
+            &channel_layer_norm_graph(OpForm::Custom, eps).unwrap(),
+            "cln_custom",
+        );
+        let standard = save_temp(
+            &channel_layer_norm_graph(OpForm::Standard, eps).unwrap(),
+            "cln_standard",
+        );
+        for shape in [[1usize, 32, 96, 312], [2, 3, 37, 53], [1, 192, 5, 7]] {
+            let c = shape[1];
+            // per-channel offsets and a spread of 0.3: a wrong mean or a dropped epsilon shows
+            let offsets = rng.array(&[1, c, 1, 1], 2.0);
+            let x = rng.array(&shape, 0.3) + &offsets;
+            let scale = rng.array(&[c], 1.5);
+            let bias = rng.array(&[c], 1.0);
+            let want = channel_layer_norm_reference(&x, &scale, &bias, eps as f64);
+            let other_eps = channel_layer_norm_reference(&x, &scale, &bias, 1.0 - eps as f64);
+            assert!(
+                relative_to_scale(&other_eps, &want) > 0.05,
+                "epsilon matters"
+            );
+            let inputs = [x, scale, bias];
+            for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+                for (b, outs) in run_all_on(path, form, &inputs) {
+                    assert_eq!(outs[0].shape(), &shape);
+                    let err = relative_to_scale(&outs[0], &want);
+                    assert!(
+                        err < TOL,
+                        "{} {shape:?} eps {eps} {b}: error {err:e} of the output's scale",
+                        form.name()
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn channel_layer_norm_parameters_of_another_length_are_refused_by_both_runtimes() {
+    let path = save_temp(
+        &channel_layer_norm_graph(OpForm::Custom, 1e-5).unwrap(),
+        "cln_bad",
+    );
+    let z = |s: &[usize]| ArrayD::<f32>::zeros(s.to_vec());
+    for b in [Backend::Tract, Backend::Ort] {
+        let e = run_err(&path, b, &[z(&[1, 4, 2, 2]), z(&[3]), z(&[4])]);
+        assert!(
+            e.contains("ai.phasornet.ChannelLayerNorm: input Scale has shape [3]; [4] (X's channels) is required"),
+            "{b}: {e}"
+        );
     }
 }
 

@@ -212,6 +212,44 @@ pub fn raw_op(
     Ok(g)
 }
 
+/// `ChannelLayerNorm(x, scale, bias)` with all three as graph inputs (x `[N, C, H, W]`, the
+/// parameters `[C]`), so that tests pass any values. The custom node is emitted as it is, its
+/// parameters' lengths free symbols, so that the kernel's own check meets mismatched parameters.
+pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
+    let name = format!("channel_layer_norm_{}", form.name());
+    let mut g = Graph::new(&name);
+    let x = g.input(
+        "x",
+        DType::F32,
+        &[Dim::sym("N"), Dim::sym("C"), Dim::sym("H"), Dim::sym("W")],
+    )?;
+    let (cs, cb) = match form {
+        OpForm::Custom => (Dim::sym("Cs"), Dim::sym("Cb")),
+        OpForm::Standard => (Dim::sym("C"), Dim::sym("C")),
+    };
+    let scale = g.input("scale", DType::F32, &[cs])?;
+    let bias = g.input("bias", DType::F32, &[cb])?;
+    let y = match form {
+        OpForm::Custom => {
+            phasor_ops::import_domain(&mut g);
+            let ctx = g.begin("ChannelLayerNorm");
+            let shape = g.shape(x).to_vec();
+            g.emit(
+                &ctx,
+                phasor_ops::DOMAIN,
+                &[Some(x), Some(scale), Some(bias)],
+                vec![phasor_graph::attr_float("epsilon", epsilon)],
+                vec![(DType::F32, shape)],
+            )?[0]
+        }
+        OpForm::Standard => phasor_ops::channel_layer_norm::channel_layer_norm(
+            &mut g, x, scale, bias, epsilon, form,
+        )?,
+    };
+    g.output(y, "y")?;
+    Ok(g)
+}
+
 /// Every graph the Python tests read, by file stem.
 pub fn zoo() -> Result<Vec<(String, Graph)>> {
     let mut v = vec![
@@ -229,6 +267,14 @@ pub fn zoo() -> Result<Vec<(String, Graph)>> {
                 phase_only_with_epsilon(form, eps as f32)?,
             ));
         }
+        v.push((
+            format!("channel_layer_norm_{}", form.name()),
+            channel_layer_norm_graph(form, phasor_ops::channel_layer_norm::DEFAULT_EPSILON)?,
+        ));
+        v.push((
+            format!("channel_layer_norm_eps1_{}", form.name()),
+            channel_layer_norm_graph(form, 1.0)?,
+        ));
         for w in ["haar", "db2", "db3", "db4"] {
             v.push((
                 format!("wavelet_{w}_{}", form.name()),

@@ -10,14 +10,17 @@
 //! | `PhaseOnly` | X -> Y | `epsilon` float = 1e-5 | see [`phase_only`] |
 //! | `Dwt2` | X -> LL, LH, HL, HH | `wavelet` = "db3", `mode` = "zero" | see [`wavelet`] |
 //! | `Idwt2` | LL, LH, HL, HH -> Y | same as Dwt2 | see [`wavelet`] |
+//! | `ChannelLayerNorm` | X, Scale, Bias -> Y | `epsilon` float = 1e-5 | see [`channel_layer_norm`] |
 //!
-//! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands, unknown wavelet or
-//! mode, empty input) are [`OpError`]s naming the op; no kernel panics across an FFI boundary:
+//! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
+//! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across an FFI boundary:
 //! adapters run kernels under [`guarded`].
 
+pub mod channel_layer_norm;
 pub mod phase_only;
 pub mod wavelet;
 
+pub use channel_layer_norm::ChannelLayerNorm;
 pub use phase_only::PhaseOnly;
 pub use wavelet::{Dwt2, Idwt2, Wavelet};
 
@@ -35,7 +38,8 @@ pub trait Registrar {
 pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
     registrar.add::<PhaseOnly>()?;
     registrar.add::<Dwt2>()?;
-    registrar.add::<Idwt2>()
+    registrar.add::<Idwt2>()?;
+    registrar.add::<ChannelLayerNorm>()
 }
 
 /// The op types of the domain, in [`register_all`]'s order.
@@ -299,8 +303,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_registry_lists_the_domains_three_ops_once() {
-        assert_eq!(op_types(), ["PhaseOnly", "Dwt2", "Idwt2"]);
+    fn the_registry_lists_the_domains_four_ops_once() {
+        assert_eq!(
+            op_types(),
+            ["PhaseOnly", "Dwt2", "Idwt2", "ChannelLayerNorm"]
+        );
     }
 
     /// A node with no attributes, or with every attribute of the wrong type (an INT where a

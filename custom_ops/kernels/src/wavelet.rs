@@ -12,7 +12,9 @@
 //!   `pywt.idwt2((LL, (LH, HL, HH)), wavelet, mode, axes=(-2, -1))`.
 //!
 //! 1-D analysis in zero mode: `y[k] = sum_j dec[j] * x[2k+1-j]`, x zero outside [0, N).
-//! Synthesis: `x[i] = sum_k c[k] * rec[i+L-2-2k]`. Both are direct separable filtering.
+//! Synthesis: `x[i] = sum_k c[k] * rec[i+L-2-2k]`. Both are direct separable filtering, row by
+//! row: along W through the rows' even and odd samples (each tap a contiguous multiply-add), and
+//! along H on whole rows, so that no temporary plane is written.
 
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
 use rayon::prelude::*;
@@ -157,69 +159,78 @@ impl Wavelet {
     pub fn synthesis_len<D: DimLike>(&self, n: &D) -> D {
         n.mul_i(2).add_i(2 - self.len() as i64)
     }
+}
 
-    /// 1-D analysis of `x` (len contiguous values) into `out` (n values).
-    fn analyse(&self, f: &[f32], x: &[f32], len: usize, out: &mut [f32], n: usize) {
-        let l = f.len() as isize;
-        for k in 0..n as isize {
-            // taps j with 0 <= 2k+1-j < len
-            let jmin = (2 * k + 2 - len as isize).max(0);
-            let jmax = (2 * k + 1).min(l - 1);
-            let mut acc = 0.0f32;
-            for j in jmin..=jmax {
-                acc += f[j as usize] * x[(2 * k + 1 - j) as usize];
+/// The polyphase parts of a row for the analysis along W: `even[pad + i] = x[2i]`,
+/// `odd[pad + i] = x[2i+1]`, zero elsewhere, with `pad = L/2 - 1` zeros in front. Tap pair
+/// `(2m, 2m+1)` of `y[k] = sum_j f[j] x[2k+1-j]` then reads `odd[k-m]` and `even[k-m]`: contiguous
+/// runs, one multiply-add per tap and output, in the order of j.
+struct Polyphase {
+    even: Vec<f32>,
+    odd: Vec<f32>,
+    pad: usize,
+}
+
+impl Polyphase {
+    fn new(op: &'static str, taps: usize, n: usize) -> Result<Polyphase, OpError> {
+        let pad = taps / 2 - 1;
+        Ok(Polyphase {
+            even: try_zeroed(op, "a row's even samples", pad + n)?,
+            odd: try_zeroed(op, "a row's odd samples", pad + n)?,
+            pad,
+        })
+    }
+
+    fn load(&mut self, x: &[f32]) {
+        let pad = self.pad;
+        self.even[pad..].fill(0.0);
+        self.odd[pad..].fill(0.0);
+        for (i, pair) in x.chunks(2).enumerate() {
+            self.even[pad + i] = pair[0];
+            if let [_, b] = pair {
+                self.odd[pad + i] = *b;
             }
-            out[k as usize] += acc;
         }
     }
 
-    /// 1-D synthesis: adds the reconstruction from `c` (n contiguous values) into `out` (m).
-    fn synthesise(&self, f: &[f32], c: &[f32], n: usize, out: &mut [f32], m: usize) {
-        let l = f.len() as isize;
-        for i in 0..m as isize {
-            // coefficients k with 0 <= i+L-2-2k < L
-            let kmin = (i - 2).div_euclid(2) + 1;
-            let kmax = (i + l - 2).div_euclid(2);
-            let mut acc = 0.0f32;
-            for k in kmin.max(0)..=kmax.min(n as isize - 1) {
-                acc += c[k as usize] * f[(i + l - 2 - 2 * k) as usize];
+    /// Adds the analysis of the loaded row with `lo` and with `hi` into `out_lo` and `out_hi`
+    /// (n values each).
+    fn analyse(&self, lo: &[f32], hi: &[f32], out_lo: &mut [f32], out_hi: &mut [f32]) {
+        let n = out_lo.len();
+        let out_hi = &mut out_hi[..n];
+        for m in 0..lo.len() / 2 {
+            let start = self.pad - m;
+            let (o, e) = (&self.odd[start..start + n], &self.even[start..start + n]);
+            let (lo_o, lo_e, hi_o, hi_e) = (lo[2 * m], lo[2 * m + 1], hi[2 * m], hi[2 * m + 1]);
+            for k in 0..n {
+                out_lo[k] = out_lo[k] + lo_o * o[k] + lo_e * e[k];
+                out_hi[k] = out_hi[k] + hi_o * o[k] + hi_e * e[k];
             }
-            out[i as usize] += acc;
         }
     }
 }
 
-/// Analysis along H on whole rows: `out[k] += sum_j f[j] * x[2k+1-j]` for rows of `w` values,
-/// so the inner loop runs over contiguous memory.
-fn analyse_rows(f: &[f32], x: &[f32], h: usize, w: usize, out: &mut [f32], n: usize) {
-    let l = f.len() as isize;
-    for k in 0..n as isize {
-        let jmin = (2 * k + 2 - h as isize).max(0);
-        let jmax = (2 * k + 1).min(l - 1);
-        let dst = &mut out[k as usize * w..(k as usize + 1) * w];
-        for j in jmin..=jmax {
-            let t = (2 * k + 1 - j) as usize;
-            let (fj, src) = (f[j as usize], &x[t * w..(t + 1) * w]);
-            dst.iter_mut().zip(src).for_each(|(d, s)| *d += fj * s);
+/// The synthesis along W of `c` (n values) with `f`, into `even` and `odd` (n - L/2 + 1 values
+/// each): `x[2p+r] = sum_q c[p+q] f[r+L-2-2q]` for q in 0..L/2, in the order of k = p + q. Every
+/// coefficient it reads exists: the output is only the 2n-L+2 samples the signal had.
+fn synthesise_phases(f: &[f32], c: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    let (l, p) = (f.len(), even.len());
+    let odd = &mut odd[..p];
+    even.fill(0.0);
+    odd.fill(0.0);
+    for q in 0..l / 2 {
+        let (fe, fo) = (f[l - 2 - 2 * q], f[l - 1 - 2 * q]);
+        let src = &c[q..q + p];
+        for i in 0..p {
+            even[i] += src[i] * fe;
+            odd[i] += src[i] * fo;
         }
     }
 }
 
-/// Synthesis along H on whole rows: `out[i] += sum_k c[k] * f[i+L-2-2k]`.
-fn synthesise_rows(f: &[f32], c: &[f32], n: usize, w: usize, out: &mut [f32], m: usize) {
-    let l = f.len() as isize;
-    for i in 0..m as isize {
-        let kmin = (i - 2).div_euclid(2) + 1;
-        let kmax = (i + l - 2).div_euclid(2);
-        let dst = &mut out[i as usize * w..(i as usize + 1) * w];
-        for k in kmin.max(0)..=kmax.min(n as isize - 1) {
-            let (fk, src) = (
-                f[(i + l - 2 - 2 * k) as usize],
-                &c[k as usize * w..(k as usize + 1) * w],
-            );
-            dst.iter_mut().zip(src).for_each(|(d, s)| *d += fk * s);
-        }
-    }
+/// `dst += f * src`, elementwise over rows of one length.
+fn add_scaled(dst: &mut [f32], f: f32, src: &[f32]) {
+    dst.iter_mut().zip(src).for_each(|(d, s)| *d += f * s);
 }
 
 fn plane_dims(
@@ -308,9 +319,9 @@ impl Kernel for Dwt2 {
             ));
         };
         let n = ho * wo;
-        let w_ = &self.wavelet;
-        // planes in parallel; along W row by row, then along H on whole rows
         let op = Self::OP_TYPE;
+        // planes in parallel; in each, rows filtered along W into a ring of the last L rows,
+        // and each output row from the ring rows its taps reach along H: no temporary plane
         in_pool(op, || {
             ll.par_chunks_mut(n)
                 .zip(lh.par_chunks_mut(n))
@@ -318,26 +329,61 @@ impl Kernel for Dwt2 {
                 .zip(x.par_chunks(h * w))
                 .take(planes)
                 .try_for_each(|(((ll, lh), (hl, hh)), xp)| {
-                    let mut lo: Vec<f32> = try_zeroed(op, "the row-filtered plane", h * wo)?;
-                    let mut hi: Vec<f32> = try_zeroed(op, "the row-filtered plane", h * wo)?;
-                    for r in 0..h {
-                        let row = &xp[r * w..(r + 1) * w];
-                        w_.analyse(&dec_lo, row, w, &mut lo[r * wo..], wo);
-                        w_.analyse(&dec_hi, row, w, &mut hi[r * wo..], wo);
-                    }
-                    for (out, src, filt) in [
-                        (ll, &lo, &dec_lo),
-                        (lh, &lo, &dec_hi),
-                        (hl, &hi, &dec_lo),
-                        (hh, &hi, &dec_hi),
-                    ] {
-                        out.fill(0.0);
-                        analyse_rows(filt, src, h, wo, out, ho);
-                    }
-                    Ok(())
+                    dwt2_plane(&dec_lo, &dec_hi, xp, w, [ll, lh, hl, hh], wo)
                 })
         })?
     }
+}
+
+/// One plane of Dwt2, its input `x` of rows of `w` values. Output row k of a subband is
+/// `sum_j f[j] * row[2k+1-j]` over the W-filtered rows that exist, in the order of j.
+fn dwt2_plane(
+    dec_lo: &[f32],
+    dec_hi: &[f32],
+    x: &[f32],
+    w: usize,
+    [ll, lh, hl, hh]: [&mut [f32]; 4],
+    wo: usize,
+) -> Result<(), OpError> {
+    let op = Dwt2::OP_TYPE;
+    let (l, h, ho) = (dec_lo.len(), x.len() / w, ll.len() / wo);
+    let mut ring_lo: Vec<f32> = try_zeroed(op, "the W-filtered rows", l * wo)?;
+    let mut ring_hi: Vec<f32> = try_zeroed(op, "the W-filtered rows", l * wo)?;
+    let mut phases = Polyphase::new(op, l, wo)?;
+    let mut filtered = 0;
+    for k in 0..ho {
+        // the rows this output row reads: 2k+2-L ..= 2k+1, those inside the plane
+        while filtered <= (2 * k + 1).min(h - 1) {
+            phases.load(&x[filtered * w..(filtered + 1) * w]);
+            let slot = (filtered % l) * wo;
+            let (lo, hi) = (&mut ring_lo[slot..slot + wo], &mut ring_hi[slot..slot + wo]);
+            lo.fill(0.0);
+            hi.fill(0.0);
+            phases.analyse(dec_lo, dec_hi, lo, hi);
+            filtered += 1;
+        }
+        let row = k * wo..(k + 1) * wo;
+        let mut outs = [
+            &mut ll[row.clone()],
+            &mut lh[row.clone()],
+            &mut hl[row.clone()],
+            &mut hh[row],
+        ];
+        for out in outs.iter_mut() {
+            out.fill(0.0);
+        }
+        let [ll, lh, hl, hh] = outs;
+        for j in (2 * k + 2).saturating_sub(h)..=(2 * k + 1).min(l - 1) {
+            let slot = ((2 * k + 1 - j) % l) * wo;
+            let (lo, hi) = (&ring_lo[slot..slot + wo], &ring_hi[slot..slot + wo]);
+            // LH: low along W, high along H
+            add_scaled(ll, dec_lo[j], lo);
+            add_scaled(lh, dec_hi[j], lo);
+            add_scaled(hl, dec_lo[j], hi);
+            add_scaled(hh, dec_hi[j], hi);
+        }
+    }
+    Ok(())
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -430,30 +476,59 @@ impl Kernel for Idwt2 {
         let (ho, wo) = (out_shape[2], out_shape[3]);
         let [_, _, rec_lo, rec_hi] = self.wavelet.filters();
         let y = &mut *outputs[0];
-        let w_ = &self.wavelet;
         let op = Self::OP_TYPE;
         in_pool(op, || {
             y.par_chunks_mut(ho * wo)
                 .take(planes)
                 .enumerate()
                 .try_for_each(|(p, yp)| {
-                    yp.fill(0.0);
                     let band = |i: usize| &inputs[i].data[p * h * w..(p + 1) * h * w];
-                    // along H on whole rows: the W-low part from (LL, LH), the W-high part from (HL, HH)
-                    let mut lo: Vec<f32> = try_zeroed(op, "the column-synthesised plane", ho * w)?;
-                    let mut hi: Vec<f32> = try_zeroed(op, "the column-synthesised plane", ho * w)?;
-                    synthesise_rows(&rec_lo, band(0), h, w, &mut lo, ho);
-                    synthesise_rows(&rec_hi, band(1), h, w, &mut lo, ho);
-                    synthesise_rows(&rec_lo, band(2), h, w, &mut hi, ho);
-                    synthesise_rows(&rec_hi, band(3), h, w, &mut hi, ho);
-                    for r in 0..ho {
-                        w_.synthesise(&rec_lo, &lo[r * w..], w, &mut yp[r * wo..], wo);
-                        w_.synthesise(&rec_hi, &hi[r * w..], w, &mut yp[r * wo..], wo);
-                    }
-                    Ok(())
+                    let bands = [band(0), band(1), band(2), band(3)];
+                    idwt2_plane(&rec_lo, &rec_hi, bands, w, yp, wo)
                 })
         })?
     }
+}
+
+/// One plane of Idwt2 from its four subbands (rows of `w` values), row by row: along H the W-low
+/// row from (LL, LH) and the W-high row from (HL, HH), then along W both into the output row.
+/// Output row `i = 2p + r` reads subband rows `p .. p + L/2`, all of which exist.
+fn idwt2_plane(
+    rec_lo: &[f32],
+    rec_hi: &[f32],
+    [ll, lh, hl, hh]: [&[f32]; 4],
+    w: usize,
+    y: &mut [f32],
+    wo: usize,
+) -> Result<(), OpError> {
+    let op = Idwt2::OP_TYPE;
+    let l = rec_lo.len();
+    let half = wo / 2;
+    let mut lo: Vec<f32> = try_zeroed(op, "a W-low row", w)?;
+    let mut hi: Vec<f32> = try_zeroed(op, "a W-high row", w)?;
+    let mut even: Vec<f32> = try_zeroed(op, "a row's even samples", half)?;
+    let mut odd: Vec<f32> = try_zeroed(op, "a row's odd samples", half)?;
+    for (i, out) in y.chunks_mut(wo).enumerate() {
+        let (p, r) = (i / 2, i % 2);
+        for (acc, (low, high)) in [(&mut lo, (ll, lh)), (&mut hi, (hl, hh))] {
+            acc.fill(0.0);
+            for (band, f) in [(low, rec_lo), (high, rec_hi)] {
+                for q in 0..l / 2 {
+                    let row = &band[(p + q) * w..(p + q + 1) * w];
+                    add_scaled(acc, f[r + l - 2 - 2 * q], row);
+                }
+            }
+        }
+        out.fill(0.0);
+        for (row, f) in [(&lo, rec_lo), (&hi, rec_hi)] {
+            synthesise_phases(f, row, &mut even, &mut odd);
+            for (pair, (e, o)) in out.chunks_exact_mut(2).zip(even.iter().zip(&odd)) {
+                pair[0] += e;
+                pair[1] += o;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn wavelet_attrs(w: &Wavelet) -> Vec<phasor_graph::proto::AttributeProto> {

@@ -17,7 +17,7 @@ use ort::AsPointer;
 use phasor_ops::{guarded, register_all, Kernel, Registrar, TensorView, DOMAIN, DOMAIN_VERSION};
 use phasor_ops_capi::InfoAttrs;
 
-/// A domain holding PhaseOnly, Dwt2 and Idwt2, for `SessionBuilder::with_operators`. Keep it alive
+/// A domain holding the ops of `phasor_ops::register_all`, for `SessionBuilder::with_operators`. Keep it alive
 /// as long as any session made with it.
 pub fn domain() -> ort::Result<OperatorDomain> {
     // `OperatorDomain::add` takes the domain and gives it back

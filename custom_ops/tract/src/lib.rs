@@ -13,7 +13,7 @@ use phasor_ops::{
 };
 use tract_onnx::pb::attribute_proto::AttributeType;
 
-/// Adds PhaseOnly, Dwt2 and Idwt2 to a tract ONNX parser.
+/// Adds the domain's ops (`phasor_ops::register_all`) to a tract ONNX parser.
 pub fn register(onnx: &mut tract_onnx::Onnx) {
     register_ops(&mut onnx.op_register);
 }

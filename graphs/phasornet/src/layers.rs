@@ -113,29 +113,15 @@ impl Net<'_> {
             .conv(y, wd, None, &ConvOpts::same(3).groups(len as i64))
     }
 
-    /// A constant [1, C, 1, 1] view of a per-channel parameter.
-    pub(crate) fn per_channel(&mut self, leaf: &str, c: usize, init: Init) -> Result<Value> {
-        let p = self.param(leaf, &[c], init)?;
-        self.g
-            .reshape(p, &[1i64.into(), c.into(), 1i64.into(), 1i64.into()])
-    }
-
-    /// LayerNorm over channels at each pixel (Restormer's WithBias LayerNorm).
+    /// LayerNorm over channels at each pixel (Restormer's WithBias LayerNorm): the fused custom op,
+    /// or its decomposition in the standard form.
     pub(crate) fn norm(&mut self, name: &str, x: Value) -> Result<Value> {
         let c = c_of(&self.g, x);
         self.scoped(name, |n| {
-            let g = &mut n.g;
-            let mean = g.reduce_mean(x, &[1], true)?;
-            let d = g.sub(x, mean)?;
-            let sq = g.mul(d, d)?;
-            let var = g.reduce_mean(sq, &[1], true)?;
-            let var = g.add_scalar(var, 1e-5)?;
-            let sd = g.sqrt(var)?;
-            let y = g.div(d, sd)?;
-            let w = n.per_channel("weight", c, Init::Const(1.0))?;
-            let b = n.per_channel("bias", c, Init::Const(0.0))?;
-            let y = n.g.mul(y, w)?;
-            n.g.add(y, b)
+            let w = n.param("weight", &[c], Init::Const(1.0))?;
+            let b = n.param("bias", &[c], Init::Const(0.0))?;
+            let eps = phasor_ops::channel_layer_norm::DEFAULT_EPSILON;
+            phasor_ops::channel_layer_norm::channel_layer_norm(&mut n.g, x, w, b, eps, n.form)
         })
     }
 

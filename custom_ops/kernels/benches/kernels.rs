@@ -1,0 +1,78 @@
+//! `cargo bench -p phasor-ops --bench kernels`: each kernel alone, at the largest shape the
+//! default model gives it at 384x1248, on the kernels' own thread pool (all cores). Prints the
+//! median of 7 runs after one warm-up, and the bytes each run reads and writes per millisecond.
+//! The outputs are allocated once; no runtime, no copies: this is the kernel's own speed.
+
+use std::time::Instant;
+
+use phasor_ops::{wavelet::Wavelet, ChannelLayerNorm, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView};
+
+fn median_ms(mut f: impl FnMut()) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..7)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[3]
+}
+
+/// Deterministic values in [-1, 1).
+fn values(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| ((i as u64).wrapping_mul(2654435761) % 2001) as f32 / 1000.0 - 1.0)
+        .collect()
+}
+
+fn bench<K: Kernel>(label: &str, k: &K, shapes: &[Vec<usize>]) {
+    let data: Vec<Vec<f32>> = shapes.iter().map(|s| values(s.iter().product())).collect();
+    let views: Vec<TensorView> = shapes
+        .iter()
+        .zip(&data)
+        .map(|(s, d)| TensorView { shape: s, data: d })
+        .collect();
+    // outputs allocated once, as a runtime's arena does: the pages are touched before timing
+    let shape_refs: Vec<&[usize]> = shapes.iter().map(|s| s.as_slice()).collect();
+    let mut outs: Vec<Vec<f32>> = k
+        .output_shapes(&shape_refs)
+        .expect("valid shapes")
+        .iter()
+        .map(|s| vec![0.0; s.iter().product()])
+        .collect();
+    let out_elems: usize = outs.iter().map(|o| o.len()).sum();
+    let ms = median_ms(|| {
+        let mut bufs: Vec<&mut [f32]> = outs.iter_mut().map(|o| o.as_mut_slice()).collect();
+        k.compute(&views, &mut bufs).expect("the kernel runs");
+    });
+    let in_elems: usize = data.iter().map(|d| d.len()).sum();
+    let mb = (in_elems + out_elems) as f64 * 4.0 / 1e6;
+    println!("| {label} | {shapes:?} | {ms:.1} | {:.1} |", mb / ms);
+}
+
+fn main() {
+    println!("| kernel | inputs | ms | GB/s moved |\n|---|---|---:|---:|");
+    let full = vec![1usize, 32, 384, 1248];
+    bench(
+        "ChannelLayerNorm, GCFRM level 0",
+        &ChannelLayerNorm::default(),
+        &[full.clone(), vec![32], vec![32]],
+    );
+    let db3 = Wavelet::db3();
+    bench(
+        "Dwt2 db3, GCFRM level 0",
+        &Dwt2 {
+            wavelet: db3.clone(),
+        },
+        std::slice::from_ref(&full),
+    );
+    let band = vec![1usize, 32, 194, 626];
+    bench(
+        "Idwt2 db3, GCFRM level 0",
+        &Idwt2 { wavelet: db3 },
+        &vec![band; 4],
+    );
+    bench("PhaseOnly, PAT level 0", &PhaseOnly::default(), &[full]);
+}
