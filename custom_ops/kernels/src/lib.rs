@@ -96,6 +96,25 @@ pub fn wrong_type(found: &str, expected: &str) -> String {
     format!("has type {found}; {expected} is expected")
 }
 
+/// The float attribute `epsilon` of `op`: `default` when absent; finite and >= 0 when present.
+pub(crate) fn epsilon_attr(
+    attrs: &dyn Attrs,
+    op: &'static str,
+    default: f32,
+) -> Result<f32, OpError> {
+    let epsilon = attrs
+        .float("epsilon")
+        .map_err(|e| OpError::new(op, format!("attribute `epsilon`: {e}")))?
+        .unwrap_or(default);
+    if !epsilon.is_finite() || epsilon < 0.0 {
+        return Err(OpError::new(
+            op,
+            format!("attribute `epsilon` must be finite and >= 0, got {epsilon}"),
+        ));
+    }
+    Ok(epsilon)
+}
+
 /// An operator of the domain: attributes, shape rule, and kernel.
 pub trait Kernel:
     Sized + Clone + std::fmt::Debug + PartialEq + Eq + std::hash::Hash + Send + Sync + 'static

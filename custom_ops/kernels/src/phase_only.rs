@@ -160,16 +160,7 @@ impl Kernel for PhaseOnly {
     const NUM_OUTPUTS: usize = 1;
 
     fn from_attrs(attrs: &dyn Attrs) -> Result<Self, OpError> {
-        let epsilon = attrs
-            .float("epsilon")
-            .map_err(|e| OpError::new(Self::OP_TYPE, format!("attribute `epsilon`: {e}")))?
-            .unwrap_or(DEFAULT_EPSILON);
-        if !epsilon.is_finite() || epsilon < 0.0 {
-            return Err(OpError::new(
-                Self::OP_TYPE,
-                format!("attribute `epsilon` must be finite and >= 0, got {epsilon}"),
-            ));
-        }
+        let epsilon = crate::epsilon_attr(attrs, Self::OP_TYPE, DEFAULT_EPSILON)?;
         Ok(PhaseOnly { epsilon })
     }
 
