@@ -97,7 +97,7 @@ fn projection(x: &T4, p: &Params, pointwise: &str, depthwise: &str) -> T4 {
 
 fn layer_norm(x: &T4, p: &Params, name: &str) -> T4 {
     let (w, b) = (&p[&format!("{name}.weight")], &p[&format!("{name}.bias")]);
-    ref_layer_norm(x, &f64s(w), &f64s(b))
+    ref_layer_norm(x, &f64s(w), &f64s(b), 1e-5)
 }
 
 /// Restormer's gated-Dconv feed-forward: `project_out(gelu(x1) * x2)`, exact (erf) GELU.

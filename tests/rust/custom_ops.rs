@@ -178,25 +178,15 @@ fn wavelet_pair_custom_and_standard_agree_in_every_runtime() {
     }
 }
 
-/// The contract's formula in float64: LayerNorm over axis 1 of `[N, C, H, W]`.
+/// The contract's formula in float64 (`ref_layer_norm`), rounded to float32.
 fn channel_layer_norm_reference(
     x: &ArrayD<f32>,
     scale: &ArrayD<f32>,
     bias: &ArrayD<f32>,
     eps: f64,
 ) -> ArrayD<f32> {
-    let x64 = x.mapv(f64::from);
-    let axis = ndarray::Axis(1);
-    let mean = x64.mean_axis(axis).unwrap().insert_axis(axis);
-    let d = &x64 - &mean;
-    let var = d.mapv(|v| v * v).mean_axis(axis).unwrap().insert_axis(axis);
-    let per_channel = |p: &ArrayD<f32>| {
-        p.mapv(f64::from)
-            .into_shape_with_order(vec![1, p.len(), 1, 1])
-            .unwrap()
-    };
-    let y = d / var.mapv(|v| (v + eps).sqrt()) * per_channel(scale) + per_channel(bias);
-    y.mapv(|v| v as f32)
+    let f64s = |p: &ArrayD<f32>| p.iter().map(|&v| f64::from(v)).collect::<Vec<f64>>();
+    ref_layer_norm(&T4::of(x), &f64s(scale), &f64s(bias), eps).to_f32()
 }
 
 #[test]

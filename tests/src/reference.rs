@@ -175,7 +175,7 @@ pub fn ref_conv_stack(g: &Graph, x: &T4) -> T4 {
 pub fn ref_channel_attention(g: &Graph, x: &T4) -> T4 {
     let w = weights(g);
     let c = x.s[1];
-    let n = ref_layer_norm(x, &f64s(&w["norm.weight"]), &f64s(&w["norm.bias"]));
+    let n = ref_layer_norm(x, &f64s(&w["norm.weight"]), &f64s(&w["norm.bias"]), 1e-5);
     let qkv = ref_conv(&n, &w["qkv.weight"], None, 1, 0, 1);
     let qkv = ref_conv(&qkv, &w["qkv_dwconv.weight"], None, 1, 1, 3 * c);
     let out = ref_transposed_attention(
@@ -217,8 +217,9 @@ pub fn ref_add(a: &T4, b: &T4) -> T4 {
     }
 }
 
-/// Restormer's WithBias LayerNorm: over the channels at each pixel, biased variance, eps 1e-5.
-pub fn ref_layer_norm(x: &T4, weight: &[f64], bias: &[f64]) -> T4 {
+/// Restormer's WithBias LayerNorm: over the channels at each pixel, biased variance (the
+/// model's `eps` is 1e-5).
+pub fn ref_layer_norm(x: &T4, weight: &[f64], bias: &[f64], eps: f64) -> T4 {
     let [nb, c, h, wd] = x.s;
     let mut y = x.clone();
     for b in 0..nb {
@@ -229,7 +230,7 @@ pub fn ref_layer_norm(x: &T4, weight: &[f64], bias: &[f64]) -> T4 {
                 let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / c as f64;
                 for ch in 0..c {
                     let id = y.idx(b, ch, i, j);
-                    y.d[id] = (vals[ch] - mean) / (var + 1e-5).sqrt() * weight[ch] + bias[ch];
+                    y.d[id] = (vals[ch] - mean) / (var + eps).sqrt() * weight[ch] + bias[ch];
                 }
             }
         }

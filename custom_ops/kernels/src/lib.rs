@@ -13,8 +13,8 @@
 //! | `ChannelLayerNorm` | X, Scale, Bias -> Y | `epsilon` float = 1e-5 | see [`channel_layer_norm`] |
 //!
 //! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
-//! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across an FFI boundary:
-//! adapters run kernels under [`guarded`].
+//! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across
+//! an FFI boundary: adapters run kernels under [`guarded`].
 
 pub mod channel_layer_norm;
 pub mod phase_only;
