@@ -215,6 +215,46 @@ def test_init_from_another_architecture_names_the_tensor(tiny, tmp_path):
     assert m and m.group(2) != m.group(3), r.stderr
 
 
+def test_init_partial_fills_what_a_variant_adds_and_nothing_else(tiny, tmp_path):
+    # half-refine adds the convex upsampling to the default's tensors, all of the same shapes
+    r = train(tmp_path / "full", tiny / "tiny.json", "--steps", "1", "--lr", "1e-12")
+    assert r.returncode == 0, r.stderr
+    base = tmp_path / "full" / "weights.safetensors"
+    half = tmp_path / "half.json"
+    half.write_text(json.dumps(dict(TINY, refine_scale=2)))
+    r = train(tmp_path / "strict", half, "--steps", "1", "--init", str(base))
+    assert r.returncode == 2 and "missing ['refine.upsample.0.weight'" in r.stderr, r.stderr
+    # another seed, so that a fresh initialisation would not equal the file's
+    r = train(
+        tmp_path / "half", half, "--steps", "1", "--lr", "1e-12", "--seed", "1", "--init", str(base), "--init-partial"
+    )
+    assert r.returncode == 0, r.stderr
+    assert "--init lacks 4 tensors (refine.upsample.0.weight," in r.stderr, r.stderr
+    label = json.loads((tmp_path / "half" / "weights.json").read_text())
+    fresh = ["refine.upsample.0.weight", "refine.upsample.0.bias", "refine.upsample.1.weight", "refine.upsample.1.bias"]
+    assert label["init_fresh"] == fresh and label["config"]["refine_scale"] == 2
+    # every parameter the file had was loaded (an lr of 1e-12 leaves them as they were; a step
+    # moves BatchNorm's running statistics whatever the lr)
+    before, after = load_file(base), load_file(tmp_path / "half" / "weights.safetensors")
+    assert set(after) - set(before) == set(fresh)
+    for k, v in before.items():
+        if "running_" not in k and "num_batches_tracked" not in k:
+            torch.testing.assert_close(after[k], v, rtol=0, atol=1e-9, msg=k)
+    # unexpected tensors stay an error, and so does --init-partial alone
+    r = train(
+        tmp_path / "back",
+        tiny / "tiny.json",
+        "--steps",
+        "1",
+        "--init",
+        str(tmp_path / "half" / "weights.safetensors"),
+        "--init-partial",
+    )
+    assert r.returncode == 2 and "unexpected ['refine.upsample" in r.stderr, r.stderr
+    r = train(tmp_path / "alone", tiny / "tiny.json", "--steps", "1", "--init-partial")
+    assert r.returncode == 2 and "--init-partial: needs --init" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
 def test_a_checkpoint_from_other_arguments_is_refused(tiny):
     r = train(tiny / "whole", tiny / "tiny.json", "--steps", "8")
     assert r.returncode == 2

@@ -11,7 +11,8 @@ Weights: seeded, then sharpened so the disparity is a real function of the image
 for the disparity, >= 5 px for every per-scale output; 23-48 px on the default model): the three
 CVR output convs are scaled by 300, which turns the near-uniform softmax of seeded weights into a
 peaked one, and GCFRM's input conv reads the volume divided by 300 again so Stream-2 sees its
-usual range. A flat map would hide errors in the volumes.
+usual range. A flat map would hide errors in the volumes. The half-refine variant's convex
+upsampling mask (its last conv) is scaled by 300 too, so its softmax picks taps.
 
 Tolerance, per tensor: the reference is the twin in float64. Any float32 evaluation of the same
 maths differs from it by accumulated rounding, and the twin in float32 measures that for each
@@ -42,8 +43,14 @@ def sharpened(weights: dict) -> dict:
         for leaf in ("weight", "bias"):
             w[f"c2f.cvr{scale}.2.{leaf}"] = weights[f"c2f.cvr{scale}.2.{leaf}"] * SHARPEN
     reads = weights["refine.input.weight"].clone()
-    reads[:, :192] /= SHARPEN  # the columns that read the full-resolution volume (D = 192)
+    reads[:, :192] /= SHARPEN  # the columns that read the finest volume (D = 192)
     w["refine.input.weight"] = reads
+    if "refine.upsample.1.weight" in weights:
+        # seeded, the convex upsampling's softmax is near uniform (a 3x3 mean, largest weight
+        # 0.24 on average), which would hide a tap or sub-pixel out of order; at 300x the
+        # largest weight averages 0.71
+        for leaf in ("weight", "bias"):
+            w[f"refine.upsample.1.{leaf}"] = weights[f"refine.upsample.1.{leaf}"] * SHARPEN
     return w
 
 
@@ -161,7 +168,7 @@ def compare(setup, plugin, tmp_path, n, h, w):
     float32 = run_twin(twin, left, right, torch.float32)
     names = list(OUTPUTS) + [k for k in reference if k.startswith("probe.")]
     assert len(names) == 4 + PROBES_EXPECTED
-    for name, s in zip(OUTPUTS, (1, 1, 2, 4), strict=True):
+    for name, s in zip(OUTPUTS, (1, twin.cfg.refine_scale, 2, 4), strict=True):
         assert reference[name].shape == (n, 1, -(-h // s), -(-w // s))
         # seeded weights give 0.05 px; the final disparity must vary by 20 px, the per-scale
         # ones (lite's coarse 1/4 map saturates near 10 px) by 5
@@ -188,3 +195,25 @@ def compare(setup, plugin, tmp_path, n, h, w):
                 f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64, float32 twin {own:.3g}, scale {scale:.3g}"
             )
     print("largest err/bound:", max(worst.items(), key=lambda kv: kv[1]))
+
+
+def test_convex_upsampling_takes_the_taps_its_mask_names():
+    # the twin's convex combination against numpy: a mask that names one tap per sub-pixel moves
+    # that neighbour (edge-padded) into place; an even mask gives the 3x3 mean
+    from phasornet.refine import convex_combination
+
+    rng = np.random.default_rng(3)
+    d = rng.uniform(0, 100, (2, 1, 5, 7))
+    padded = np.pad(d, ((0, 0), (0, 0), (1, 1), (1, 1)), mode="edge")
+    picks = rng.integers(0, 9, (2, 4, 5, 7))  # a tap for each sub-pixel of each pixel
+    mask = np.full((2, 9, 4, 5, 7), -1e4)
+    np.put_along_axis(mask, picks[:, None], 0.0, axis=1)
+    got = convex_combination(torch.from_numpy(d), torch.from_numpy(mask.reshape(2, 36, 5, 7))).numpy()
+    want = np.empty((2, 1, 10, 14))
+    for b, p, y, x in np.ndindex(2, 4, 5, 7):
+        ky, kx = divmod(picks[b, p, y, x], 3)
+        want[b, 0, 2 * y + p // 2, 2 * x + p % 2] = padded[b, 0, y + ky, x + kx]
+    np.testing.assert_array_equal(got, want)
+    even = convex_combination(torch.from_numpy(d), torch.zeros(2, 36, 5, 7, dtype=torch.float64)).numpy()
+    box = sum(padded[..., ky : ky + 5, kx : kx + 7] for ky in range(3) for kx in range(3)) / 9
+    np.testing.assert_allclose(even, np.repeat(np.repeat(box, 2, -2), 2, -1), rtol=1e-12)

@@ -387,3 +387,33 @@ fn upsample_volume_doubles_the_hypotheses_linearly_then_the_pixels_bilinearly() 
         assert!(e < 1e-6, "{b}: {e:e}");
     }
 }
+
+#[test]
+fn depth_to_space_is_pixel_shuffle_in_both_runtimes() {
+    // CRD order: output channel c, row 2y + i, column 2x + j is input channel 4c + 2i + j. With
+    // two output channels this differs from DCR (input channel 2(2i + j) + c).
+    let (nb, c, h, w) = (2, 8, 3, 5);
+    let mut g = Graph::new("depth_to_space");
+    let x = input(&mut g, "x", &[nb, c, h, w]);
+    let y = g.depth_to_space(x, 2).unwrap();
+    assert_eq!(g.shape(y), [2, 2, 6, 10].map(Dim::from).as_slice());
+    g.output(y, "y").unwrap();
+    let a = Rng::new(5).array(&[nb, c, h, w], 1.0);
+    let t = T4::of(&a);
+    let mut want = T4::zeros([nb, c / 4, 2 * h, 2 * w]);
+    for (n, k, oy, ox) in indices([nb, c / 4, 2 * h, 2 * w]) {
+        let id = want.idx(n, k, oy, ox);
+        want.d[id] = t.at(n, 4 * k + 2 * (oy % 2) + ox % 2, oy / 2, ox / 2);
+    }
+    for (b, outs) in run_both(&g, std::slice::from_ref(&a)) {
+        // a permutation: exact
+        assert_eq!(scaled_error(&outs[0], &want), 0.0, "{b}");
+    }
+}
+
+fn indices(s: [usize; 4]) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+    (0..s[0]).flat_map(move |a| {
+        (0..s[1])
+            .flat_map(move |b| (0..s[2]).flat_map(move |c| (0..s[3]).map(move |d| (a, b, c, d))))
+    })
+}

@@ -194,3 +194,19 @@ fn conv_and_conv_transpose_check_their_bias_kernel_and_rank_alike() {
         .to_string()
         .contains("input `v` has rank 2; ConvTranspose needs [N, C, spatial...]"));
 }
+
+#[test]
+fn depth_to_space_needs_nchw_and_channels_that_fill_its_blocks() {
+    let mut g = Graph::new("bad");
+    let x = nchw(&mut g, 6);
+    let err = g.depth_to_space(x, 2).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "node `DepthToSpace` (DepthToSpace): 6 channels do not divide into blocks of 2x2"
+    );
+    let flat = g.reshape(x, &[Dim::sym("N"), 6.into(), Dim::sym("H") * Dim::sym("W")]);
+    let err = g.depth_to_space(flat.unwrap(), 1).unwrap_err();
+    assert!(err.to_string().contains("needs NCHW"), "{err}");
+    let y = g.depth_to_space(x, 1).unwrap();
+    assert_eq!(g.shape(y), g.shape(x).to_vec().as_slice());
+}

@@ -1,14 +1,14 @@
-//! Coarse-to-fine cost-volume refinement (C2FCVR): 1/4 -> 1/2 -> 1, a disparity at each scale.
+//! Coarse-to-fine cost-volume refinement (C2FCVR): 1/4 -> 1/2 -> 1, a disparity at each scale
+//! (the last stage at 1/2 with `refine_scale` 2).
 
 use phasor_graph::{ConvOpts, ResizeMode, Result, Tensor, Value};
 
 use crate::{c_of, Net};
 
 impl Net<'_> {
-    /// Upsamples a volume by two along disparity (linear, a fixed 1x1 conv: hypothesis 2i is i,
-    /// 2i+1 the mean of i and i+1), then in space (bilinear). The two maps commute; this order
-    /// runs the conv at a quarter of the pixels.
-    pub fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
+    /// Twice the hypotheses of a volume (linear, a fixed 1x1 conv: hypothesis 2i is i, 2i+1 the
+    /// mean of i and i+1, the last repeated).
+    pub fn deepen_volume(&mut self, cv: Value) -> Result<Value> {
         let d = c_of(&self.g, cv);
         let mut m = vec![0f32; 2 * d * d];
         for i in 0..d {
@@ -17,7 +17,13 @@ impl Net<'_> {
             m[(2 * i + 1) * d + (i + 1).min(d - 1)] += 0.5;
         }
         let wv = self.g.constant(Tensor::f32(&[2 * d, d, 1, 1], m))?;
-        let deeper = self.g.conv(cv, wv, None, &ConvOpts::valid())?;
+        self.g.conv(cv, wv, None, &ConvOpts::valid())
+    }
+
+    /// Upsamples a volume by two along disparity ([`Net::deepen_volume`]), then in space
+    /// (bilinear). The two maps commute; this order runs the conv at a quarter of the pixels.
+    pub fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
+        let deeper = self.deepen_volume(cv)?;
         self.g
             .resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")
     }
@@ -44,10 +50,13 @@ impl Net<'_> {
         })
     }
 
-    /// Coarse-to-fine cost volume refinement: 1/4 -> 1/2 -> 1, a disparity at each scale.
-    /// Returns the full-resolution volume and the disparities (1/4, 1/2, 1).
+    /// Coarse-to-fine cost volume refinement: 1/4 -> 1/2 -> the finest scale, a disparity at
+    /// each. `feats` are the left features at the finest scale (1, or 1/2 with
+    /// `refine_scale` 2), 1/2 and 1/4. Returns the finest volume (`max_disp` hypotheses, one
+    /// pixel apart) and the disparities (1/4, 1/2, finest).
     pub fn c2f(&mut self, cv4: Value, feats: [Value; 3]) -> Result<(Value, [Value; 3])> {
         let (h, hf) = (self.cfg.cvr_channels, self.cfg.cvr_full_channels);
+        let at_full_size = self.cfg.refine_scale == 1;
         self.scoped("c2f", |n| {
             let cv4 = n.cost_volume_refinement("cvr4", cv4, feats[2], h, false)?;
             n.probe("c2f.cvr4".into(), cv4);
@@ -56,7 +65,11 @@ impl Net<'_> {
             let cv2 = n.cost_volume_refinement("cvr2", cv2, feats[1], h, false)?;
             n.probe("c2f.cvr2".into(), cv2);
             let d2 = n.soft_argmin(cv2, 2.0)?;
-            let cv1 = n.upsample_volume(cv2)?;
+            let cv1 = if at_full_size {
+                n.upsample_volume(cv2)?
+            } else {
+                n.deepen_volume(cv2)?
+            };
             let cv1 = n.cost_volume_refinement("cvr1", cv1, feats[0], hf, true)?;
             n.probe("c2f.cvr1".into(), cv1);
             let d1 = n.soft_argmin(cv1, 1.0)?;

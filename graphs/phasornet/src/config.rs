@@ -40,6 +40,11 @@ pub struct Config {
     pub wqa: WqaForm,
     /// CDGA gates the decoder's skip; false is the "w/o CDGA" ablation (the skip as it is).
     pub cdga: bool,
+    /// The scale of the last cost volume and of GCFRM's finest level: 1, the paper's full
+    /// resolution, or 2 (not in the paper): both run at 1/2 on the full-resolution features
+    /// averaged 2x2, so every parameter keeps its shape, and a learned convex upsampling
+    /// (RAFT-Stereo's) brings the refined disparity to full size.
+    pub refine_scale: usize,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -51,13 +56,14 @@ pub enum WqaForm {
 }
 
 /// The named configurations: the paper's model, its ablations, and a light model for CPUs.
-pub const VARIANTS: [&str; 6] = [
+pub const VARIANTS: [&str; 7] = [
     "default",
     "no-pac",
     "no-wqa",
     "no-cdga",
     "symmetric-wqa",
     "lite",
+    "half-refine",
 ];
 
 impl Default for Config {
@@ -78,6 +84,7 @@ impl Default for Config {
             phase: true,
             wqa: WqaForm::Asymmetric,
             cdga: true,
+            refine_scale: 1,
         }
     }
 }
@@ -104,6 +111,7 @@ impl Config {
                 c.refine_channels = 16;
                 c.stream1_channels = 8;
             }
+            "half-refine" => c.refine_scale = 2,
             other => {
                 return Err(format!(
                     "unknown variant `{other}`; the variants are {}",
@@ -279,6 +287,12 @@ impl Config {
                 self.ffn_factor
             ));
         }
+        if !matches!(self.refine_scale, 1 | 2) {
+            return Err(format!(
+                "refine_scale must be 1 or 2, got {}",
+                self.refine_scale
+            ));
+        }
         phasor_ops::Wavelet::new(&self.wavelet, "zero", "Dwt2").map_err(|e| e.message)?;
         Ok(())
     }
@@ -359,7 +373,9 @@ mod tests {
             Config::default().validate().map_err(|e| e.to_string()),
             Ok(())
         );
-        let bad: [(&str, Mutation); 16] = [
+        let bad: [(&str, Mutation); 18] = [
+            ("refine_scale must be 1 or 2, got 4", |c| c.refine_scale = 4),
+            ("refine_scale must be 1 or 2, got 0", |c| c.refine_scale = 0),
             ("feature_heads[1] = 0 does not divide 64", |c| {
                 c.feature_heads[1] = 0
             }),

@@ -1,7 +1,8 @@
 //! The layers every block is made of: PyTorch-named convs (plain, over a concatenation, split
-//! projections), Restormer's LayerNorm, transposed attention and gated-Dconv feed-forward.
+//! projections), 2x2 mean pooling, Restormer's LayerNorm, transposed attention and gated-Dconv
+//! feed-forward.
 
-use phasor_graph::{ConvOpts, Dim, Result, Value};
+use phasor_graph::{ConvOpts, Dim, Result, Tensor, Value};
 
 use crate::{c_of, Init, Net};
 
@@ -123,6 +124,17 @@ impl Net<'_> {
             let eps = phasor_ops::channel_layer_norm::DEFAULT_EPSILON;
             phasor_ops::channel_layer_norm::channel_layer_norm(&mut n.g, x, w, b, eps, n.form)
         })
+    }
+
+    /// The mean of each 2x2 block (`F.avg_pool2d(x, 2)`), as a constant depthwise conv: a
+    /// pooling op would be one more op for every runtime to support.
+    pub(crate) fn average_pool_2(&mut self, x: Value) -> Result<Value> {
+        let c = c_of(&self.g, x);
+        let w = self
+            .g
+            .constant(Tensor::f32(&[c, 1, 2, 2], vec![0.25; 4 * c]))?;
+        let opts = ConvOpts::valid().stride(2).groups(c as i64);
+        self.g.conv(x, w, None, &opts)
     }
 
     pub(crate) fn lrelu(&mut self, x: Value) -> Result<Value> {

@@ -25,8 +25,8 @@ pub use config::{Config, WqaForm, VARIANTS};
 pub use error::Error;
 pub use weights::{Init, Weights};
 
-/// The input multiple the network needs: 1/4 features, the 1/8 GCFRM bottleneck whose WQA
-/// wavelet pair must see even sizes, and headroom. Inputs are padded to it inside the graph.
+/// The input multiple the network needs: 1/4 features, and the GCFRM bottleneck (1/8, or 1/16
+/// with `refine_scale` 2) whose WQA wavelet pair must see even sizes. Inputs are padded to it inside the graph.
 pub const PAD_MULTIPLE: i64 = 32;
 
 /// The size one image side is padded to inside the graph.
@@ -48,7 +48,8 @@ pub struct ExportOptions {
 }
 
 /// The internal tensors `probes` adds as outputs, prefixed `probe.`; the twin returns the
-/// same names. Sizes are the padded input's, over 1, 2, 4 or 8 by the level.
+/// same names. Sizes are the padded input's, over 1, 2, 4 or 8 by the level (twice that for
+/// `c2f.cvr1` and GCFRM's with `refine_scale` 2).
 pub const PROBES: [&str; 24] = [
     "feature.0.left",
     "feature.0.right",
@@ -213,12 +214,17 @@ impl Net<'_> {
         let feats = self.feature(views[0], views[1])?;
         let cv4 = self.cost_volume(feats[2].0, feats[2].1, self.cfg.max_disp / 4)?;
         self.probe("cost_volume".into(), cv4);
-        let (cv1, [d4, d2, d1]) = self.c2f(cv4, [feats[0].0, feats[1].0, feats[2].0])?;
-        let d = self.refine(cv1, feats[0].0, d1)?;
+        let scale = self.cfg.refine_scale as i64;
+        let finest = match scale {
+            1 => feats[0].0,
+            _ => self.average_pool_2(feats[0].0)?,
+        };
+        let (cv1, [d4, d2, d1]) = self.c2f(cv4, [finest, feats[1].0, feats[2].0])?;
+        let d = self.refine(cv1, finest, d1)?;
         let out = self.crop(d, &h, &w, 1)?;
         self.g.output(out, "disparity")?;
         for (v, s, name) in [
-            (d1, 1, "disparity_init"),
+            (d1, scale, "disparity_init"),
             (d2, 2, "disparity_half"),
             (d4, 4, "disparity_quarter"),
         ] {

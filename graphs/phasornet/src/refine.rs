@@ -1,7 +1,9 @@
 //! The gated coarse-to-fine refinement module (GCFRM): Stream-1, a full-resolution conv
 //! stream, coupled with Stream-2, a WQA encoder-decoder from 1 to 1/8 with CDGA skips (eq. 7).
+//! With `refine_scale` 2 both streams run one level lower (1/2 to 1/16), and a convex
+//! upsampling brings the result to full size.
 
-use phasor_graph::{ConvOpts, ResizeMode, Result, Value};
+use phasor_graph::{ConvOpts, PadMode, ResizeMode, Result, Tensor, Value};
 
 use crate::{c_of, Net};
 
@@ -55,8 +57,52 @@ impl Net<'_> {
         self.g.resize(p, &[s, s], ResizeMode::Linear, "half_pixel")
     }
 
-    /// GCFRM: the full-resolution conv stream (x0..x6) coupled with the wavelet transformer
-    /// encoder-decoder (1 -> 1/8 -> 1); the residual is added to d_init.
+    /// RAFT-Stereo's convex upsampling by 2 of the half-resolution disparity `d` (already in
+    /// full-resolution pixels): each full-resolution pixel is a convex combination of the 3x3
+    /// half-resolution values around its parent, weighted by a softmax over the nine of a mask
+    /// that two convs predict from `parts`. Border values repeat (RAFT pads with zeros, which
+    /// pulls the border towards 0 until the mask learns to avoid it).
+    pub(crate) fn convex_upsample(
+        &mut self,
+        name: &str,
+        d: Value,
+        parts: &[Value],
+    ) -> Result<Value> {
+        let hidden = parts.iter().map(|p| c_of(&self.g, *p)).sum();
+        self.scoped(name, |n| {
+            let m = n.conv_over("0", parts, hidden, 3, true)?;
+            let m = n.g.relu(m)?;
+            let m = n.conv("1", m, 9 * 4, 1, 1, 1, true)?;
+            // RAFT's 0.25 keeps the softmax soft at the start of training
+            let quarter = n.g.scalar_f32(0.25)?;
+            let m = n.g.mul(m, quarter)?;
+            // [N, 9 taps, 4 sub-pixels (2i + j), h, w], normalised over the taps
+            let s = n.g.shape(m).to_vec();
+            let dims = [s[0].clone(), 9.into(), 4.into(), s[2].clone(), s[3].clone()];
+            let m = n.g.reshape(m, &dims)?;
+            let top = n.g.reduce_max(m, &[1], true)?;
+            let shifted = n.g.sub(m, top)?;
+            let e = n.g.exp(shifted)?;
+            // tap 3 ky + kx of the edge-padded disparity, [N, 9, 1, h, w]
+            let padded = n.g.pad(d, &[0, 0, 1, 1, 0, 0, 1, 1], PadMode::Edge, 0.0)?;
+            let mut one_hot = vec![0f32; 81];
+            for k in 0..9 {
+                one_hot[k * 9 + k] = 1.0;
+            }
+            let picks = n.g.constant(Tensor::f32(&[9, 1, 3, 3], one_hot))?;
+            let taps = n.g.conv(padded, picks, None, &ConvOpts::valid())?;
+            let taps = n.g.unsqueeze(taps, &[2])?;
+            let weighted = n.g.mul(e, taps)?;
+            let num = n.g.reduce_sum(weighted, &[1], false)?;
+            let den = n.g.reduce_sum(e, &[1], false)?;
+            let up = n.g.div(num, den)?;
+            n.g.depth_to_space(up, 2)
+        })
+    }
+
+    /// GCFRM: the conv stream (x0..x6) coupled with the wavelet transformer encoder-decoder
+    /// (1 -> 1/8 -> 1, or 1/2 -> 1/16 -> 1/2); the residual is added to d_init, and at
+    /// `refine_scale` 2 the sum is upsampled to full size.
     pub fn refine(&mut self, cv1: Value, f1: Value, d_init: Value) -> Result<Value> {
         let (cg, cs) = (self.cfg.refine_channels, self.cfg.stream1_channels);
         let heads = self.cfg.refine_heads;
@@ -121,7 +167,11 @@ impl Net<'_> {
                 stage += 1;
             }
             let residual = n.conv_over("output", &[z, x], 1, 1, true)?;
-            n.g.add(d_init, residual)
+            let d = n.g.add(d_init, residual)?;
+            if n.cfg.refine_scale == 1 {
+                return Ok(d);
+            }
+            n.convex_upsample("upsample", d, &[z, x])
         })
     }
 }

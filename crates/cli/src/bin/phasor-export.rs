@@ -42,7 +42,7 @@ struct Args {
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
     /// A named configuration: default, no-pac, no-wqa, no-cdga, symmetric-wqa (the paper's
-    /// ablations) or lite (a light model for CPUs)
+    /// ablations), lite (a light model for CPUs) or half-refine (GCFRM at 1/2, convex upsampling)
     #[arg(long, value_name = "NAME")]
     variant: Option<String>,
     /// Fix the input height (with --width) instead of a symbolic H; 64 to 16384

@@ -1,4 +1,4 @@
-//! Shape and layout: `Reshape`, `Transpose`, `Concat`, `Split`, `Slice`, `Pad`, `Gather`, `Unsqueeze`.
+//! Shape and layout: `Reshape`, `DepthToSpace`, `Transpose`, `Concat`, `Split`, `Slice`, `Pad`, `Gather`, `Unsqueeze`.
 
 use super::*;
 use crate::dim::Dim;
@@ -97,6 +97,40 @@ impl Graph {
         }
         let dt = self.dtype(x);
         self.single(&ctx, &[Some(x), Some(shape_v)], vec![], dt, ls)
+    }
+
+    /// `DepthToSpace` of NCHW in CRD order, PyTorch's `pixel_shuffle`: channel
+    /// `c * b * b + i * b + j` of `[N, C * b * b, H, W]` goes to `[N, C, H * b + i, W * b + j]`.
+    pub fn depth_to_space(&mut self, x: Value, block: usize) -> Result<Value> {
+        let ctx = self.begin("DepthToSpace");
+        let xs = self.shape(x).to_vec();
+        let b = block as i64;
+        let c = xs.get(1).and_then(|c| c.as_const());
+        let (Some(c), 4, true) = (c, xs.len(), b >= 1) else {
+            return Err(ctx.err(format!(
+                "needs NCHW with constant channels and a block of at least 1, got {} and {block}",
+                format_shape(&xs)
+            )));
+        };
+        if c % (b * b) != 0 {
+            return Err(ctx.err(format!(
+                "{c} channels do not divide into blocks of {block}x{block}"
+            )));
+        }
+        let shape = vec![
+            xs[0].clone(),
+            Dim::from(c / (b * b)),
+            &xs[2] * b,
+            &xs[3] * b,
+        ];
+        let dt = self.dtype(x);
+        self.single(
+            &ctx,
+            &[Some(x)],
+            vec![attr_int("blocksize", b), attr_string("mode", "CRD")],
+            dt,
+            shape,
+        )
     }
 
     pub fn transpose(&mut self, x: Value, perm: &[i64]) -> Result<Value> {

@@ -1,5 +1,5 @@
 """Coarse-to-fine cost-volume refinement (graphs/phasornet/src/c2f.rs): 1/4 -> 1/2 -> 1,
-a disparity at each scale."""
+a disparity at each scale (the last stage at 1/2 with `refine_scale` 2)."""
 
 from __future__ import annotations
 
@@ -12,12 +12,15 @@ from .cost_volume import soft_argmin
 from .layers import conv, lrelu
 
 
-def upsample_volume(cv: torch.Tensor) -> torch.Tensor:
-    """Twice the hypotheses (2i is i, 2i+1 the mean of i and i+1, the last repeated) and twice
-    the size (bilinear, half-pixel: `align_corners=False`)."""
+def deepen_volume(cv: torch.Tensor) -> torch.Tensor:
+    """Twice the hypotheses: 2i is i, 2i+1 the mean of i and i+1, the last repeated."""
     following = torch.cat([cv[:, 1:], cv[:, -1:]], 1)
-    deeper = torch.stack([cv, (cv + following) / 2], 2).flatten(1, 2)
-    return F.interpolate(deeper, scale_factor=2, mode="bilinear", align_corners=False)
+    return torch.stack([cv, (cv + following) / 2], 2).flatten(1, 2)
+
+
+def upsample_volume(cv: torch.Tensor) -> torch.Tensor:
+    """Twice the hypotheses and twice the size (bilinear, half-pixel: `align_corners=False`)."""
+    return F.interpolate(deepen_volume(cv), scale_factor=2, mode="bilinear", align_corners=False)
 
 
 class CostVolumeRefinement(nn.ModuleList):
@@ -49,13 +52,14 @@ class C2F(nn.Module):
         self.cvr4 = CostVolumeRefinement(d, 4 * c, cfg.cvr_channels, bottleneck=False)
         self.cvr2 = CostVolumeRefinement(2 * d, 2 * c, cfg.cvr_channels, bottleneck=False)
         self.cvr1 = CostVolumeRefinement(4 * d, c, cfg.cvr_full_channels, bottleneck=True)
+        self.finest_upsample = upsample_volume if cfg.refine_scale == 1 else deepen_volume
 
     def forward(self, cv4, feats, probes=None):
-        """feats: left features at 1, 1/2, 1/4. Returns the full-resolution volume and the
-        disparities at 1/4, 1/2, 1."""
+        """feats: left features at the finest scale (1, or 1/2 with `refine_scale` 2), 1/2 and
+        1/4. Returns the finest volume and the disparities at 1/4, 1/2 and the finest scale."""
         cv4 = self.cvr4(cv4, feats[2])
         cv2 = self.cvr2(upsample_volume(cv4), feats[1])
-        cv1 = self.cvr1(upsample_volume(cv2), feats[0])
+        cv1 = self.cvr1(self.finest_upsample(cv2), feats[0])
         if probes is not None:
             probes.update({"c2f.cvr4": cv4, "c2f.cvr2": cv2, "c2f.cvr1": cv1})
         return cv1, (soft_argmin(cv4, 4.0), soft_argmin(cv2, 2.0), soft_argmin(cv1, 1.0))

@@ -10,7 +10,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite")
+VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite", "half-refine")
 
 
 def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
@@ -41,6 +41,7 @@ class Config:
     phase: bool = True  # False: the "w/o PAC" ablation, plain cross-attention
     wqa: str = "asymmetric"  # "symmetric": Q, K and V from wavelets; "none": Restormer's attention
     cdga: bool = True  # False: the "w/o CDGA" ablation, the skip ungated
+    refine_scale: int = 1  # 2: the last volume and GCFRM at 1/2, then a convex upsampling (not in the paper)
 
     @classmethod
     def variant(cls, name: str) -> Config:
@@ -59,6 +60,7 @@ class Config:
                 "refine_channels": 16,
                 "stream1_channels": 8,
             },
+            "half-refine": {"refine_scale": 2},
         }
         if name not in presets:
             raise ValueError(f"unknown variant {name!r}; the variants are {', '.join(VARIANTS)}")
@@ -77,6 +79,8 @@ class Config:
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         if d.get("wqa", "asymmetric") not in ("asymmetric", "symmetric", "none"):
             raise ValueError(f"wqa must be asymmetric, symmetric or none, got {d['wqa']!r}")
+        if d.get("refine_scale", 1) not in (1, 2):
+            raise ValueError(f"refine_scale must be 1 or 2, got {d['refine_scale']!r}")
         return dataclasses.replace(cls.variant(named or base or "default"), **d)
 
     @classmethod

@@ -33,7 +33,7 @@ def pad_to_multiple(x: torch.Tensor) -> torch.Tensor:
 
 class PhasorNet(nn.Module):
     """left, right: float32 [N, 3, H, W], RGB 0..255. Returns a dict of the export's outputs:
-    `disparity` [N, 1, H, W] in pixels, then `disparity_init` (full resolution, before GCFRM),
+    `disparity` [N, 1, H, W] in pixels, then `disparity_init` (before GCFRM, at 1/`refine_scale`),
     `disparity_half` and `disparity_quarter`, each [N, 1, ceil(H/s), ceil(W/s)] in input pixels.
     With `probes`, also the internal tensors the export's `--probes` outputs, at the padded size."""
 
@@ -52,10 +52,13 @@ class PhasorNet(nn.Module):
         if probes:
             recorded["cost_volume"] = cv4
         left_feats = [f[0] for f in feats]
+        scale = self.cfg.refine_scale
+        if scale == 2:  # the finest stages at 1/2 read the full-resolution features averaged
+            left_feats[0] = F.avg_pool2d(left_feats[0], 2)
         cv1, (d4, d2, d1) = self.c2f(cv4, left_feats, recorded)
         d = self.refine(cv1, left_feats[0], d1, recorded)
         out = {}
-        for name, v, s in zip(OUTPUTS, (d, d1, d2, d4), (1, 1, 2, 4), strict=True):
+        for name, v, s in zip(OUTPUTS, (d, d1, d2, d4), (1, scale, 2, 4), strict=True):
             out[name] = v[..., : -(-h // s), : -(-w // s)]
         if probes:
             out.update({f"probe.{k}": v for k, v in recorded.items()})

@@ -1,6 +1,7 @@
 """The gated coarse-to-fine refinement module (graphs/phasornet/src/refine.rs): Stream-1, a
 full-resolution conv stream x_0..x_6, coupled with Stream-2, a WQA encoder-decoder from 1 to 1/8
-with CDGA skips; the result is a residual on d_init (eq. 7)."""
+with CDGA skips; the result is a residual on d_init (eq. 7). With `refine_scale` 2 both streams
+run one level lower (1/2 to 1/16) and a convex upsampling brings the result to full size."""
 
 from __future__ import annotations
 
@@ -88,6 +89,30 @@ class DecoderLevel(nn.Module):
         self.block = WQABlock(c, cfg.refine_heads[level], cfg.ffn_hidden(c), cfg.wavelet, cfg.wqa)
 
 
+class ConvexUpsample(nn.ModuleList):
+    """RAFT-Stereo's convex upsampling by 2 of a half-resolution disparity (already in
+    full-resolution pixels): each full-resolution pixel is a softmax-weighted mean of the 3x3
+    half-resolution values around its parent; the weights come from two convs over <z, x>.
+    Borders repeat their values (RAFT pads with zeros)."""
+
+    def __init__(self, cin: int):
+        super().__init__([conv(cin, cin, 3), conv(cin, 9 * 4, 1)])
+
+    def forward(self, d, *parts):
+        mask = 0.25 * self[1](F.relu(self[0](torch.cat(parts, 1))))  # RAFT's 0.25: soft at the start
+        return convex_combination(d, mask)
+
+
+def convex_combination(d: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """d [N, 1, h, w] and mask logits [N, 36, h, w] (channel 4 (3 ky + kx) + 2 i + j) ->
+    [N, 1, 2h, 2w]: pixel (2y + i, 2x + j) is sum over taps of softmax(mask) times the
+    edge-padded d at (y + ky - 1, x + kx - 1)."""
+    n, _, h, w = d.shape
+    weights = mask.view(n, 9, 4, h, w).softmax(1)
+    taps = F.unfold(F.pad(d, (1, 1, 1, 1), mode="replicate"), 3).view(n, 9, 1, h, w)
+    return F.pixel_shuffle((weights * taps).sum(1), 2)
+
+
 class Refine(nn.Module):
     """GCFRM, the paper's gated coarse-to-fine refinement module (parameter scope `refine`)."""
 
@@ -100,9 +125,11 @@ class Refine(nn.Module):
         self.bottleneck = WQABlock(8 * cg, cfg.refine_heads[3], cfg.ffn_hidden(8 * cg), cfg.wavelet, cfg.wqa)
         self.decoder = nn.ModuleList(DecoderLevel(cfg, level) for level in range(3))
         self.output = conv(cg + cs, 1, 1)
+        self.upsample = ConvexUpsample(cg + cs) if cfg.refine_scale == 2 else None
 
     def forward(self, cv1, f1, d_init, probes=None):
-        """The full-resolution volume, left features and d_init -> d_final = d_init + residual.
+        """The finest volume, left features and d_init -> d_final = d_init + residual (upsampled
+        to full size with `refine_scale` 2).
         The six Stream-2 blocks run in order (encoder 0, 1, 2, decoder 2, 1, 0); block k reads
         x_{k-1} and its output y_k joins x_k."""
         record = (lambda name, v: probes.__setitem__(name, v)) if probes is not None else (lambda name, v: None)
@@ -129,4 +156,5 @@ class Refine(nn.Module):
             x = s1.stages[stage](x, s1.from_stream2[str(stage)](z))
             record(f"refine.stream1.{stage}", x)
             stage += 1
-        return d_init + self.output(torch.cat([z, x], 1))
+        d = d_init + self.output(torch.cat([z, x], 1))
+        return d if self.upsample is None else self.upsample(d, z, x)

@@ -172,6 +172,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--config", type=Path, help="architecture JSON, as for phasor-export --config")
     p.add_argument("--variant", choices=VARIANTS, help="a named configuration, as for phasor-export --variant")
     p.add_argument("--init", type=Path, help="start from these safetensors weights (stage 2: stage 1's)")
+    p.add_argument(
+        "--init-partial",
+        action="store_true",
+        help="let the model have tensors that --init lacks; they keep their fresh initialisation and are "
+        "listed in weights.json (a variant that adds modules, such as half-refine from default weights)",
+    )
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument(
         "--threads",
@@ -211,7 +217,8 @@ def atomic_save(obj, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_weights(model: PhasorNet, path: Path) -> None:
+def load_weights(model: PhasorNet, path: Path, partial: bool = False) -> list[str]:
+    """Loads `path` into `model`; returns the model's tensors the file lacks (only with `partial`)."""
     from safetensors.torch import load_file
 
     if not Path(path).is_file():  # a FIFO would block the read
@@ -235,8 +242,11 @@ def load_weights(model: PhasorNet, path: Path) -> None:
             )
     result = model.load_state_dict(state, strict=False)
     missing = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
-    if missing or result.unexpected_keys:
+    if (missing and not partial) or result.unexpected_keys:
         fail(f"--init {path}: does not fit the model: missing {missing[:5]}, unexpected {result.unexpected_keys[:5]}")
+    if missing and len(missing) == len(own):
+        fail(f"--init {path}: shares no tensor with the model")
+    return missing
 
 
 def trainable(model: PhasorNet, stage: int):
@@ -255,8 +265,17 @@ class Trainer:
         self.device = torch.device(args.device)
         torch.manual_seed(args.seed)
         self.model = PhasorNet(cfg).to(self.device)
+        self.fresh = []  # the model's tensors that --init lacked (--init-partial)
+        if args.init_partial and not args.init:
+            fail("--init-partial: needs --init")
         if args.init:
-            load_weights(self.model, args.init)
+            self.fresh = load_weights(self.model, args.init, args.init_partial)
+            if self.fresh and rank == 0:
+                listed = ", ".join(self.fresh[:4]) + (", ..." if len(self.fresh) > 4 else "")
+                print(
+                    f"phasor-train: --init lacks {len(self.fresh)} tensors ({listed}); they start fresh",
+                    file=sys.stderr,
+                )
         if args.channels_last:  # the 4-D conv weights only: ODConv's weight bank is 5-D
             for m in self.model.modules():
                 if isinstance(m, (torch.nn.Conv2d, torch.nn.ConvTranspose2d)):
@@ -582,6 +601,7 @@ def write_weights(trainer: Trainer, args) -> None:
         "bf16": args.bf16,
         "channels_last": args.channels_last,
         "init": str(args.init) if args.init else None,
+        "init_fresh": trainer.fresh,
         "config": trainer.cfg.to_dict(),
         "device": str(trainer.device),
     }
