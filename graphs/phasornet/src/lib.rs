@@ -26,7 +26,8 @@ pub use error::Error;
 pub use weights::{Init, Weights};
 
 /// The input multiple the network needs: 1/4 features, and the GCFRM bottleneck (1/8, or 1/16
-/// with `refine_scale` 2) whose WQA wavelet pair must see even sizes. Inputs are padded to it inside the graph.
+/// with `refine_scale` 2) whose WQA wavelet pair must see even sizes. Inputs are padded to it
+/// inside the graph.
 pub const PAD_MULTIPLE: i64 = 32;
 
 /// The size one image side is padded to inside the graph.
