@@ -213,7 +213,8 @@ def test_convex_upsampling_takes_the_taps_its_mask_names():
     for b, p, y, x in np.ndindex(2, 4, 5, 7):
         ky, kx = divmod(picks[b, p, y, x], 3)
         want[b, 0, 2 * y + p // 2, 2 * x + p % 2] = padded[b, 0, y + ky, x + kx]
-    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, want)  # exp(-1e4) is 0 in float64: an exact pick
     even = convex_combination(torch.from_numpy(d), torch.zeros(2, 36, 5, 7, dtype=torch.float64)).numpy()
     box = sum(padded[..., ky : ky + 5, kx : kx + 7] for ky in range(3) for kx in range(3)) / 9
+    # float64 means of nine values of up to 100 round near 1e-14; a wrong tap moves them by units
     np.testing.assert_allclose(even, np.repeat(np.repeat(box, 2, -2), 2, -1), rtol=1e-12)

@@ -1,4 +1,5 @@
-//! Shape and layout: `Reshape`, `DepthToSpace`, `Transpose`, `Concat`, `Split`, `Slice`, `Pad`, `Gather`, `Unsqueeze`.
+//! Shape and layout: `Reshape`, `DepthToSpace`, `Transpose`, `Concat`, `Split`, `Slice`, `Pad`,
+//! `Gather`, `Unsqueeze`.
 
 use super::*;
 use crate::dim::Dim;
