@@ -20,11 +20,10 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
     t[3]
 }
 
-/// Deterministic values in [-1, 1).
+/// Deterministic values in [-1, 1), from the project's seeded stream.
 fn values(n: usize) -> Vec<f32> {
-    (0..n)
-        .map(|i| ((i as u64).wrapping_mul(2654435761) % 2001) as f32 / 1000.0 - 1.0)
-        .collect()
+    let mut s = phasor_graph::XorShift::new(1);
+    (0..n).map(|_| s.signed_f32()).collect()
 }
 
 fn bench<K: Kernel>(label: &str, k: &K, shapes: &[Vec<usize>]) {

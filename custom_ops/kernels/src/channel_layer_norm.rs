@@ -277,16 +277,10 @@ mod tests {
         y
     }
 
-    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
-        let mut state = seed.wrapping_mul(2654435761).max(1);
-        (0..n)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 17;
-                state ^= state << 5;
-                state as f32 / u32::MAX as f32 * 2.0 - 1.0
-            })
-            .collect()
+    /// `n` values in [-1, 1) from the project's seeded stream.
+    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+        let mut s = phasor_graph::XorShift::new(seed);
+        (0..n).map(|_| s.signed_f32()).collect()
     }
 
     #[test]

@@ -244,7 +244,7 @@ def load_weights(model: PhasorNet, path: Path, partial: bool = False) -> list[st
     missing = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
     if (missing and not partial) or result.unexpected_keys:
         fail(f"--init {path}: does not fit the model: missing {missing[:5]}, unexpected {result.unexpected_keys[:5]}")
-    if missing and len(missing) == len(own):
+    if not set(state) & set(own):
         fail(f"--init {path}: shares no tensor with the model")
     return missing
 
@@ -266,8 +266,6 @@ class Trainer:
         torch.manual_seed(args.seed)
         self.model = PhasorNet(cfg).to(self.device)
         self.fresh = []  # the model's tensors that --init lacked (--init-partial)
-        if args.init_partial and not args.init:
-            fail("--init-partial: needs --init")
         if args.init:
             self.fresh = load_weights(self.model, args.init, args.init_partial)
             if self.fresh and rank == 0:
@@ -469,6 +467,8 @@ def run(argv=None) -> int:
     args = parser().parse_args(argv)
     if args.until is not None and args.until > args.steps:
         fail(f"--until {args.until}: at most --steps {args.steps}")
+    if args.init_partial and not args.init:
+        fail("--init-partial: needs --init")
     if not 0 < args.data_max_disp < args.crop[1]:
         fail(f"--data-max-disp {args.data_max_disp}: must be above 0 and below the crop width")
     try:
