@@ -1,9 +1,26 @@
 //! Why a weights file does not fit the network: the lists of missing, unexpected, mis-shaped and
 //! wrongly typed tensors, the likely cause (a prefix, another variant, a layout), and the
-//! closest expected names. [`crate::Error::WeightsMismatch`] displays this report.
+//! closest expected names. [`WeightsMismatch`] displays this report, as
+//! [`crate::Error::WeightsMismatch`].
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A weights file whose tensors do not fit the network. `{}` shows at most [`SHOWN`] names per
+/// list; `{:#}` lists all.
+#[derive(Debug)]
+pub struct WeightsMismatch {
+    pub path: PathBuf,
+    pub problems: WeightProblems,
+}
+
+impl std::fmt::Display for WeightsMismatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&mismatch(&self.path, &self.problems, f.alternate()))
+    }
+}
+
+impl std::error::Error for WeightsMismatch {}
 
 /// Every problem a weights file has, collected before any is reported.
 #[derive(Debug, Default)]
@@ -20,7 +37,7 @@ pub const SHOWN: usize = 10;
 
 /// The report: the likely cause, the closest names, then each list (at most [`SHOWN`] names per
 /// list unless `full`).
-pub(crate) fn mismatch(path: &Path, p: &WeightProblems, full: bool) -> String {
+fn mismatch(path: &Path, p: &WeightProblems, full: bool) -> String {
     let mut out = vec![format!("weights {} do not fit this model:", path.display())];
     let causes = diagnose(p);
     if !causes.is_empty() {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use phasor_graph::{Tensor, XorShift};
 
 use crate::error::Error;
-use crate::mismatch::WeightProblems;
+use crate::mismatch::{WeightProblems, WeightsMismatch};
 
 /// How a parameter is initialised when no file provides it (PyTorch's defaults).
 #[derive(Clone, Copy, Debug)]
@@ -271,10 +271,10 @@ impl Weights {
                 && p.misshaped.is_empty()
                 && p.bad_dtype.is_empty())
             {
-                return Err(Error::WeightsMismatch {
+                return Err(Error::WeightsMismatch(Box::new(WeightsMismatch {
                     path: path.clone(),
                     problems: std::mem::take(&mut self.problems),
-                });
+                })));
             }
         }
         Ok(self.used)

@@ -438,3 +438,39 @@ fn non_finite_weights_are_refused_and_huge_ones_warned_of_naming_each_tensor() {
         w.notes()
     );
 }
+
+/// Each message of an error's source chain, outermost first, as anyhow's `{:#}` joins them.
+fn chain(e: &dyn std::error::Error) -> Vec<String> {
+    let mut out = vec![e.to_string()];
+    let mut next = e.source();
+    while let Some(s) = next {
+        out.push(s.to_string());
+        next = s.source();
+    }
+    out
+}
+
+#[test]
+fn a_builder_error_reads_as_the_builder_wrote_it_once() {
+    let refused = phasor_graph::GraphError {
+        node: "c2f/cvr1/0/Conv".into(),
+        op: "Conv".into(),
+        message: "weight has 3 input channels, the input 4".into(),
+    };
+    let e = Error::from(refused.clone());
+    // the network adds nothing to the builder's message, and a chain report shows it once
+    assert_eq!(chain(&e), [refused.to_string()]);
+}
+
+#[test]
+fn a_weights_error_is_the_whole_message_with_no_source() {
+    let mut tensors = seeded();
+    tensors
+        .remove("c2f.cvr1.0.bias")
+        .expect("the default has c2f.cvr1.0.bias");
+    let e = load_tensors(&tensors).0.unwrap_err();
+    assert!(matches!(e, Error::WeightsMismatch(_)), "{e:?}");
+    let report = chain(&e);
+    assert_eq!(report.len(), 1, "{report:?}");
+    assert!(report[0].contains("missing") && report[0].contains("c2f.cvr1.0.bias"));
+}
