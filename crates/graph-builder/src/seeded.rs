@@ -49,6 +49,40 @@ mod tests {
     }
 
     #[test]
+    fn each_step_applies_the_three_shifts_as_xors() {
+        // from a state with bits set everywhere the shifts land, so that an or or an and in
+        // place of an xor gives other numbers (from state 1 the first step cannot tell them apart)
+        let start = 0x9E37_79B9_7F4A_7C15u64;
+        let mut s = XorShift::new(start);
+        let mut x = start | 1;
+        for step in 0..4 {
+            let shifted_13 = x ^ (x << 13);
+            let shifted_7 = shifted_13 ^ (shifted_13 >> 7);
+            x = shifted_7 ^ (shifted_7 << 17);
+            assert_eq!(s.next_u64(), x, "step {step}");
+        }
+    }
+
+    #[test]
+    fn the_floats_are_the_streams_top_bits_and_uniform() {
+        let mut s = XorShift::new(7);
+        let mut bits = s.clone();
+        let (mut sum_unit, mut sum_signed, n) = (0f64, 0f64, 20_000);
+        for _ in 0..n / 2 {
+            let u = s.unit_f64();
+            assert_eq!(u, (bits.next_u64() >> 11) as f64 / 2f64.powi(53));
+            let v = s.signed_f32();
+            assert_eq!(v, (bits.next_u64() >> 40) as f32 / 2f32.powi(23) - 1.0);
+            sum_unit += u;
+            sum_signed += f64::from(v);
+        }
+        // a uniform mean's standard error is 0.29 / sqrt(n / 2) = 0.003 on [0, 1) and twice that on
+        // [-1, 1): 0.02 is over three of them
+        assert!((sum_unit / (n / 2) as f64 - 0.5).abs() < 0.02);
+        assert!((sum_signed / (n / 2) as f64).abs() < 0.02);
+    }
+
+    #[test]
     fn ranges() {
         let mut s = XorShift::new(0x9E37_79B9_7F4A_7C15);
         for _ in 0..10_000 {

@@ -90,6 +90,21 @@ mod tests {
             paper_component("refine.bottleneck.attn.q_ll.depthwise/Conv"),
             "WQA (DWT/IDWT)"
         );
+        // the standard-op form: the lowerings keep the transforms' scopes, and each of the four
+        // ways a node is named as a wavelet transform is taken alone
+        for wavelet_node in [
+            "refine.encoder.0.block.attn/Idwt2",
+            "refine.encoder.0.block.attn.dwt2/Conv_3",
+            "refine.encoder.0.block.attn.idwt2/ConvTranspose",
+        ] {
+            assert_eq!(
+                paper_component(wavelet_node),
+                "WQA (DWT/IDWT)",
+                "{wavelet_node}"
+            );
+        }
+        // a wavelet transform outside GCFRM is not the paper's WQA
+        assert_eq!(paper_component("feature.stem.dwt2/Conv"), "backbone");
         assert_eq!(paper_component("refine.bottleneck.attn/MatMul"), "backbone");
         assert_eq!(paper_component("refine.bottleneck.ffn/Conv"), "backbone");
         assert_eq!(
