@@ -13,10 +13,9 @@ pub enum Error {
     /// A weights file that cannot be read as safetensors.
     #[error("cannot read weights {}: {message}", path.display())]
     WeightsRead { path: PathBuf, message: String },
-    /// A weights file whose tensors do not fit the network. Displayed with the likely cause and
-    /// at most [`crate::mismatch::SHOWN`] names per list; `{:#}` lists all.
+    /// A weights file whose tensors do not fit the network: [`WeightsMismatch`]'s report.
     #[error(transparent)]
-    WeightsMismatch(Box<WeightsMismatch>),
+    WeightsMismatch(WeightsMismatch),
     /// The graph builder refused a node. Transparent, as in `phasor_graph::SaveError`: the
     /// builder's message is this error's message, so a report of the source chain (anyhow's
     /// `{:#}`) does not print it twice.

@@ -271,10 +271,10 @@ impl Weights {
                 && p.misshaped.is_empty()
                 && p.bad_dtype.is_empty())
             {
-                return Err(Error::WeightsMismatch(Box::new(WeightsMismatch {
+                return Err(Error::WeightsMismatch(WeightsMismatch {
                     path: path.clone(),
                     problems: std::mem::take(&mut self.problems),
-                })));
+                }));
             }
         }
         Ok(self.used)

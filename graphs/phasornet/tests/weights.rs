@@ -441,13 +441,9 @@ fn non_finite_weights_are_refused_and_huge_ones_warned_of_naming_each_tensor() {
 
 /// Each message of an error's source chain, outermost first, as anyhow's `{:#}` joins them.
 fn chain(e: &dyn std::error::Error) -> Vec<String> {
-    let mut out = vec![e.to_string()];
-    let mut next = e.source();
-    while let Some(s) = next {
-        out.push(s.to_string());
-        next = s.source();
-    }
-    out
+    std::iter::successors(Some(e), |e| e.source())
+        .map(ToString::to_string)
+        .collect()
 }
 
 #[test]
