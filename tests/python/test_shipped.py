@@ -17,7 +17,7 @@ from conftest import RELEASE, ROOT
 
 WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
 # each checkpoint, and the phasor-export arguments whose architecture it was trained for
-CHECKPOINTS = {"phasornet-real-v1": [], "phasornet-lite-procedural-v1": ["--variant", "lite"]}
+CHECKPOINTS = {"phasornet-real-v2": [], "phasornet-lite-real-v1": ["--variant", "lite"]}
 EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.02
 
@@ -71,7 +71,14 @@ def test_is_labelled_with_how_it_was_trained(scored):
     label, _, _ = scored
     assert "procedural" in label["summary"] and "not trained on any real dataset" in label["summary"]
     assert label["dtype"] == "float16"
-    assert label["stages"] and all(s["trained_by"] == "phasor-train" for s in label["stages"])
+    *trained, last = label["stages"]
+    assert all(s["trained_by"] == "phasor-train" for s in trained)
+    if last["trained_by"] == "average_weights":  # an average of checkpoints of its own lineage
+        assert trained and len(last["members"]) >= 2 and last["steps"] == 0
+        assert abs(sum(m["weight"] for m in last["members"]) - 1) < 1e-9
+        assert "then averaged" in label["summary"]
+    else:
+        assert last["trained_by"] == "phasor-train"
     size = (WEIGHTS / f"{label['name']}.safetensors").stat().st_size
     assert size <= 25_000_000
 

@@ -26,8 +26,8 @@ macro_rules! shipped {
 
 /// The default architecture's checkpoint, then `lite`'s.
 pub static CHECKPOINTS: [Shipped; 2] = [
-    shipped!("phasornet-real-v1"),
-    shipped!("phasornet-lite-procedural-v1"),
+    shipped!("phasornet-real-v2"),
+    shipped!("phasornet-lite-real-v1"),
 ];
 
 impl Shipped {

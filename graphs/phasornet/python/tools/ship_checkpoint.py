@@ -7,7 +7,8 @@ label saying how it was trained and what it scored.
         --hours H --machine "..." --out graphs/phasornet/weights/NAME
 
 RUN_DIR: each stage's output folder in training order (their weights.json are kept); the last one's
-weights.safetensors is shipped. EVAL.json and SGBM.json: `phasor eval --json` on the held-out set,
+weights.safetensors is shipped. The last may be tools/average_weights.py's folder, whose members
+the summary names. EVAL.json and SGBM.json: `phasor eval --json` on the held-out set,
 of the float16 export and of the SGBM baseline. The subset (the first scenes of the same set) is
 what tests/python/test_shipped.py re-scores; its flat EPE is that of predicting each scene's mean
 ground-truth disparity everywhere. float16 keeps 11 significant bits; the largest
@@ -37,6 +38,19 @@ def totals(path: Path) -> dict:
     }
 
 
+def summary(stages: list[dict], data_note: str, model: dict, sgbm: dict) -> str:
+    """The label's one line, which phasor-export writes into the model's metadata."""
+    steps = sum(s["steps"] for s in stages)
+    averaged = ""
+    if stages[-1].get("trained_by") == "average_weights":  # tools/average_weights.py's stage
+        averaged = ", then averaged: " + " + ".join(f"{m['weight']:g} x {m['weights']}" for m in stages[-1]["members"])
+    return (
+        f"trained by phasor-train on {data_note}, {steps} steps on a CPU{averaged}; "
+        f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
+        f"{sgbm['d1']}%); not trained on any real dataset of stereo pairs"
+    )
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", type=Path, nargs="+")
@@ -59,6 +73,7 @@ def main() -> int:
     p.add_argument("--validation-sgbm", type=Path, help="the same for the SGBM baseline")
     p.add_argument("--validation-set", help="the command that made the held-out-photo scenes")
     p.add_argument("--real", type=Path, help="tools/real_pairs.py score --json of the float16 export (test data)")
+    p.add_argument("--selection", type=Path, help="a JSON object: how the step (or average) was chosen")
     p.add_argument("--out", type=Path, required=True, help="path without extension")
     a = p.parse_args()
     state = load_file(a.runs[-1] / "weights.safetensors")
@@ -74,14 +89,9 @@ def main() -> int:
         halved[name] = h.contiguous()
     stages = [json.loads((r / "weights.json").read_text()) for r in a.runs]
     model, sgbm = totals(a.eval), totals(a.sgbm)
-    steps = sum(s["steps"] for s in stages)
     label = {
         "name": a.out.name,
-        "summary": (
-            f"trained by phasor-train on {a.data_note}, {steps} steps on a CPU; "
-            f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
-            f"{sgbm['d1']}%); not trained on any real dataset of stereo pairs"
-        ),
+        "summary": summary(stages, a.data_note, model, sgbm),
         "dtype": "float16",
         "float16_largest_relative_change": worst,
         "config": stages[-1]["config"],
@@ -119,6 +129,11 @@ def main() -> int:
             "model": {size: r4(t["phasornet"]) for size, t in table.items()},
             "sgbm": {size: r4(t["sgbm"]) for size, t in table.items()},
         }
+    if a.selection:
+        try:
+            label["selection"] = json.loads(a.selection.read_text())
+        except (OSError, ValueError) as e:
+            p.error(f"--selection {a.selection}: {e}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved))
     atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
