@@ -166,7 +166,7 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     seen[:, 32:] = True
     err = np.abs(pred - truth)[seen]
     # the disparity first, so that what follows is about a plane that was found: the shipped
-    # default (phasornet-real-v2) measured a median of 0.26 px and a 95th percentile of 0.80 px
+    # default (phasornet-real-v2) measured a median of 0.26 px and a 95th percentile of 0.79 px
     # here (phasornet-real-v1: 0.25 and 0.83; the procedural checkpoint: 0.65 and 1.68); the
     # bounds leave room for another checkpoint, and a lost plane is off by many pixels
     assert np.median(err) < 1.0 and np.percentile(err, 95) < 2.5, (np.median(err), np.percentile(err, 95))
@@ -185,7 +185,7 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     np.testing.assert_allclose(distance, expected, rtol=1e-5, atol=2e-6)
     # and as a whole the cloud is that plane: a median disparity error of 0.65 px (the
     # procedural checkpoint's) is 2.8% of the median d + doffs (23 px), which bounds how far a
-    # point moves along its ray; measured here: a median distance of 0.79% of the median depth
+    # point moves along its ray; measured here: a median distance of 0.77% of the median depth
     # (phasornet-real-v1: 0.76%; the procedural checkpoint: 2.0%)
     relative = np.median(distance[seen.reshape(-1)]) / np.median(points[:, 2])
     assert relative < 0.035, relative
