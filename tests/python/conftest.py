@@ -1,6 +1,7 @@
 """Fixtures: the Rust-built test graphs and the plugin library, from the release build; and the
 tests' own reader of the PFM files the tools write."""
 
+import importlib.util
 import os
 import pathlib
 import subprocess
@@ -11,6 +12,15 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 RELEASE = pathlib.Path(os.environ.get("PHASOR_RELEASE_DIR", ROOT / "target" / "release"))
 PLUGIN = RELEASE / "libphasornet_ops.so"
+TOOLS = ROOT / "graphs" / "phasornet" / "python" / "tools"
+
+
+def tool(name):
+    """A script of graphs/phasornet/python/tools as a module: the folder is no package."""
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")

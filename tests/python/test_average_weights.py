@@ -2,23 +2,12 @@
 ship_checkpoint.py's summary of such a stage. The tensors hold small integers and the weights are
 powers of two, so every average is exact in float32 and is compared with no tolerance."""
 
-import importlib.util
 import json
 
 import pytest
 import torch
-from conftest import ROOT
+from conftest import tool
 from safetensors.torch import load_file, save_file
-
-TOOLS = ROOT / "graphs/phasornet/python/tools"
-
-
-def tool(name):
-    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
 
 average_weights = tool("average_weights")
 ship_checkpoint = tool("ship_checkpoint")

@@ -1,23 +1,19 @@
 """tools/gpu_bench.py, as far as a machine without a GPU can test it: a missing GPU provider is a
 clear error, a custom-op export is refused, and the whole script rehearses on the CPU provider."""
 
-import importlib.util
 import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import RELEASE, ROOT
+from conftest import RELEASE, TOOLS, tool
 
-TOOL = ROOT / "graphs" / "phasornet" / "python" / "tools" / "gpu_bench.py"
+TOOL = TOOLS / "gpu_bench.py"
 
 
 def load_tool():
-    spec = importlib.util.spec_from_file_location("gpu_bench", TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return tool("gpu_bench")
 
 
 def run(*args):

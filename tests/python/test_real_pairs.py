@@ -9,13 +9,12 @@ known pixels at half size, the smaller pair). Half and third size are re-scored;
 takes longer, is in the label too.
 """
 
-import importlib.util
 import json
 import subprocess
 
 import numpy as np
 import pytest
-from conftest import RELEASE, ROOT, read_pfm
+from conftest import RELEASE, ROOT, read_pfm, tool
 from test_shipped import CHECKPOINTS, WEIGHTS
 
 REAL = ROOT / "data" / "real"
@@ -23,9 +22,7 @@ EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.05
 RESCORED = ("half", "third")
 
-spec = importlib.util.spec_from_file_location("real_pairs", ROOT / "graphs/phasornet/python/tools/real_pairs.py")
-real_pairs = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(real_pairs)
+real_pairs = tool("real_pairs")
 
 
 def run(args):

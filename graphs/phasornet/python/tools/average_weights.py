@@ -54,16 +54,12 @@ def average(members: list[tuple[Path, float]]) -> dict[str, torch.Tensor]:
             raise AverageError(f"--member {path}: weight {w} is not in (0, 1]")
     if abs(total - 1.0) > 1e-9:
         raise AverageError(f"--member: the weights sum to {total:.6g}, not 1")
-    first_path = members[0][0]
-    first = load_member(first_path)
-    mean = {}
-    for name, t in first.items():
-        if not t.is_floating_point():
-            raise AverageError(f"{first_path}: tensor {name} is {t.dtype}, not floating point")
-        mean[name] = members[0][1] * t.float()
-    for path, w in members[1:]:
+    first_path, first, mean = None, None, {}
+    for path, w in members:
         tensors = load_member(path)
-        if tensors.keys() != first.keys():
+        if first is None:
+            first_path, first = path, tensors
+        elif tensors.keys() != first.keys():
             missing = sorted(first.keys() - tensors.keys())
             extra = sorted(tensors.keys() - first.keys())
             raise AverageError(
@@ -77,7 +73,7 @@ def average(members: list[tuple[Path, float]]) -> dict[str, torch.Tensor]:
                 )
             if not t.is_floating_point():
                 raise AverageError(f"{path}: tensor {name} is {t.dtype}, not floating point")
-            mean[name] += w * t.float()
+            mean[name] = mean[name] + w * t.float() if name in mean else w * t.float()
     return {k: v.contiguous() for k, v in mean.items()}
 
 
@@ -95,12 +91,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", type=Path, required=True, help="a label or weights.json with the architecture")
     a = p.parse_args(argv)
     try:
-        members = []
-        for path, weight, _ in a.member:
+        members, label_members = [], []
+        for path, weight, what in a.member:
             try:
                 members.append((Path(path), float(weight)))
             except ValueError:
                 raise AverageError(f"--member {path}: weight {weight!r} is not a number") from None
+            label_members.append({"weights": what, "weight": members[-1][1]})
         try:
             config = json.loads(a.config.read_text())["config"]
         except (OSError, ValueError, KeyError, TypeError) as e:
@@ -109,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         label = {
             "trained_by": "average_weights",
             "steps": 0,
-            "members": [{"weights": what, "weight": float(w)} for _, w, what in a.member],
+            "members": label_members,
             "config": config,
         }
         a.out.mkdir(parents=True, exist_ok=True)
