@@ -10,7 +10,10 @@ use std::time::Instant;
 
 use phasor_ops::OpForm;
 use phasor_runtime::{Backend, Options, Session};
-use phasor_tests::{channel_layer_norm_graph, phase_only_graph, save_temp, wavelet_graph, Rng};
+use phasor_tests::{
+    channel_layer_norm_graph, phase_only_graph, save_temp, soft_argmin_graph,
+    upsample_volume_graph, wavelet_graph, Rng,
+};
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
     f();
@@ -175,6 +178,32 @@ fn main() {
             println!(
                 "| ChannelLayerNorm | {s} | {name} | {:.1} |",
                 time_graph_on(g, b, threads, &inputs, 15)
+            );
+        }
+    }
+    // the model's two volume ops at their largest shapes at 384x1248: few runs, the tract
+    // standard forms take seconds
+    let x = rng.array(&[1, 96, 192, 624], 1.0);
+    let custom = upsample_volume_graph(OpForm::Custom, 96).unwrap();
+    let standard = upsample_volume_graph(OpForm::Standard, 96).unwrap();
+    let v = rng.array(&[1, 192, 384, 1248], 4.0);
+    let sa_custom = soft_argmin_graph(OpForm::Custom, 192, 1.0).unwrap();
+    let sa_standard = soft_argmin_graph(OpForm::Standard, 192, 1.0).unwrap();
+    for (op, x, forms) in [
+        ("UpsampleVolume", &x, [&custom, &standard]),
+        ("SoftArgmin", &v, [&sa_custom, &sa_standard]),
+    ] {
+        for (name, g, b) in [
+            ("custom, onnxruntime", forms[0], Backend::Ort),
+            ("custom, tract", forms[0], Backend::Tract),
+            ("standard, onnxruntime", forms[1], Backend::Ort),
+            ("standard, tract", forms[1], Backend::Tract),
+            ("standard, OpenVINO", forms[1], Backend::OpenVino),
+        ] {
+            println!(
+                "| {op} | {:?} | {name} | {:.1} |",
+                x.shape(),
+                time_graph(g, b, threads, x, 5)
             );
         }
     }

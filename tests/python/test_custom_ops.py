@@ -1,5 +1,6 @@
 """The ai.phasornet ops through Python onnxruntime: the plugin library and the standard-op form,
-against numpy's FFT, numpy's LayerNorm formula and PyWavelets. Bad inputs raise errors and the process survives.
+against numpy's FFT, numpy's LayerNorm, soft-argmin and bilinear formulas, and PyWavelets. Bad
+inputs raise errors and the process survives.
 
 Tolerance 1e-5 of the output's scale (max |reference|) for both forms: float32 FFTs, float32
 DFT-matrix products (the standard PhaseOnly form), filters of at most 8 taps per axis and sums over
@@ -86,6 +87,64 @@ def test_channel_layer_norm_parameters_of_another_length_are_an_error(zoo):
         zoo / "channel_layer_norm_custom.onnx",
         '{"x": np.zeros((1,4,2,2),np.float32), "scale": np.zeros(4,np.float32), "bias": np.zeros(5,np.float32)}',
         "ai.phasornet.ChannelLayerNorm: input Bias has shape [5]; [4] (X's channels) is required",
+    )
+
+
+def soft_argmin_ref(x, step):
+    x = x.astype(np.float64)
+    e = np.exp(x - x.max(1, keepdims=True))
+    d = np.arange(x.shape[1]).reshape(1, -1, 1, 1)
+    return step * (e * d).sum(1, keepdims=True) / e.sum(1, keepdims=True)
+
+
+@pytest.mark.parametrize("d,step", [(192, 1.0), (48, 4.0)])
+@pytest.mark.parametrize("shape", [(1, 24, 78), (2, 5, 7)])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_soft_argmin_matches_numpy(zoo, plugin, d, step, shape, form):
+    # costs spread by 8: peaked, so a hypothesis off by one or a wrong step moves Y by whole
+    # pixels; the tolerance is TOL of the disparity range step * (D - 1)
+    n, h, w = shape
+    x = np.random.default_rng(4).uniform(-8, 8, (n, d, h, w)).astype(np.float32)
+    s = session(zoo / f"soft_argmin_d{d}_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x})[0]
+    assert y.shape == (n, 1, h, w)
+    span = step * (d - 1)
+    assert np.abs(y - soft_argmin_ref(x, step)).max() / span < TOL
+    assert np.abs(soft_argmin_ref(x, 0.9 * step) - soft_argmin_ref(x, step)).max() / span > 100 * TOL
+
+
+def upsample_volume_ref(x):
+    """Hypotheses interleaved with their neighbours' means, then a 2x bilinear resize at
+    half-pixel centres with the borders clamped, from the coordinate formula."""
+    x = x.astype(np.float64)
+    following = np.concatenate([x[:, 1:], x[:, -1:]], 1)
+    z = np.stack([x, (x + following) / 2], 2).reshape(x.shape[0], -1, *x.shape[2:])
+    for axis in (2, 3):
+        n = z.shape[axis]
+        src = np.clip((np.arange(2 * n) + 0.5) / 2 - 0.5, 0, n - 1)
+        lo = np.floor(src).astype(int)
+        hi = np.minimum(lo + 1, n - 1)
+        f = (src - lo).reshape([-1 if a == axis else 1 for a in range(4)])
+        z = np.take(z, lo, axis) * (1 - f) + np.take(z, hi, axis) * f
+    return z
+
+
+@pytest.mark.parametrize("shape", [(1, 24, 48, 156), (2, 24, 5, 7), (1, 24, 1, 1)])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_upsample_volume_matches_numpy(zoo, plugin, shape, form):
+    x = np.random.default_rng(6).uniform(-1, 1, shape).astype(np.float32)
+    s = session(zoo / f"upsample_volume_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x})[0]
+    n, d, h, w = shape
+    assert y.shape == (n, 2 * d, 2 * h, 2 * w)
+    assert rel(y, upsample_volume_ref(x)) < TOL
+
+
+def test_upsample_volume_of_an_empty_input_is_an_error(zoo):
+    expect_error(
+        zoo / "upsample_volume_custom.onnx",
+        '{"x": np.zeros((1, 24, 0, 3), np.float32)}',
+        "ai.phasornet.UpsampleVolume: input X of shape [1, 24, 0, 3] is empty",
     )
 
 

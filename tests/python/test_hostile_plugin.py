@@ -101,6 +101,8 @@ ATTRIBUTE_CASES = [
     ("Idwt2", {"mode": ["bytes", "zero\0"]}, "attribute `mode` contains a NUL byte"),
     ("Dwt2", {"wavelet": ["str", "db9"]}, "unknown wavelet `db9`"),
     ("Idwt2", {"mode": ["str", "symmetric"]}, "unknown mode `symmetric`"),
+    ("SoftArgmin", {"step": ["int", 2]}, "attribute `step`: has type INT; FLOAT is expected"),
+    ("SoftArgmin", {"step": ["float", float("inf")]}, "attribute `step` must be finite, got inf"),
 ]
 
 
@@ -126,6 +128,9 @@ SHAPE_CASES = [
     ({"op": "Idwt2", "inputs": [f32(1, 1, 4, 4)] * 3 + [f32(1, 1, 4, 5)]}, "subband HH has shape [1, 1, 4, 5]"),
     ({"op": "Idwt2", "inputs": [f32(1, 1, 1, 1)] * 4, "attrs": {"wavelet": ["str", "db4"]}}, "too small for db4"),
     ({"op": "PhaseOnly", "inputs": [{"dtype": "float64", "shape": [1, 1, 4, 4]}]}, "Type Error"),
+    ({"op": "SoftArgmin", "inputs": [f32(7)]}, "input X has rank 1; [N, D, ...] (rank >= 2) is required"),
+    ({"op": "SoftArgmin", "inputs": [f32(1, 4, 0)]}, "is empty"),
+    ({"op": "UpsampleVolume", "inputs": [f32(1, 4, 4)]}, "input X has rank 3; [N, D, H, W] (rank 4) is required"),
 ]
 
 
@@ -141,4 +146,12 @@ def test_non_finite_and_zero_inputs_run(plugin, fill):
     # not errors: NaN in, NaN out; an all-zero plane has no phase (Y = 0)
     r = run_case(plugin, {"op": "PhaseOnly", "inputs": [f32(1, 1, 8, 8, fill=fill)]})
     assert r["ok"] and r["shape"] == [1, 1, 8, 8]
+    assert r["finite"] == (fill == "0")
+
+
+@pytest.mark.parametrize("fill", ["nan", "inf", "0"])
+def test_soft_argmin_of_non_finite_volumes_is_nan_not_an_error(plugin, fill):
+    # the contract: a position holding a NaN or +inf is NaN; a flat volume's expectation is finite
+    r = run_case(plugin, {"op": "SoftArgmin", "inputs": [f32(1, 6, 4, 4, fill=fill)]})
+    assert r["ok"] and r["shape"] == [1, 1, 4, 4]
     assert r["finite"] == (fill == "0")

@@ -50,7 +50,7 @@ def test_summary_is_the_documented_table(tmp_path):
     section = docs.split("### Parameters and GFLOPs per module at 384x1248")[1].split("\n## ")[0]
     summary = table_rows(o.stdout)
     assert summary[0] == "| module | parameters | GFLOPs at 1x3x384x1248 |"
-    assert summary[-1] == "| total | 5301985 | 576.07 |"
+    assert summary[-1] == "| total | 5301985 | 570.96 |"
     assert table_rows(section) == summary
 
 

@@ -8,7 +8,7 @@
 //! OpenVINO.
 
 use ndarray::ArrayD;
-use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, OpForm, PhaseOnly};
+use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, OpForm, PhaseOnly, SoftArgmin, UpsampleVolume};
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 
@@ -244,6 +244,78 @@ fn channel_layer_norm_parameters_of_another_length_are_refused_by_both_runtimes(
         let e = run_err(&path, b, &[z(&[1, 4, 2, 2]), z(&[3]), z(&[4])]);
         assert!(
             e.contains("ai.phasornet.ChannelLayerNorm: input Scale has shape [3]; [4] (X's channels) is required"),
+            "{b}: {e}"
+        );
+    }
+}
+
+#[test]
+fn soft_argmin_custom_and_standard_agree_in_every_runtime() {
+    // Volumes scaled by 8: peaked enough that a hypothesis off by one, a wrong step or a
+    // missing maximum moves Y by far more than the tolerance, which is TOL of the disparity
+    // range step * (D - 1) (float32 sums of up to 192 exponentials round to a few 1e-7 of it).
+    let mut rng = Rng::new(31);
+    for (d, step) in [(192usize, 1.0f32), (48, 4.0)] {
+        let graph = |form| soft_argmin_graph(form, d, step).unwrap();
+        let custom = save_temp(&graph(OpForm::Custom), "sa_custom");
+        let standard = save_temp(&graph(OpForm::Standard), "sa_standard");
+        for shape in [[1usize, d, 24, 78], [2, d, 5, 7]] {
+            let x = rng.array(&shape, 8.0);
+            let want = evaluate_directly(&SoftArgmin { step }, &[&x]).remove(0);
+            let wrong_step = evaluate_directly(&SoftArgmin { step: step * 0.9 }, &[&x]).remove(0);
+            let range = f64::from(step) * (d - 1) as f64;
+            assert!(max_abs_diff(&wrong_step, &want) > 100.0 * TOL * range);
+            for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+                for (b, outs) in run_all(path, form, &x) {
+                    assert_eq!(outs[0].shape(), &[shape[0], 1, shape[2], shape[3]]);
+                    let err = max_abs_diff(&outs[0], &want) / range;
+                    assert!(
+                        err < TOL,
+                        "{} D {d} {shape:?} {b}: error {err:e} of the range",
+                        form.name()
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn upsample_volume_custom_and_standard_agree_in_every_runtime() {
+    // O(1) values through an interleaving and a bilinear resize: float32 rounds to about 1e-7
+    // of the scale, so TOL leaves room and a wrong border, tap or hypothesis does not fit in it
+    let custom = save_temp(
+        &upsample_volume_graph(OpForm::Custom, 24).unwrap(),
+        "uv_custom",
+    );
+    let standard = save_temp(
+        &upsample_volume_graph(OpForm::Standard, 24).unwrap(),
+        "uv_standard",
+    );
+    let mut rng = Rng::new(41);
+    for shape in [[1usize, 24, 48, 156], [2, 24, 5, 7], [1, 24, 1, 1]] {
+        let x = rng.array(&shape, 1.0);
+        let want = evaluate_directly(&UpsampleVolume, &[&x]).remove(0);
+        for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+            for (b, outs) in run_all(path, form, &x) {
+                let err = scaled_diff(&outs[0], &want);
+                assert!(err < TOL, "{} {shape:?} {b}: error {err:e}", form.name());
+            }
+        }
+    }
+}
+
+#[test]
+fn upsample_volume_of_an_empty_input_is_refused_by_both_runtimes() {
+    let path = save_temp(
+        &upsample_volume_graph(OpForm::Custom, 24).unwrap(),
+        "uv_bad",
+    );
+    let x = ArrayD::<f32>::zeros(vec![1, 24, 0, 3]);
+    for b in [Backend::Tract, Backend::Ort] {
+        let e = run_err(&path, b, std::slice::from_ref(&x));
+        assert!(
+            e.contains("ai.phasornet.UpsampleVolume: input X of shape [1, 24, 0, 3] is empty"),
             "{b}: {e}"
         );
     }

@@ -57,7 +57,7 @@ pub fn scaled_error(a: &ArrayD<f32>, b: &T4) -> f64 {
     max_abs_error(a.iter().zip(&b.d).map(|(x, y)| (*x as f64, *y))) / scale
 }
 
-fn max_abs_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
+pub fn max_abs_diff(a: &ArrayD<f32>, b: &ArrayD<f32>) -> f64 {
     assert_eq!(a.shape(), b.shape(), "shapes differ");
     max_abs_error(a.iter().zip(b.iter()).map(|(x, y)| (*x as f64, *y as f64)))
 }

@@ -250,6 +250,26 @@ pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
     Ok(g)
 }
 
+/// `SoftArgmin(x)` over `hypotheses` (fixed: the standard form's sums need it) with symbolic N,
+/// H, W, hypotheses `step` apart.
+pub fn soft_argmin_graph(form: OpForm, hypotheses: usize, step: f32) -> Result<Graph> {
+    let mut g = Graph::new(&format!("soft_argmin_{}", form.name()));
+    let x = nchw(&mut g, "x", hypotheses)?;
+    let y = phasor_ops::soft_argmin::soft_argmin(&mut g, x, step, form)?;
+    g.output(y, "y")?;
+    Ok(g)
+}
+
+/// `UpsampleVolume(x)` of `hypotheses` (fixed: the standard form's interleaving conv needs it)
+/// with symbolic N, H, W.
+pub fn upsample_volume_graph(form: OpForm, hypotheses: usize) -> Result<Graph> {
+    let mut g = Graph::new(&format!("upsample_volume_{}", form.name()));
+    let x = nchw(&mut g, "x", hypotheses)?;
+    let y = phasor_ops::upsample_volume::upsample_volume(&mut g, x, form)?;
+    g.output(y, "y")?;
+    Ok(g)
+}
+
 /// Every graph the Python tests read, by file stem.
 pub fn zoo() -> Result<Vec<(String, Graph)>> {
     let mut v = vec![
@@ -274,6 +294,17 @@ pub fn zoo() -> Result<Vec<(String, Graph)>> {
         v.push((
             format!("channel_layer_norm_eps1_{}", form.name()),
             channel_layer_norm_graph(form, 1.0)?,
+        ));
+        // the model's finest volume: 192 hypotheses one pixel apart; the coarsest: 48, 4 apart
+        for (d, step) in [(192, 1.0), (48, 4.0)] {
+            v.push((
+                format!("soft_argmin_d{d}_{}", form.name()),
+                soft_argmin_graph(form, d, step)?,
+            ));
+        }
+        v.push((
+            format!("upsample_volume_{}", form.name()),
+            upsample_volume_graph(form, 24)?,
         ));
         for w in ["haar", "db2", "db3", "db4"] {
             v.push((

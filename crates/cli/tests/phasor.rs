@@ -519,11 +519,13 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         let rss = r["peak_rss_bytes"].as_f64().unwrap();
         assert!((21e6..2e9).contains(&rss), "peak RSS {rss}");
         // the counted FLOPs scale with the padded pixels (64x96 is already a multiple of 32):
-        // scaled to 384x1248 they are the 576.07 of `phasor-export --summary`, which prints two
-        // decimals: 0.01 is that rounding (0.005) with room for the JSON's float formatting
+        // scaled to 384x1248 they are the 570.96 of `phasor-export --summary` (576.07 before
+        // UpsampleVolume and SoftArgmin replaced C2F's interpolation and sums convs), which
+        // prints two decimals: 0.01 is that rounding (0.005) with room for the JSON's float
+        // formatting
         let gflops = r["gflops"].as_f64().unwrap();
         assert!(
-            (gflops * 384.0 * 1248.0 / (64.0 * 96.0) - 576.07).abs() < 0.01,
+            (gflops * 384.0 * 1248.0 / (64.0 * 96.0) - 570.96).abs() < 0.01,
             "{gflops}"
         );
         let kinds: std::collections::HashMap<String, f64> = r["by_kind"]

@@ -5,7 +5,10 @@
 
 use std::time::Instant;
 
-use phasor_ops::{wavelet::Wavelet, ChannelLayerNorm, Dwt2, Idwt2, Kernel, PhaseOnly, TensorView};
+use phasor_ops::{
+    wavelet::Wavelet, ChannelLayerNorm, Dwt2, Idwt2, Kernel, PhaseOnly, SoftArgmin, TensorView,
+    UpsampleVolume,
+};
 
 fn median_ms(mut f: impl FnMut()) -> f64 {
     f();
@@ -74,4 +77,14 @@ fn main() {
         &vec![band; 4],
     );
     bench("PhaseOnly, PAT level 0", &PhaseOnly::default(), &[full]);
+    bench(
+        "UpsampleVolume, 1/2 to full size",
+        &UpsampleVolume,
+        &[vec![1, 96, 192, 624]],
+    );
+    bench(
+        "SoftArgmin, full size",
+        &SoftArgmin::default(),
+        &[vec![1, 192, 384, 1248]],
+    );
 }

@@ -11,6 +11,8 @@
 //! | `Dwt2` | X -> LL, LH, HL, HH | `wavelet` = "db3", `mode` = "zero" | see [`wavelet`] |
 //! | `Idwt2` | LL, LH, HL, HH -> Y | same as Dwt2 | see [`wavelet`] |
 //! | `ChannelLayerNorm` | X, Scale, Bias -> Y | `epsilon` float = 1e-5 | see [`channel_layer_norm`] |
+//! | `UpsampleVolume` | X -> Y | none | see [`upsample_volume`] |
+//! | `SoftArgmin` | X -> Y | `step` float = 1 | see [`soft_argmin`] |
 //!
 //! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
 //! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across
@@ -18,10 +20,14 @@
 
 pub mod channel_layer_norm;
 pub mod phase_only;
+pub mod soft_argmin;
+pub mod upsample_volume;
 pub mod wavelet;
 
 pub use channel_layer_norm::ChannelLayerNorm;
 pub use phase_only::PhaseOnly;
+pub use soft_argmin::SoftArgmin;
+pub use upsample_volume::UpsampleVolume;
 pub use wavelet::{Dwt2, Idwt2, Wavelet};
 
 pub const DOMAIN: &str = "ai.phasornet";
@@ -39,7 +45,9 @@ pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
     registrar.add::<PhaseOnly>()?;
     registrar.add::<Dwt2>()?;
     registrar.add::<Idwt2>()?;
-    registrar.add::<ChannelLayerNorm>()
+    registrar.add::<ChannelLayerNorm>()?;
+    registrar.add::<UpsampleVolume>()?;
+    registrar.add::<SoftArgmin>()
 }
 
 /// The op types of the domain, in [`register_all`]'s order.
@@ -113,6 +121,22 @@ pub(crate) fn epsilon_attr(
         ));
     }
     Ok(epsilon)
+}
+
+/// The concrete output shape of a one-input op from its shape rule over `i64` dims (`rule`),
+/// then the check that X is not empty: [`Kernel::output_shapes`] for SoftArgmin and
+/// UpsampleVolume.
+pub(crate) fn concrete_shape(
+    op: &'static str,
+    x: &[usize],
+    rule: impl FnOnce(&[i64]) -> Result<Vec<i64>, OpError>,
+) -> Result<Vec<Vec<usize>>, OpError> {
+    let dims: Vec<i64> = x.iter().map(|&d| d as i64).collect();
+    let y = rule(&dims)?;
+    if x.contains(&0) {
+        return Err(OpError::new(op, format!("input X of shape {x:?} is empty")));
+    }
+    Ok(vec![y.into_iter().map(|d| d as usize).collect()])
 }
 
 /// An operator of the domain: attributes, shape rule, and kernel.
@@ -238,6 +262,23 @@ pub fn in_pool<T: Send>(op: &'static str, f: impl FnOnce() -> T + Send) -> Resul
     Ok(pool.install(f))
 }
 
+/// Zero-fills a runtime's fresh, uninitialised output buffer on the kernels' pool and returns it
+/// as floats, ready for [`Kernel::compute`]. The first touch of a fresh allocation pays its page
+/// faults, so this spreads them over every core; a single-threaded fill (or a zeroed `Vec`
+/// copied into the runtime's tensor) cost tract 1 s on the 368 MB full-resolution volume.
+pub fn zeroed_in_pool<'a>(
+    op: &'static str,
+    buf: &'a mut [std::mem::MaybeUninit<f32>],
+) -> Result<&'a mut [f32], OpError> {
+    use rayon::prelude::*;
+    in_pool(op, || {
+        buf.par_chunks_mut(1 << 16)
+            .for_each(|c| c.fill(std::mem::MaybeUninit::new(0.0)))
+    })?;
+    // SAFETY: every element was written just above, and MaybeUninit<f32> has f32's layout
+    Ok(unsafe { std::slice::from_raw_parts_mut(buf.as_mut_ptr().cast::<f32>(), buf.len()) })
+}
+
 /// Runs `f`, turning a panic into an [`OpError`]: no unwind may cross into onnxruntime or a host.
 pub fn guarded<T>(op: &'static str, f: impl FnOnce() -> Result<T, OpError>) -> Result<T, OpError> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
@@ -322,10 +363,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_registry_lists_the_domains_four_ops_once() {
+    fn the_registry_lists_the_domains_six_ops_once() {
         assert_eq!(
             op_types(),
-            ["PhaseOnly", "Dwt2", "Idwt2", "ChannelLayerNorm"]
+            [
+                "PhaseOnly",
+                "Dwt2",
+                "Idwt2",
+                "ChannelLayerNorm",
+                "UpsampleVolume",
+                "SoftArgmin"
+            ]
         );
     }
 

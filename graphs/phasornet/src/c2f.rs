@@ -1,31 +1,22 @@
 //! Coarse-to-fine cost-volume refinement (C2FCVR): 1/4 -> 1/2 -> 1, a disparity at each scale
 //! (the last stage at 1/2 with `refine_scale` 2).
 
-use phasor_graph::{ConvOpts, ResizeMode, Result, Tensor, Value};
+use phasor_graph::{Result, Value};
 
 use crate::{c_of, Net};
 
 impl Net<'_> {
-    /// Twice the hypotheses of a volume (linear, a fixed 1x1 conv: hypothesis 2i is i, 2i+1 the
-    /// mean of i and i+1, the last repeated).
+    /// Twice the hypotheses of a volume (a fixed 1x1 conv: hypothesis 2i is i, 2i+1 the mean
+    /// of i and i+1, the last repeated).
     pub fn deepen_volume(&mut self, cv: Value) -> Result<Value> {
-        let d = c_of(&self.g, cv);
-        let mut m = vec![0f32; 2 * d * d];
-        for i in 0..d {
-            m[(2 * i) * d + i] = 1.0;
-            m[(2 * i + 1) * d + i] += 0.5;
-            m[(2 * i + 1) * d + (i + 1).min(d - 1)] += 0.5;
-        }
-        let wv = self.g.constant(Tensor::f32(&[2 * d, d, 1, 1], m))?;
-        self.g.conv(cv, wv, None, &ConvOpts::valid())
+        phasor_ops::upsample_volume::deepen_volume(&mut self.g, cv)
     }
 
-    /// Upsamples a volume by two along disparity ([`Net::deepen_volume`]), then in space
-    /// (bilinear). The two maps commute; this order runs the conv at a quarter of the pixels.
+    /// Twice the hypotheses and twice the size (bilinear): `ai.phasornet.UpsampleVolume`, or in
+    /// the standard form [`Net::deepen_volume`] then `Resize` (the two maps commute; that order
+    /// runs the conv at a quarter of the pixels).
     pub fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
-        let deeper = self.deepen_volume(cv)?;
-        self.g
-            .resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")
+        phasor_ops::upsample_volume::upsample_volume(&mut self.g, cv, self.form)
     }
 
     /// CVR: fuse a volume with the left features, refine with light convs and LeakyReLU, as a

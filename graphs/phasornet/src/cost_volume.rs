@@ -1,8 +1,8 @@
 //! The correlation volume (eq. 1) and the soft-argmin that reads a disparity from a volume.
 
-use phasor_graph::{ConvOpts, Dim, PadMode, Result, Tensor, Value};
+use phasor_graph::{Dim, PadMode, Result, Value};
 
-use crate::{c_of, Net};
+use crate::Net;
 
 impl Net<'_> {
     /// The correlation volume, eq. 1: `CV(d, h, w) = <f_L(h, w), f_R(h, w - d)> / C` for
@@ -27,21 +27,9 @@ impl Net<'_> {
         })
     }
 
-    /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels.
-    /// Written as max, exp and one 1x1 conv giving both sums: onnxruntime's Softmax over a
-    /// non-last axis transposes the whole volume twice (6.6 of 20 s at 384x1248).
+    /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels
+    /// (`ai.phasornet.SoftArgmin`, or its decomposition in the standard form).
     pub fn soft_argmin(&mut self, cv: Value, step: f32) -> Result<Value> {
-        let d = c_of(&self.g, cv);
-        let m = self.g.reduce_max(cv, &[1], true)?;
-        let shifted = self.g.sub(cv, m)?;
-        let e = self.g.exp(shifted)?;
-        let sums = (0..d)
-            .map(|_| 1.0)
-            .chain((0..d).map(|i| i as f32 * step))
-            .collect();
-        let sums = self.g.constant(Tensor::f32(&[2, d, 1, 1], sums))?;
-        let sums = self.g.conv(e, sums, None, &ConvOpts::valid())?;
-        let parts = self.g.split(sums, 1, &[1, 1])?;
-        self.g.div(parts[1], parts[0])
+        phasor_ops::soft_argmin::soft_argmin(&mut self.g, cv, step, self.form)
     }
 }
