@@ -10,6 +10,8 @@
 //!   with `d = np.arange(D).reshape(1, D, 1, ...)`.
 //! - A position holding a NaN or +inf, or only -inf, gives NaN, as the decomposition does
 //!   (`x - m` is NaN there).
+//! - The exp is a polynomial within 2 float32 ulps of the true one. On x86-64 CPUs with AVX2 and
+//!   FMA its multiply-adds are fused, so the last bits of Y differ from other CPUs'.
 //!
 //! The standard form is that decomposition: `ReduceMax`, `Sub`, `Exp`, one 1x1 `Conv` for both
 //! sums, `Split`, `Div`. It streams the volume through memory four times and writes it twice; at
@@ -367,6 +369,34 @@ mod tests {
             // exp's 2 ulps, round to a few 1e-7 relative: 1e-5 of the range
             let range = (step.abs() as f64 * (shape[1] - 1) as f64).max(1.0);
             assert!(err < 1e-5 * range, "{shape:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn the_fused_and_the_plain_instruction_paths_both_equal_the_formula() {
+        // `evaluate` takes one path per CPU; each is called here directly, on one block of 100
+        // positions of a peaked 192-hypothesis volume (FMA without the CPU feature is libm's
+        // fmaf: slow, and just as exact)
+        let shape = [1usize, 192, 100];
+        let x: Vec<f32> = pseudo_random(192 * 100, 13)
+            .iter()
+            .map(|v| v * 20.0)
+            .collect();
+        let want = reference(&x, &shape, 1.0);
+        let k = SoftArgmin::default();
+        for fused in [false, true] {
+            let mut y = vec![0.0f32; 100];
+            match fused {
+                false => k.block_with::<false>(&x, 100, 0, &mut y),
+                true => k.block_with::<true>(&x, 100, 0, &mut y),
+            }
+            let err = y
+                .iter()
+                .zip(&want)
+                .map(|(a, w)| (*a as f64 - w).abs())
+                .fold(0.0, f64::max);
+            // as above: 1e-5 of the range of 191 hypotheses
+            assert!(err < 1e-5 * 191.0, "fused {fused}: {err}");
         }
     }
 
