@@ -161,6 +161,22 @@ pub trait Kernel:
 
     /// Checks, allocates and computes: the whole op on owned buffers.
     fn evaluate(&self, inputs: &[TensorView]) -> Result<Vec<OwnedTensor>, OpError> {
+        self.evaluate_into(
+            inputs,
+            |s| try_zeroed(Self::OP_TYPE, "an output", s.iter().product()),
+            |b| b.as_mut_slice(),
+        )
+    }
+
+    /// Checks the inputs, has `alloc` make each output of its shape (initialised: the kernel
+    /// reads nothing from it), and computes into them: the whole op on buffers a runtime owns,
+    /// such as tract's tensors, with no copy. `view` gives a buffer's floats.
+    fn evaluate_into<B>(
+        &self,
+        inputs: &[TensorView],
+        mut alloc: impl FnMut(&[usize]) -> Result<B, OpError>,
+        view: impl Fn(&mut B) -> &mut [f32],
+    ) -> Result<Vec<(Vec<usize>, B)>, OpError> {
         check_arity::<Self>(inputs.len())?;
         let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
         for t in inputs {
@@ -172,12 +188,12 @@ pub trait Kernel:
             }
         }
         let out_shapes = self.output_shapes(&shapes)?;
-        let mut bufs: Vec<Vec<f32>> = out_shapes
+        let mut bufs: Vec<B> = out_shapes
             .iter()
-            .map(|s| try_zeroed(Self::OP_TYPE, "an output", s.iter().product()))
+            .map(|s| alloc(s))
             .collect::<Result<_, _>>()?;
         {
-            let mut views: Vec<&mut [f32]> = bufs.iter_mut().map(|b| b.as_mut_slice()).collect();
+            let mut views: Vec<&mut [f32]> = bufs.iter_mut().map(&view).collect();
             self.compute(inputs, &mut views)?;
         }
         Ok(out_shapes.into_iter().zip(bufs).collect())
@@ -216,6 +232,19 @@ pub(crate) fn check_f32(
         )));
     }
     Ok(())
+}
+
+/// The channel count (axis 1) of `v`, which a standard-op form's fixed weights need known.
+pub(crate) fn channels_of(
+    g: &phasor_graph::Graph,
+    ctx: &phasor_graph::NodeCtx,
+    v: phasor_graph::Value,
+) -> phasor_graph::Result<usize> {
+    g.shape(v)
+        .get(1)
+        .and_then(|d| d.as_const())
+        .map(|c| c as usize)
+        .ok_or_else(|| ctx.err("the standard-op form needs a constant channel count (axis 1)"))
 }
 
 /// A zero-filled buffer of `len` elements, or an error naming the op and the size. Kernels never
@@ -262,21 +291,19 @@ pub fn in_pool<T: Send>(op: &'static str, f: impl FnOnce() -> T + Send) -> Resul
     Ok(pool.install(f))
 }
 
-/// Zero-fills a runtime's fresh, uninitialised output buffer on the kernels' pool and returns it
-/// as floats, ready for [`Kernel::compute`]. The first touch of a fresh allocation pays its page
-/// faults, so this spreads them over every core; a single-threaded fill (or a zeroed `Vec`
+/// Zero-fills a runtime's fresh, uninitialised output buffer on the kernels' pool, so that it can
+/// be handed to [`Kernel::compute`] as floats. The first touch of a fresh allocation pays its
+/// page faults, so this spreads them over every core; a single-threaded fill (or a zeroed `Vec`
 /// copied into the runtime's tensor) cost tract 1 s on the 368 MB full-resolution volume.
-pub fn zeroed_in_pool<'a>(
+pub fn zero_in_pool(
     op: &'static str,
-    buf: &'a mut [std::mem::MaybeUninit<f32>],
-) -> Result<&'a mut [f32], OpError> {
+    buf: &mut [std::mem::MaybeUninit<f32>],
+) -> Result<(), OpError> {
     use rayon::prelude::*;
     in_pool(op, || {
         buf.par_chunks_mut(1 << 16)
             .for_each(|c| c.fill(std::mem::MaybeUninit::new(0.0)))
-    })?;
-    // SAFETY: every element was written just above, and MaybeUninit<f32> has f32's layout
-    Ok(unsafe { std::slice::from_raw_parts_mut(buf.as_mut_ptr().cast::<f32>(), buf.len()) })
+    })
 }
 
 /// Runs `f`, turning a panic into an [`OpError`]: no unwind may cross into onnxruntime or a host.

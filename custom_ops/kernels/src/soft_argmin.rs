@@ -99,6 +99,17 @@ fn exp_nonpositive_with<const FMA: bool>(x: f32) -> f32 {
 }
 
 impl SoftArgmin {
+    /// The op with hypotheses `step` apart; `step` must be finite.
+    pub fn new(step: f32) -> Result<Self, OpError> {
+        if !step.is_finite() {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("attribute `step` must be finite, got {step}"),
+            ));
+        }
+        Ok(SoftArgmin { step })
+    }
+
     /// The shape rule, for any dimension type: Y is X's shape with one hypothesis.
     pub fn output_shape<D: DimLike>(&self, x: &[D]) -> Result<Vec<D>, OpError> {
         if x.len() < 2 {
@@ -189,13 +200,7 @@ impl Kernel for SoftArgmin {
             .float("step")
             .map_err(|e| OpError::new(Self::OP_TYPE, format!("attribute `step`: {e}")))?
             .unwrap_or(1.0);
-        if !step.is_finite() {
-            return Err(OpError::new(
-                Self::OP_TYPE,
-                format!("attribute `step` must be finite, got {step}"),
-            ));
-        }
-        Ok(SoftArgmin { step })
+        SoftArgmin::new(step)
     }
 
     fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
@@ -243,12 +248,9 @@ pub fn soft_argmin(
     step: f32,
     form: OpForm,
 ) -> phasor_graph::Result<Value> {
-    let op = SoftArgmin { step };
     let ctx = g.begin(SoftArgmin::OP_TYPE);
     check_f32(g, &ctx, x)?;
-    if !step.is_finite() {
-        return Err(ctx.err(format!("step must be finite, got {step}")));
-    }
+    let op = SoftArgmin::new(step).map_err(|e| ctx.err(e.message))?;
     let shape = op
         .output_shape(g.shape(x))
         .map_err(|e| ctx.err(e.message))?;
@@ -265,12 +267,7 @@ pub fn soft_argmin(
             )?[0])
         }
         OpForm::Standard => {
-            let d = g.shape(x)[1].as_const().ok_or_else(|| {
-                ctx.err(format!(
-                    "input `{}` has a symbolic hypothesis count; the standard form needs it fixed",
-                    g.name_of(x)
-                ))
-            })? as usize;
+            let d = crate::channels_of(g, &ctx, x)?;
             let m = g.reduce_max(x, &[1], true)?;
             let shifted = g.sub(x, m)?;
             let e = g.exp(shifted)?;

@@ -20,7 +20,7 @@
 
 use rayon::prelude::*;
 
-use phasor_graph::{ConvOpts, DType, Dim, Graph, ResizeMode, Tensor, Value};
+use phasor_graph::{ConvOpts, DType, Graph, ResizeMode, Tensor, Value};
 
 use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
@@ -94,7 +94,7 @@ impl Kernel for UpsampleVolume {
                 "buffers do not match the shapes",
             ));
         }
-        // per worker: one interleaved plane of Z and one vertically blended row
+        // per worker: one plane for an odd hypothesis of Z and one vertically blended row
         let scratch = || -> Result<(Vec<f32>, Vec<f32>), OpError> {
             Ok((
                 try_zeroed(Self::OP_TYPE, "a plane", h * w)?,
@@ -107,18 +107,20 @@ impl Kernel for UpsampleVolume {
             y.par_chunks_mut(plane_out).enumerate().try_for_each_init(
                 scratch,
                 |bufs, (plane, out)| -> Result<(), OpError> {
-                    let (z, row) = bufs.as_mut().map_err(|e| e.clone())?;
+                    let (mean, row) = bufs.as_mut().map_err(|e| e.clone())?;
                     let (item, j) = (plane / (2 * d), plane % (2 * d));
                     let at = |i: usize| &x[(item * d + i) * h * w..(item * d + i + 1) * h * w];
                     let a = at(j / 2);
-                    if j.is_multiple_of(2) {
-                        z.copy_from_slice(a);
+                    // an even hypothesis is X's own plane; an odd one the mean of two, built once
+                    let z: &[f32] = if j.is_multiple_of(2) {
+                        a
                     } else {
                         let b = at((j / 2 + 1).min(d - 1));
-                        z.iter_mut()
+                        mean.iter_mut()
                             .zip(a.iter().zip(b))
                             .for_each(|(z, (a, b))| *z = (a + b) / 2.0);
-                    }
+                        mean
+                    };
                     let zr = |k: usize| &z[k * w..(k + 1) * w];
                     for k in 0..h {
                         let (up, down) = (zr(k.saturating_sub(1)), zr((k + 1).min(h - 1)));
@@ -140,12 +142,7 @@ impl Kernel for UpsampleVolume {
 /// 2i+1 the mean of i and i+1, the last repeated. D must be known.
 pub fn deepen_volume(g: &mut Graph, x: Value) -> phasor_graph::Result<Value> {
     let ctx = g.begin("DeepenVolume");
-    let d = g.shape(x).get(1).and_then(Dim::as_const).ok_or_else(|| {
-        ctx.err(format!(
-            "input `{}` needs a fixed number of hypotheses on axis 1",
-            g.name_of(x)
-        ))
-    })? as usize;
+    let d = crate::channels_of(g, &ctx, x)?;
     let mut m = vec![0f32; 2 * d * d];
     for i in 0..d {
         m[(2 * i) * d + i] = 1.0;

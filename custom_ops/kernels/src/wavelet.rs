@@ -551,14 +551,6 @@ fn subband_weight(rows: &[f32], cols: &[f32], channels: usize) -> Tensor {
     Tensor::f32(&[channels, 1, l, l], k)
 }
 
-fn channels_of(g: &Graph, ctx: &phasor_graph::NodeCtx, v: Value) -> phasor_graph::Result<usize> {
-    g.shape(v)
-        .get(1)
-        .and_then(|d| d.as_const())
-        .map(|c| c as usize)
-        .ok_or_else(|| ctx.err("the standard-op form needs a constant channel count (axis 1)"))
-}
-
 /// Emits `Dwt2(x)`: the custom node, or four depthwise stride-2 Convs (zero mode only).
 pub fn dwt2(
     g: &mut Graph,
@@ -591,7 +583,7 @@ pub fn dwt2(
             check_f32(g, &ctx, x)?;
             op.output_shape(g.shape(x))
                 .map_err(|e| ctx.err(e.message))?;
-            let c = channels_of(g, &ctx, x)?;
+            let c = crate::channels_of(g, &ctx, x)?;
             // correlation with flipped filters; pads L-2 before and L-1 after give floor((n+L-1)/2)
             let [dec_lo, dec_hi, _, _] = wavelet.filters();
             let flip = |f: &[f32]| f.iter().rev().copied().collect::<Vec<f32>>();
@@ -646,7 +638,7 @@ pub fn idwt2(
         OpForm::Standard => g.scoped("idwt2", |g| {
             let ctx = g.begin(Idwt2::OP_TYPE);
             shape_check(g, &ctx)?;
-            let c = channels_of(g, &ctx, bands[0])?;
+            let c = crate::channels_of(g, &ctx, bands[0])?;
             let [_, _, rec_lo, rec_hi] = wavelet.filters();
             let l = wavelet.len() as i64;
             let opts = ConvOpts::valid()

@@ -231,36 +231,30 @@ impl<K: Kernel> EvalOp for TractOp<K> {
         }
         // the kernel writes straight into tract's tensors: no zeroed Vec, and no copy of it
         // into a tensor (tract's `From<ArrayD>` copies), each a pass over the output on one core
-        let outs = guarded(K::OP_TYPE, || {
-            phasor_ops::check_arity::<K>(views.len())?;
-            let shapes: Vec<&[usize]> = views.iter().map(|v| v.shape).collect();
-            let out_shapes = self.0.output_shapes(&shapes)?;
-            let mut outs: TVec<Tensor> = TVec::with_capacity(out_shapes.len());
-            for s in &out_shapes {
-                // SAFETY: floats that are zeroed below before anything reads them
-                let t = unsafe { Tensor::uninitialized::<f32>(s) }
-                    .map_err(|e| phasor_ops::OpError::new(K::OP_TYPE, e.to_string()))?;
-                outs.push(t);
-            }
-            let mut bufs = Vec::with_capacity(outs.len());
-            for t in outs.iter_mut() {
-                let len = t.len();
-                // SAFETY: the tensor holds `len` f32s, borrowed exclusively for this call; seen
-                // as MaybeUninit, they are written before they are read
-                let raw = unsafe {
-                    std::slice::from_raw_parts_mut(
-                        t.as_ptr_mut_unchecked::<f32>()
-                            .cast::<std::mem::MaybeUninit<f32>>(),
-                        len,
-                    )
-                };
-                bufs.push(phasor_ops::zeroed_in_pool(K::OP_TYPE, raw)?);
-            }
-            self.0.compute(&views, &mut bufs)?;
-            Ok(outs)
-        })
-        .map_err(|e| anyhow!("{e}"))?;
-        Ok(outs.into_iter().map(|t| t.into_tvalue()).collect())
+        let alloc = |shape: &[usize]| {
+            // SAFETY: floats that are zeroed just below, before anything reads them
+            let mut t = unsafe { Tensor::uninitialized::<f32>(shape) }
+                .map_err(|e| phasor_ops::OpError::new(K::OP_TYPE, e.to_string()))?;
+            let len = t.len();
+            // SAFETY: the tensor holds `len` f32s, borrowed exclusively here; seen as
+            // MaybeUninit, they are written before they are read
+            let raw = unsafe {
+                std::slice::from_raw_parts_mut(
+                    t.as_ptr_mut_unchecked::<f32>()
+                        .cast::<std::mem::MaybeUninit<f32>>(),
+                    len,
+                )
+            };
+            phasor_ops::zero_in_pool(K::OP_TYPE, raw)?;
+            Ok(t)
+        };
+        fn floats(t: &mut Tensor) -> &mut [f32] {
+            // SAFETY: an f32 tensor that `alloc` made and zeroed
+            unsafe { t.as_slice_mut_unchecked::<f32>() }
+        }
+        let outs = guarded(K::OP_TYPE, || self.0.evaluate_into(&views, alloc, floats))
+            .map_err(|e| anyhow!("{e}"))?;
+        Ok(outs.into_iter().map(|(_, t)| t.into_tvalue()).collect())
     }
 }
 
