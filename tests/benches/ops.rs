@@ -187,8 +187,8 @@ fn main() {
     let custom = upsample_volume_graph(OpForm::Custom, 96).unwrap();
     let standard = upsample_volume_graph(OpForm::Standard, 96).unwrap();
     let v = rng.array(&[1, 192, 384, 1248], 4.0);
-    let sa_custom = soft_argmin_graph(OpForm::Custom, 192, 1.0).unwrap();
-    let sa_standard = soft_argmin_graph(OpForm::Standard, 192, 1.0).unwrap();
+    let sa_custom = soft_argmin_graph(OpForm::Custom, 192, 1.0, 0).unwrap();
+    let sa_standard = soft_argmin_graph(OpForm::Standard, 192, 1.0, 0).unwrap();
     for (op, x, forms) in [
         ("UpsampleVolume", &x, [&custom, &standard]),
         ("SoftArgmin", &v, [&sa_custom, &sa_standard]),

@@ -90,27 +90,35 @@ def test_channel_layer_norm_parameters_of_another_length_are_an_error(zoo):
     )
 
 
-def soft_argmin_ref(x, step):
+def soft_argmin_ref(x, step, window=0):
+    """The expected hypothesis times `step`, over those within `window` of numpy's argmax (the
+    first largest; 0: all)."""
     x = x.astype(np.float64)
-    e = np.exp(x - x.max(1, keepdims=True))
     d = np.arange(x.shape[1]).reshape(1, -1, 1, 1)
+    e = np.exp(x - x.max(1, keepdims=True))
+    if window:
+        e = e * (np.abs(d - x.argmax(1)[:, None]) <= window)
     return step * (e * d).sum(1, keepdims=True) / e.sum(1, keepdims=True)
 
 
-@pytest.mark.parametrize("d,step", [(192, 1.0), (48, 4.0)])
+@pytest.mark.parametrize("d,step,window", [(192, 1.0, 0), (48, 4.0, 0), (192, 1.0, 8), (48, 4.0, 3)])
 @pytest.mark.parametrize("shape", [(1, 24, 78), (2, 5, 7)])
 @pytest.mark.parametrize("form", ["custom", "standard"])
-def test_soft_argmin_matches_numpy(zoo, plugin, d, step, shape, form):
-    # costs spread by 8: peaked, so a hypothesis off by one or a wrong step moves Y by whole
-    # pixels; the tolerance is TOL of the disparity range step * (D - 1)
+def test_soft_argmin_matches_numpy(zoo, plugin, d, step, window, shape, form):
+    # costs spread by 8: peaked, so a hypothesis off by one, a wrong step or a window one
+    # hypothesis wider moves Y by whole pixels; the tolerance is TOL of the disparity range
+    # step * (D - 1)
     n, h, w = shape
     x = np.random.default_rng(4).uniform(-8, 8, (n, d, h, w)).astype(np.float32)
-    s = session(zoo / f"soft_argmin_d{d}_{form}.onnx", plugin if form == "custom" else None)
+    name = f"soft_argmin_d{d}_w{window}_{form}" if window else f"soft_argmin_d{d}_{form}"
+    s = session(zoo / f"{name}.onnx", plugin if form == "custom" else None)
     y = s.run(None, {"x": x})[0]
     assert y.shape == (n, 1, h, w)
     span = step * (d - 1)
-    assert np.abs(y - soft_argmin_ref(x, step)).max() / span < TOL
-    assert np.abs(soft_argmin_ref(x, 0.9 * step) - soft_argmin_ref(x, step)).max() / span > 100 * TOL
+    want = soft_argmin_ref(x, step, window)
+    assert np.abs(y - want).max() / span < TOL
+    assert np.abs(soft_argmin_ref(x, 0.9 * step, window) - want).max() / span > 100 * TOL
+    assert np.abs(soft_argmin_ref(x, step, window + 1 if window else 4) - want).max() / span > 100 * TOL
 
 
 def upsample_volume_ref(x):

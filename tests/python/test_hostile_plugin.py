@@ -103,6 +103,9 @@ ATTRIBUTE_CASES = [
     ("Idwt2", {"mode": ["str", "symmetric"]}, "unknown mode `symmetric`"),
     ("SoftArgmin", {"step": ["int", 2]}, "attribute `step`: has type INT; FLOAT is expected"),
     ("SoftArgmin", {"step": ["float", float("inf")]}, "attribute `step` must be finite, got inf"),
+    ("SoftArgmin", {"window": ["float", 8.0]}, "attribute `window`: has type FLOAT; INT is expected"),
+    ("SoftArgmin", {"window": ["int", -1]}, "attribute `window` must be from 0 to 2^31 - 1, got -1"),
+    ("SoftArgmin", {"window": ["int", 2**31]}, "attribute `window` must be from 0 to 2^31 - 1, got 2147483648"),
 ]
 
 

@@ -23,6 +23,7 @@ plus 2^-20 of the tensor's scale for tensors whose float32 twin happens to round
 A planted bug (a padding side, a tap, a sign) moves a tensor by 1e-3 to 1e2 of its scale.
 """
 
+import json
 import subprocess
 
 import numpy as np
@@ -54,11 +55,14 @@ def sharpened(weights: dict) -> dict:
     return w
 
 
-def exports(d, variant="default"):
-    """Seeded weights of `variant`, sharpened; its custom and standard exports with probes; the
-    twin holding the same weights."""
+def exports(d, variant="default", config=None):
+    """Seeded weights of `variant` (or of the configuration `config`, a dict over the default),
+    sharpened; its custom and standard exports with probes; the twin holding the same weights."""
     seeded = d / "seeded.safetensors"
     export = [str(RELEASE / "phasor-export"), "--variant", variant]
+    if config is not None:
+        (d / "config.json").write_text(json.dumps(config))
+        export += ["--config", str(d / "config.json")]
     subprocess.run(
         export + [str(d / "seeded.onnx"), "--seed", "7", "--save-weights", str(seeded)], check=True, capture_output=True
     )
@@ -72,7 +76,8 @@ def exports(d, variant="default"):
             check=True,
             capture_output=True,
         )
-    twin = PhasorNet(Config.variant(variant)).eval()
+    cfg = Config.from_dict(config, variant) if config is not None else Config.variant(variant)
+    twin = PhasorNet(cfg).eval()
     twin.load_state_dict(load_file(weights), strict=True)
     return d, models, twin
 
@@ -159,6 +164,22 @@ def test_each_variant_equals_its_export(plugin, tmp_path, variant):
     d = tmp_path / "export"
     d.mkdir()
     compare(exports(d, variant), plugin, tmp_path, 1, 67, 131)
+
+
+def test_a_d_init_window_equals_its_export(plugin, tmp_path):
+    # d_init over the 17 hypotheses around the largest: the window, its centre (the first
+    # largest) and its edges are the twin's in every runtime (same tolerance as above)
+    d = tmp_path / "export"
+    d.mkdir()
+    setup = exports(d, config={"d_init_window": 8})
+    assert setup[2].cfg.d_init_window == 8
+    compare(setup, plugin, tmp_path, 1, 67, 131)
+
+
+@pytest.mark.parametrize("bad", [-1, 2**31, 8.0, True, "8"])
+def test_a_d_init_window_that_is_not_a_whole_number_in_range_is_refused(bad):
+    with pytest.raises(ValueError, match="d_init_window must be a whole number from 0 to 2\\^31 - 1"):
+        Config.from_dict({"d_init_window": bad})
 
 
 def compare(setup, plugin, tmp_path, n, h, w):

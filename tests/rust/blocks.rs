@@ -37,7 +37,7 @@ fn the_cost_volume_correlates_left_with_the_right_view_shifted_left() {
     // others 0 +- 100 * 0.06 over 32 channels, so the soft-argmin is the argmax to about 1e-3
     let sharp = net.g.constant(Tensor::f32(&[1], vec![100.0])).unwrap();
     let sharp = net.g.mul(cv, sharp).unwrap();
-    let d = net.soft_argmin(sharp, 1.0).unwrap();
+    let d = net.soft_argmin(sharp, 1.0, 0).unwrap();
     net.g.output(cv, "cv").unwrap();
     net.g.output(d, "d").unwrap();
     let g = net.g;
@@ -85,7 +85,7 @@ fn the_soft_argmin_of_a_one_hot_volume_is_its_index_times_the_step() {
     let cv = input(&mut g, "cv", &[2, D, H, W]);
     let mut weights = Weights::seeded(0);
     let mut net = Net::new(g, &mut weights, &Config::default(), OpForm::Custom).unwrap();
-    let d = net.soft_argmin(cv, 4.0).unwrap();
+    let d = net.soft_argmin(cv, 4.0, 0).unwrap();
     net.g.output(d, "d").unwrap();
     let g = net.g;
     let mut volume = ArrayD::<f32>::zeros(vec![2, D, H, W]);

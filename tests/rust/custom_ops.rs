@@ -254,17 +254,30 @@ fn soft_argmin_custom_and_standard_agree_in_every_runtime() {
     // Volumes scaled by 8: peaked enough that a hypothesis off by one, a wrong step or a
     // missing maximum moves Y by far more than the tolerance, which is TOL of the disparity
     // range step * (D - 1) (float32 sums of up to 192 exponentials round to a few 1e-7 of it).
+    // With a window (d_init's 8 at 192 hypotheses, and 3 at 48 four apart) the volume's many
+    // near-maximal hypotheses far from the largest make the window move Y by far more too.
     let mut rng = Rng::new(31);
-    for (d, step) in [(192usize, 1.0f32), (48, 4.0)] {
-        let graph = |form| soft_argmin_graph(form, d, step).unwrap();
+    for (d, step, window) in [
+        (192usize, 1.0f32, 0u32),
+        (48, 4.0, 0),
+        (192, 1.0, 8),
+        (48, 4.0, 3),
+    ] {
+        let graph = |form| soft_argmin_graph(form, d, step, window).unwrap();
         let custom = save_temp(&graph(OpForm::Custom), "sa_custom");
         let standard = save_temp(&graph(OpForm::Standard), "sa_standard");
         for shape in [[1usize, d, 24, 78], [2, d, 5, 7]] {
             let x = rng.array(&shape, 8.0);
-            let want = evaluate_directly(&SoftArgmin { step }, &[&x]).remove(0);
-            let wrong_step = evaluate_directly(&SoftArgmin { step: step * 0.9 }, &[&x]).remove(0);
+            let op = SoftArgmin::new(step, window).unwrap();
+            let want = evaluate_directly(&op, &[&x]).remove(0);
             let range = f64::from(step) * (d - 1) as f64;
-            assert!(max_abs_diff(&wrong_step, &want) > 100.0 * TOL * range);
+            for wrong in [
+                SoftArgmin::new(step * 0.9, window).unwrap(),
+                SoftArgmin::new(step, if window == 0 { 4 } else { window + 1 }).unwrap(),
+            ] {
+                let wrong = evaluate_directly(&wrong, &[&x]).remove(0);
+                assert!(max_abs_diff(&wrong, &want) > 100.0 * TOL * range, "{op:?}");
+            }
             for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
                 for (b, outs) in run_all(path, form, &x) {
                     assert_eq!(outs[0].shape(), &[shape[0], 1, shape[2], shape[3]]);
@@ -377,6 +390,16 @@ fn attributes_of_another_type_are_refused_by_both_runtimes() {
             "Dwt2",
             attr_string("wavelet", "haar\0junk"),
             "attribute `wavelet` contains a NUL byte",
+        ),
+        (
+            "SoftArgmin",
+            attr_float("window", 8.0),
+            "attribute `window`: has type FLOAT; INT is expected",
+        ),
+        (
+            "SoftArgmin",
+            attr_int("window", -3),
+            "attribute `window` must be from 0 to 2^31 - 1, got -3",
         ),
     ];
     for (op, attr, message) in cases {

@@ -251,11 +251,11 @@ pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
 }
 
 /// `SoftArgmin(x)` over `hypotheses` (fixed: the standard form's sums need it) with symbolic N,
-/// H, W, hypotheses `step` apart.
-pub fn soft_argmin_graph(form: OpForm, hypotheses: usize, step: f32) -> Result<Graph> {
+/// H, W, hypotheses `step` apart, within `window` of the largest (0: all).
+pub fn soft_argmin_graph(form: OpForm, hypotheses: usize, step: f32, window: u32) -> Result<Graph> {
     let mut g = Graph::new(&format!("soft_argmin_{}", form.name()));
     let x = nchw(&mut g, "x", hypotheses)?;
-    let y = phasor_ops::soft_argmin::soft_argmin(&mut g, x, step, form)?;
+    let y = phasor_ops::soft_argmin::soft_argmin(&mut g, x, step, window, form)?;
     g.output(y, "y")?;
     Ok(g)
 }
@@ -299,7 +299,15 @@ pub fn zoo() -> Result<Vec<(String, Graph)>> {
         for (d, step) in [(192, 1.0), (48, 4.0)] {
             v.push((
                 format!("soft_argmin_d{d}_{}", form.name()),
-                soft_argmin_graph(form, d, step)?,
+                soft_argmin_graph(form, d, step, 0)?,
+            ));
+        }
+        // d_init with a window (`d_init_window`); and one at 48 hypotheses 4 apart, so that a
+        // window that counted in pixels instead of hypotheses would show
+        for (d, step, window) in [(192, 1.0, 8), (48, 4.0, 3)] {
+            v.push((
+                format!("soft_argmin_d{d}_w{window}_{}", form.name()),
+                soft_argmin_graph(form, d, step, window)?,
             ));
         }
         v.push((

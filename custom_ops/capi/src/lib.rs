@@ -173,6 +173,14 @@ impl phasor_ops::Attrs for InfoAttrs<'_> {
         }
     }
 
+    fn int(&self, name: &str) -> Result<Option<i64>, String> {
+        let c = c_name(name)?;
+        match self.scalar(&c, self.api.KernelInfoGetAttribute_int64) {
+            Ok(v) => Ok(Some(v)),
+            Err(m) => self.failed(&c, "INT", m),
+        }
+    }
+
     fn string(&self, name: &str) -> Result<Option<String>, String> {
         let c = c_name(name)?;
         match self.get_string(&c) {

@@ -12,7 +12,7 @@
 //! | `Idwt2` | LL, LH, HL, HH -> Y | same as Dwt2 | see [`wavelet`] |
 //! | `ChannelLayerNorm` | X, Scale, Bias -> Y | `epsilon` float = 1e-5 | see [`channel_layer_norm`] |
 //! | `UpsampleVolume` | X -> Y | none | see [`upsample_volume`] |
-//! | `SoftArgmin` | X -> Y | `step` float = 1 | see [`soft_argmin`] |
+//! | `SoftArgmin` | X -> Y | `step` float = 1, `window` int = 0 | see [`soft_argmin`] |
 //!
 //! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
 //! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across
@@ -96,6 +96,7 @@ pub struct TensorView<'a> {
 /// never replaced by the default. Strings come whole, NUL bytes included, for the kernel to refuse.
 pub trait Attrs {
     fn float(&self, name: &str) -> Result<Option<f32>, String>;
+    fn int(&self, name: &str) -> Result<Option<i64>, String>;
     fn string(&self, name: &str) -> Result<Option<String>, String>;
 }
 
@@ -414,6 +415,12 @@ mod tests {
         fn float(&self, _: &str) -> Result<Option<f32>, String> {
             match self.wrong_types {
                 true => Err(wrong_type("INT", "FLOAT")),
+                false => Ok(None),
+            }
+        }
+        fn int(&self, _: &str) -> Result<Option<i64>, String> {
+            match self.wrong_types {
+                true => Err(wrong_type("FLOAT", "INT")),
                 false => Ok(None),
             }
         }

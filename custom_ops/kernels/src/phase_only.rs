@@ -466,6 +466,9 @@ mod tests {
             fn float(&self, _: &str) -> Result<Option<f32>, String> {
                 Ok(Some(self.0))
             }
+            fn int(&self, _: &str) -> Result<Option<i64>, String> {
+                Ok(None)
+            }
             fn string(&self, _: &str) -> Result<Option<String>, String> {
                 Ok(None)
             }

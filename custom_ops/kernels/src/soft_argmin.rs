@@ -4,20 +4,28 @@
 //! - input X: float32 `[N, D, ...]` (rank >= 2, not empty), D hypotheses per position;
 //! - output Y: float32 `[N, 1, ...]`;
 //! - attribute `step`: float, default 1, finite: the disparity between two hypotheses;
+//! - attribute `window`: int, default 0, from 0 to 2^31 - 1: 0 sums over all D hypotheses; r > 0
+//!   sums only over the hypotheses d with `|d - p| <= r`, where p is the first index of the
+//!   largest value (single-modal weighting: at a depth edge, whose volume has two peaks, Y is one
+//!   of the two depths and not a mean between them);
 //! - at each position, over the D values there: `m = max(x)`,
-//!   `Y = step * sum_d d * exp(x_d - m) / sum_d exp(x_d - m)`. In numpy:
-//!   `e = np.exp(x - x.max(1, keepdims=True)); step * (e * d).sum(1, keepdims=True) / e.sum(1, keepdims=True)`
-//!   with `d = np.arange(D).reshape(1, D, 1, ...)`.
+//!   `Y = step * sum_d d * w_d exp(x_d - m) / sum_d w_d exp(x_d - m)`, with `w_d` 1 within the
+//!   window and 0 outside it. In numpy:
+//!   `e = np.exp(x - x.max(1, keepdims=True)) * w; step * (e * d).sum(1, keepdims=True) / e.sum(1, keepdims=True)`
+//!   with `d = np.arange(D).reshape(1, D, 1, ...)` and
+//!   `w = np.abs(d - x.argmax(1)[:, None]) <= r` (or 1 with `window` 0).
 //! - A position holding a NaN or +inf, or only -inf, gives NaN, as the decomposition does
-//!   (`x - m` is NaN there).
+//!   (`x - m` is NaN there). A -inf elsewhere is a weight of 0.
 //! - The exp is a polynomial within 2 float32 ulps of the true one. On x86-64 CPUs with AVX2 and
 //!   FMA its multiply-adds are fused, so the last bits of Y differ from other CPUs'.
 //!
 //! The standard form is that decomposition: `ReduceMax`, `Sub`, `Exp`, one 1x1 `Conv` for both
-//! sums, `Split`, `Div`. It streams the volume through memory four times and writes it twice; at
-//! full resolution that is a 192-hypothesis volume of 368 MB at 384x1248. The kernel reads a
-//! block of positions into cache once and writes one value per position. tract runs the
-//! decomposition's `ReduceMax`, `Sub` and `Exp` on one core; the kernel uses every core.
+//! sums, `Split`, `Div`; with a window, `ArgMax`, `Sub`, `Abs`, `Less` and `Cast` first give the
+//! hypotheses outside it, and 1e30 is subtracted there (a weight of exactly 0 after the `Exp`).
+//! It streams the volume through memory four times and writes it twice; at full resolution that
+//! is a 192-hypothesis volume of 368 MB at 384x1248. The kernel reads a block of positions into
+//! cache once and writes one value per position. tract runs the decomposition's `ReduceMax`,
+//! `Sub` and `Exp` on one core; the kernel uses every core.
 
 use rayon::prelude::*;
 
@@ -28,19 +36,25 @@ use crate::{check_f32, in_pool, Attrs, DimLike, Kernel, OpError, OpForm, TensorV
 #[derive(Clone, Debug, PartialEq)]
 pub struct SoftArgmin {
     pub step: f32,
+    /// 0: every hypothesis; r: those within r of the largest.
+    pub window: u32,
 }
 
 impl Eq for SoftArgmin {}
 
 impl std::hash::Hash for SoftArgmin {
     fn hash<H: std::hash::Hasher>(&self, h: &mut H) {
-        self.step.to_bits().hash(h)
+        self.step.to_bits().hash(h);
+        self.window.hash(h)
     }
 }
 
 impl Default for SoftArgmin {
     fn default() -> Self {
-        SoftArgmin { step: 1.0 }
+        SoftArgmin {
+            step: 1.0,
+            window: 0,
+        }
     }
 }
 
@@ -99,15 +113,30 @@ fn exp_nonpositive_with<const FMA: bool>(x: f32) -> f32 {
 }
 
 impl SoftArgmin {
-    /// The op with hypotheses `step` apart; `step` must be finite.
-    pub fn new(step: f32) -> Result<Self, OpError> {
+    /// The op with hypotheses `step` apart (finite), summing over those within `window` of the
+    /// largest (0: all of them).
+    pub fn new(step: f32, window: u32) -> Result<Self, OpError> {
         if !step.is_finite() {
             return Err(OpError::new(
                 Self::OP_TYPE,
                 format!("attribute `step` must be finite, got {step}"),
             ));
         }
-        Ok(SoftArgmin { step })
+        if window > i32::MAX as u32 {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("attribute `window` must be from 0 to 2^31 - 1, got {window}"),
+            ));
+        }
+        Ok(SoftArgmin { step, window })
+    }
+
+    /// The window's half-width as the kernel compares it: every hypothesis is within infinity.
+    fn radius(&self) -> f32 {
+        match self.window {
+            0 => f32::INFINITY,
+            r => r as f32,
+        }
     }
 
     /// The shape rule, for any dimension type: Y is X's shape with one hypothesis.
@@ -151,18 +180,21 @@ impl SoftArgmin {
     fn block_with<const FMA: bool>(&self, x: &[f32], hw: usize, start: usize, out: &mut [f32]) {
         let len = out.len();
         let d = x.len() / hw;
+        let radius = self.radius();
         let mut top = [f32::NEG_INFINITY; MAX_BLOCK];
+        let mut peak = [0.0f32; MAX_BLOCK];
         let mut nans = [0.0f32; MAX_BLOCK];
         let mut den = [0.0f32; MAX_BLOCK];
         let mut num = [0.0f32; MAX_BLOCK];
-        let top = &mut top[..len];
+        let (top, peak) = (&mut top[..len], &mut peak[..len]);
         let (nans, den, num) = (&mut nans[..len], &mut den[..len], &mut num[..len]);
         let row = |k: usize| &x[k * hw + start..k * hw + start + len];
         // index loops over slices of one length: the bounds checks go, and the loops vectorise
         for k in 0..d {
-            // the maximum skips NaNs, which are counted apart (branch-free)
-            let v = row(k);
+            // the maximum and its first index skip NaNs, which are counted apart (branch-free)
+            let (v, at) = (row(k), k as f32);
             for i in 0..len {
+                peak[i] = if v[i] > top[i] { at } else { peak[i] };
                 top[i] = if v[i] > top[i] { v[i] } else { top[i] };
                 nans[i] += if v[i].is_nan() { 1.0 } else { 0.0 };
             }
@@ -171,6 +203,12 @@ impl SoftArgmin {
             let (v, at) = (row(k), k as f32);
             for i in 0..len {
                 let e = exp_nonpositive_with::<FMA>(v[i] - top[i]);
+                // indices below 2^24 are exact in float32, and so is their difference
+                let e = if (at - peak[i]).abs() <= radius {
+                    e
+                } else {
+                    0.0
+                };
                 den[i] += e;
                 num[i] += e * at;
             }
@@ -200,7 +238,17 @@ impl Kernel for SoftArgmin {
             .float("step")
             .map_err(|e| OpError::new(Self::OP_TYPE, format!("attribute `step`: {e}")))?
             .unwrap_or(1.0);
-        SoftArgmin::new(step)
+        let window = attrs
+            .int("window")
+            .map_err(|e| OpError::new(Self::OP_TYPE, format!("attribute `window`: {e}")))?
+            .unwrap_or(0);
+        let window = u32::try_from(window).map_err(|_| {
+            OpError::new(
+                Self::OP_TYPE,
+                format!("attribute `window` must be from 0 to 2^31 - 1, got {window}"),
+            )
+        })?;
+        SoftArgmin::new(step, window)
     }
 
     fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
@@ -240,24 +288,30 @@ impl Kernel for SoftArgmin {
     }
 }
 
-/// Emits the soft-argmin of the volume `x` (`[N, D, ...]`) with hypotheses `step` apart: the
-/// custom node, or its standard decomposition (which needs D known).
+/// Emits the soft-argmin of the volume `x` (`[N, D, ...]`) with hypotheses `step` apart, over
+/// the hypotheses within `window` of the largest (0: all): the custom node, or its standard
+/// decomposition (which needs D known).
 pub fn soft_argmin(
     g: &mut Graph,
     x: Value,
     step: f32,
+    window: u32,
     form: OpForm,
 ) -> phasor_graph::Result<Value> {
     let ctx = g.begin(SoftArgmin::OP_TYPE);
     check_f32(g, &ctx, x)?;
-    let op = SoftArgmin::new(step).map_err(|e| ctx.err(e.message))?;
+    let op = SoftArgmin::new(step, window).map_err(|e| ctx.err(e.message))?;
     let shape = op
         .output_shape(g.shape(x))
         .map_err(|e| ctx.err(e.message))?;
     match form {
         OpForm::Custom => {
             crate::import_domain(g);
-            let attrs = vec![phasor_graph::attr_float("step", step)];
+            let mut attrs = vec![phasor_graph::attr_float("step", step)];
+            if window > 0 {
+                // absent is 0, so a model without a window reads as it did before the attribute
+                attrs.push(phasor_graph::attr_int("window", window.into()));
+            }
             Ok(g.emit(
                 &ctx,
                 crate::DOMAIN,
@@ -268,7 +322,28 @@ pub fn soft_argmin(
         }
         OpForm::Standard => {
             let d = crate::channels_of(g, &ctx, x)?;
+            let rank = shape.len();
             let m = g.reduce_max(x, &[1], true)?;
+            let x = match window {
+                0 => x,
+                r => {
+                    let peak = g.argmax(x, 1, true)?;
+                    let peak = g.cast(peak, DType::F32)?;
+                    let mut ishape = vec![1, d];
+                    ishape.resize(rank, 1);
+                    let index =
+                        g.constant(Tensor::f32(&ishape, (0..d).map(|i| i as f32).collect()))?;
+                    let offset = g.sub(index, peak)?;
+                    let distance = g.abs(offset)?;
+                    let r = g.scalar_f32(r as f32)?;
+                    let outside = g.less(r, distance)?;
+                    let outside = g.cast(outside, DType::F32)?;
+                    // 1e30 below any finite value of a volume: exp(x - 1e30 - m) is exactly 0
+                    let below = g.scalar_f32(-1e30)?;
+                    let outside = g.mul(outside, below)?;
+                    g.add(x, outside)?
+                }
+            };
             let shifted = g.sub(x, m)?;
             let e = g.exp(shifted)?;
             // one 1x1 conv gives both sums: onnxruntime's Softmax over a non-last axis
@@ -277,7 +352,6 @@ pub fn soft_argmin(
                 .map(|_| 1.0)
                 .chain((0..d).map(|i| i as f32 * step))
                 .collect();
-            let rank = shape.len();
             let mut wshape = vec![2, d];
             wshape.resize(rank, 1);
             let weights = g.constant(Tensor::f32(&wshape, weights))?;
@@ -292,16 +366,22 @@ pub fn soft_argmin(
 mod tests {
     use super::*;
 
-    /// The contract's formula in float64.
-    fn reference(x: &[f32], shape: &[usize], step: f64) -> Vec<f64> {
+    /// The contract's formula in float64, over the hypotheses within `window` of the first
+    /// largest (0: all).
+    fn reference(x: &[f32], shape: &[usize], step: f64, window: usize) -> Vec<f64> {
         let (n, d, hw) = (shape[0], shape[1], shape[2..].iter().product::<usize>());
         let mut y = vec![0.0; n * hw];
         for item in 0..n {
             for p in 0..hw {
                 let v = |k: usize| x[item * d * hw + k * hw + p] as f64;
-                let m = (0..d).map(v).fold(f64::NEG_INFINITY, f64::max);
-                let den: f64 = (0..d).map(|k| (v(k) - m).exp()).sum();
-                let num: f64 = (0..d).map(|k| k as f64 * (v(k) - m).exp()).sum();
+                let peak = (0..d).fold(0, |best, k| if v(k) > v(best) { k } else { best });
+                let m = v(peak);
+                let near = |k: &usize| window == 0 || k.abs_diff(peak) <= window;
+                let den: f64 = (0..d).filter(near).map(|k| (v(k) - m).exp()).sum();
+                let num: f64 = (0..d)
+                    .filter(near)
+                    .map(|k| k as f64 * (v(k) - m).exp())
+                    .sum();
                 y[item * hw + p] = step * num / den;
             }
         }
@@ -337,16 +417,23 @@ mod tests {
     fn the_kernel_equals_the_formula_across_blocks_items_ranks_and_steps() {
         // 1100 positions at 32 hypotheses: one whole block and a partial one; peaked and flat
         // volumes, so a wrong maximum or a hypothesis off by one shows
-        for (shape, step, gain) in [
-            (vec![2usize, 32, 25, 44], 1.0f32, 8.0f32),
-            (vec![1, 3, 7], 4.0, 1.0),
-            (vec![3, 192, 2, 9], 2.0, 30.0),
-            (vec![2, 5], -0.5, 3.0),
-            (vec![1, 1, 4, 4], 1.0, 1.0),
+        // Windows from 1 to wider than the volume; a window that left out its edges or counted
+        // from the last largest shows against the formula
+        for (shape, step, gain, window) in [
+            (vec![2usize, 32, 25, 44], 1.0f32, 8.0f32, 0u32),
+            (vec![1, 3, 7], 4.0, 1.0, 0),
+            (vec![3, 192, 2, 9], 2.0, 30.0, 0),
+            (vec![2, 5], -0.5, 3.0, 0),
+            (vec![1, 1, 4, 4], 1.0, 1.0, 0),
+            (vec![2, 32, 25, 44], 1.0, 8.0, 1),
+            (vec![3, 192, 2, 9], 2.0, 3.0, 8),
+            (vec![1, 48, 1100], 4.0, 2.0, 3),
+            (vec![2, 5], 1.0, 3.0, 7),
         ] {
             let len: usize = shape.iter().product();
             let x: Vec<f32> = pseudo_random(len, 9).iter().map(|v| v * gain).collect();
-            let out = SoftArgmin { step }
+            let out = SoftArgmin::new(step, window)
+                .unwrap()
                 .evaluate(&[TensorView {
                     shape: &shape,
                     data: &x,
@@ -355,7 +442,7 @@ mod tests {
             let mut want_shape = shape.clone();
             want_shape[1] = 1;
             assert_eq!(out[0].0, want_shape);
-            let want = reference(&x, &shape, step as f64);
+            let want = reference(&x, &shape, step as f64, window as usize);
             let err = out[0]
                 .1
                 .iter()
@@ -365,7 +452,7 @@ mod tests {
             // Y is at most step * (D - 1) = 382; float32 sums of up to 192 terms, each with the
             // exp's 2 ulps, round to a few 1e-7 relative: 1e-5 of the range
             let range = (step.abs() as f64 * (shape[1] - 1) as f64).max(1.0);
-            assert!(err < 1e-5 * range, "{shape:?}: {err}");
+            assert!(err < 1e-5 * range, "{shape:?} window {window}: {err}");
         }
     }
 
@@ -379,22 +466,64 @@ mod tests {
             .iter()
             .map(|v| v * 20.0)
             .collect();
-        let want = reference(&x, &shape, 1.0);
-        let k = SoftArgmin::default();
-        for fused in [false, true] {
-            let mut y = vec![0.0f32; 100];
-            match fused {
-                false => k.block_with::<false>(&x, 100, 0, &mut y),
-                true => k.block_with::<true>(&x, 100, 0, &mut y),
+        for window in [0, 8] {
+            let want = reference(&x, &shape, 1.0, window as usize);
+            let k = SoftArgmin::new(1.0, window).unwrap();
+            for fused in [false, true] {
+                let mut y = vec![0.0f32; 100];
+                match fused {
+                    false => k.block_with::<false>(&x, 100, 0, &mut y),
+                    true => k.block_with::<true>(&x, 100, 0, &mut y),
+                }
+                let err = y
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, w)| (*a as f64 - w).abs())
+                    .fold(0.0, f64::max);
+                // as above: 1e-5 of the range of 191 hypotheses
+                assert!(err < 1e-5 * 191.0, "fused {fused} window {window}: {err}");
             }
-            let err = y
-                .iter()
-                .zip(&want)
-                .map(|(a, w)| (*a as f64 - w).abs())
-                .fold(0.0, f64::max);
-            // as above: 1e-5 of the range of 191 hypotheses
-            assert!(err < 1e-5 * 191.0, "fused {fused}: {err}");
         }
+    }
+
+    #[test]
+    fn a_window_gives_the_largest_peak_of_a_two_peaked_volume_not_a_mean() {
+        // a depth edge: two peaks, 50 hypotheses apart, the larger at 60 and then at 10; at the
+        // third position the two are equal, and the first (10) is the window's centre
+        let d = 96;
+        let mut x = vec![-20.0f32; d * 3];
+        for (p, (near, far)) in [(0usize, (10usize, 60usize)), (1, (60, 10))] {
+            x[near * 3 + p] = 0.0;
+            x[far * 3 + p] = (1.5f32).ln();
+            x[(far + 1) * 3 + p] = -1.0;
+        }
+        x[10 * 3 + 2] = 0.0;
+        x[60 * 3 + 2] = 0.0;
+        let run = |window| {
+            SoftArgmin::new(1.0, window)
+                .unwrap()
+                .evaluate(&[TensorView {
+                    shape: &[1, d, 3],
+                    data: &x,
+                }])
+                .unwrap()
+                .remove(0)
+                .1
+        };
+        // without a window, a mean more than 15 hypotheses from either peak
+        let all = run(0);
+        assert!(
+            all.iter()
+                .all(|y| (y - 10.0).abs() > 15.0 && (y - 60.0).abs() > 15.0),
+            "{all:?}"
+        );
+        // with one, the larger peak and its neighbour (the rest weigh e^-20 each)
+        let one = run(4);
+        let e = (-1.0f64 - 1.5f64.ln()).exp();
+        let peak_side = |p: f64| (p + (p + 1.0) * e) / (1.0 + e);
+        assert!((one[0] as f64 - peak_side(60.0)).abs() < 1e-4, "{one:?}");
+        assert!((one[1] as f64 - peak_side(10.0)).abs() < 1e-4, "{one:?}");
+        assert!((one[2] - 10.0).abs() < 1e-4, "{one:?}");
     }
 
     #[test]
@@ -439,6 +568,9 @@ mod tests {
         impl Attrs for Step {
             fn float(&self, _: &str) -> Result<Option<f32>, String> {
                 Ok(Some(self.0))
+            }
+            fn int(&self, _: &str) -> Result<Option<i64>, String> {
+                Ok(None)
             }
             fn string(&self, _: &str) -> Result<Option<String>, String> {
                 Ok(None)

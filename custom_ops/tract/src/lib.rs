@@ -57,6 +57,10 @@ impl Attrs for NodeAttrs<'_> {
         Ok(self.typed(name, AttributeType::Float)?.map(|a| a.f))
     }
 
+    fn int(&self, name: &str) -> Result<Option<i64>, String> {
+        Ok(self.typed(name, AttributeType::Int)?.map(|a| a.i))
+    }
+
     fn string(&self, name: &str) -> Result<Option<String>, String> {
         self.typed(name, AttributeType::String)?
             .map(|a| String::from_utf8(a.s.clone()).map_err(|_| "is not UTF-8".to_string()))

@@ -48,14 +48,15 @@ impl Net<'_> {
     pub fn c2f(&mut self, cv4: Value, feats: [Value; 3]) -> Result<(Value, [Value; 3])> {
         let (h, hf) = (self.cfg.cvr_channels, self.cfg.cvr_full_channels);
         let at_full_size = self.cfg.refine_scale == 1;
+        let window = self.cfg.d_init_window;
         self.scoped("c2f", |n| {
             let cv4 = n.cost_volume_refinement("cvr4", cv4, feats[2], h, false)?;
             n.probe("c2f.cvr4".into(), cv4);
-            let d4 = n.soft_argmin(cv4, 4.0)?;
+            let d4 = n.soft_argmin(cv4, 4.0, 0)?;
             let cv2 = n.upsample_volume(cv4)?;
             let cv2 = n.cost_volume_refinement("cvr2", cv2, feats[1], h, false)?;
             n.probe("c2f.cvr2".into(), cv2);
-            let d2 = n.soft_argmin(cv2, 2.0)?;
+            let d2 = n.soft_argmin(cv2, 2.0, 0)?;
             let cv1 = if at_full_size {
                 n.upsample_volume(cv2)?
             } else {
@@ -63,7 +64,7 @@ impl Net<'_> {
             };
             let cv1 = n.cost_volume_refinement("cvr1", cv1, feats[0], hf, true)?;
             n.probe("c2f.cvr1".into(), cv1);
-            let d1 = n.soft_argmin(cv1, 1.0)?;
+            let d1 = n.soft_argmin(cv1, 1.0, window)?;
             Ok((cv1, [d4, d2, d1]))
         })
     }

@@ -45,6 +45,10 @@ pub struct Config {
     /// averaged 2x2, so every parameter keeps its shape, and a learned convex upsampling
     /// (RAFT-Stereo's) brings the refined disparity to full size.
     pub refine_scale: usize,
+    /// 0: d_init is the soft-argmin over every hypothesis (the paper). r > 0 (not in the paper):
+    /// over the 2r + 1 hypotheses around the most likely one, so that a two-peaked volume at a
+    /// depth edge gives one of its depths, not a mean between them (single-modal weighting).
+    pub d_init_window: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,6 +89,7 @@ impl Default for Config {
             wqa: WqaForm::Asymmetric,
             cdga: true,
             refine_scale: 1,
+            d_init_window: 0,
         }
     }
 }
@@ -293,6 +298,12 @@ impl Config {
                 self.refine_scale
             ));
         }
+        if self.d_init_window > i32::MAX as u32 {
+            return Err(format!(
+                "d_init_window must be at most 2^31 - 1, got {}",
+                self.d_init_window
+            ));
+        }
         phasor_ops::Wavelet::new(&self.wavelet, "zero", "Dwt2").map_err(|e| e.message)?;
         Ok(())
     }
@@ -373,9 +384,13 @@ mod tests {
             Config::default().validate().map_err(|e| e.to_string()),
             Ok(())
         );
-        let bad: [(&str, Mutation); 18] = [
+        let bad: [(&str, Mutation); 19] = [
             ("refine_scale must be 1 or 2, got 4", |c| c.refine_scale = 4),
             ("refine_scale must be 1 or 2, got 0", |c| c.refine_scale = 0),
+            (
+                "d_init_window must be at most 2^31 - 1, got 2147483648",
+                |c| c.d_init_window = 1 << 31,
+            ),
             ("feature_heads[1] = 0 does not divide 64", |c| {
                 c.feature_heads[1] = 0
             }),

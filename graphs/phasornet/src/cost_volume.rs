@@ -27,9 +27,10 @@ impl Net<'_> {
         })
     }
 
-    /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels
-    /// (`ai.phasornet.SoftArgmin`, or its decomposition in the standard form).
-    pub fn soft_argmin(&mut self, cv: Value, step: f32) -> Result<Value> {
-        phasor_ops::soft_argmin::soft_argmin(&mut self.g, cv, step, self.form)
+    /// Soft-argmin over the hypothesis axis: `step * sum_d softmax(cv)_d * d`, in input pixels,
+    /// over the hypotheses within `window` of the largest (0: all) (`ai.phasornet.SoftArgmin`,
+    /// or its decomposition in the standard form).
+    pub fn soft_argmin(&mut self, cv: Value, step: f32, window: u32) -> Result<Value> {
+        phasor_ops::soft_argmin::soft_argmin(&mut self.g, cv, step, window, self.form)
     }
 }

@@ -96,4 +96,27 @@ impl Graph {
     pub fn reduce_max(&mut self, x: Value, axes: &[i64], keepdims: bool) -> Result<Value> {
         self.reduce("ReduceMax", x, axes, keepdims)
     }
+
+    /// `ArgMax` along `axis`: the first index of the largest value, int64.
+    pub fn argmax(&mut self, x: Value, axis: i64, keepdims: bool) -> Result<Value> {
+        let ctx = self.begin("ArgMax");
+        self.expect_dtype(&ctx, x, "input", &[DType::F32])?;
+        let a = norm_axis(&ctx, axis, self.rank(x))?;
+        let mut shape = self.shape(x).to_vec();
+        if keepdims {
+            shape[a] = Dim::from(1i64);
+        } else {
+            shape.remove(a);
+        }
+        self.single(
+            &ctx,
+            &[Some(x)],
+            vec![
+                attr_int("axis", axis),
+                attr_int("keepdims", keepdims as i64),
+            ],
+            DType::I64,
+            shape,
+        )
+    }
 }

@@ -53,6 +53,7 @@ class C2F(nn.Module):
         self.cvr2 = CostVolumeRefinement(2 * d, 2 * c, cfg.cvr_channels, bottleneck=False)
         self.cvr1 = CostVolumeRefinement(4 * d, c, cfg.cvr_full_channels, bottleneck=True)
         self.finest_upsample = upsample_volume if cfg.refine_scale == 1 else deepen_volume
+        self.d_init_window = cfg.d_init_window
 
     def forward(self, cv4, feats, probes=None):
         """feats: left features at the finest scale (1, or 1/2 with `refine_scale` 2), 1/2 and
@@ -62,4 +63,4 @@ class C2F(nn.Module):
         cv1 = self.cvr1(self.finest_upsample(cv2), feats[0])
         if probes is not None:
             probes.update({"c2f.cvr4": cv4, "c2f.cvr2": cv2, "c2f.cvr1": cv1})
-        return cv1, (soft_argmin(cv4, 4.0), soft_argmin(cv2, 2.0), soft_argmin(cv1, 1.0))
+        return cv1, (soft_argmin(cv4, 4.0), soft_argmin(cv2, 2.0), soft_argmin(cv1, 1.0, self.d_init_window))

@@ -42,6 +42,9 @@ class Config:
     wqa: str = "asymmetric"  # "symmetric": Q, K and V from wavelets; "none": Restormer's attention
     cdga: bool = True  # False: the "w/o CDGA" ablation, the skip ungated
     refine_scale: int = 1  # 2: the last volume and GCFRM at 1/2, then a convex upsampling (not in the paper)
+    # r > 0: d_init is the soft-argmin over the 2r + 1 hypotheses around the most likely one, so a
+    # two-peaked volume at a depth edge gives one of its depths, not their mean (not in the paper)
+    d_init_window: int = 0
 
     @classmethod
     def variant(cls, name: str) -> Config:
@@ -81,6 +84,9 @@ class Config:
             raise ValueError(f"wqa must be asymmetric, symmetric or none, got {d['wqa']!r}")
         if d.get("refine_scale", 1) not in (1, 2):
             raise ValueError(f"refine_scale must be 1 or 2, got {d['refine_scale']!r}")
+        window = d.get("d_init_window", 0)
+        if type(window) is not int or not 0 <= window < 2**31:
+            raise ValueError(f"d_init_window must be a whole number from 0 to 2^31 - 1, got {window!r}")
         return dataclasses.replace(cls.variant(named or base or "default"), **d)
 
     @classmethod

@@ -18,7 +18,11 @@ def cost_volume(fl: torch.Tensor, fr: torch.Tensor, hypotheses: int) -> torch.Te
     return torch.stack(planes, 1)
 
 
-def soft_argmin(cv: torch.Tensor, step: float) -> torch.Tensor:
-    """step * sum_d softmax_d(cv) d: the expected hypothesis, in input pixels. [N, 1, H, W]."""
-    d = torch.arange(cv.shape[1], dtype=cv.dtype, device=cv.device) * step
-    return (cv.softmax(1) * d.view(1, -1, 1, 1)).sum(1, keepdim=True)
+def soft_argmin(cv: torch.Tensor, step: float, window: int = 0) -> torch.Tensor:
+    """step * sum_d softmax_d(cv) d: the expected hypothesis, in input pixels. [N, 1, H, W].
+    With `window` r > 0, the softmax is over the hypotheses within r of the first largest."""
+    index = torch.arange(cv.shape[1], dtype=cv.dtype, device=cv.device).view(1, -1, 1, 1)
+    if window > 0:
+        peak = cv.argmax(1, keepdim=True).to(cv.dtype)
+        cv = cv.masked_fill((index - peak).abs() > window, float("-inf"))
+    return (cv.softmax(1) * (index * step)).sum(1, keepdim=True)

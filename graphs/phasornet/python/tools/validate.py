@@ -48,7 +48,7 @@ def evaluate(model: Path, root: Path, threads: int) -> dict:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("run", type=Path)
-    p.add_argument("--variant", default="default")
+    p.add_argument("--variant", default="default", help="for a checkpoint without its configuration")
     p.add_argument("--validation", type=Path, required=True)
     p.add_argument("--synthetic", type=Path)
     p.add_argument("--real", type=Path)
@@ -64,8 +64,15 @@ def main() -> int:
     save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights))
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"
+        # the architecture the run trained (d_init_window included); --variant only for a
+        # checkpoint written before checkpoints recorded it
+        architecture = ["--variant", a.variant]
+        if "config" in state:
+            config = Path(tmp) / "config.json"
+            config.write_text(json.dumps(state["config"]))
+            architecture = ["--config", str(config)]
         run = subprocess.run(
-            [str(RELEASE / "phasor-export"), str(model), "--variant", a.variant, "--weights", str(weights)],
+            [str(RELEASE / "phasor-export"), str(model), *architecture, "--weights", str(weights)],
             capture_output=True,
             text=True,
         )
