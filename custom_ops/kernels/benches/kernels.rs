@@ -87,4 +87,9 @@ fn main() {
         &SoftArgmin::default(),
         &[vec![1, 192, 384, 1248]],
     );
+    bench(
+        "SoftArgmin, full size, window 8 (d_init_window)",
+        &SoftArgmin::new(1.0, 8).expect("a finite step"),
+        &[vec![1, 192, 384, 1248]],
+    );
 }

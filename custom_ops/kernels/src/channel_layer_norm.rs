@@ -255,6 +255,7 @@ pub fn channel_layer_norm(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::EveryFloat;
 
     /// The contract's formula in float64, position by position.
     fn reference(x: &[f32], shape: &[usize], s: &[f32], b: &[f32], eps: f64) -> Vec<f64> {
@@ -352,24 +353,14 @@ mod tests {
             e(k.output_shapes(&[&[1, 4, 0, 2], &[4], &[4]])),
             "ai.phasornet.ChannelLayerNorm: input X of shape [1, 4, 0, 2] is empty"
         );
-        struct Eps(f32);
-        impl Attrs for Eps {
-            fn float(&self, _: &str) -> Result<Option<f32>, String> {
-                Ok(Some(self.0))
-            }
-            fn int(&self, _: &str) -> Result<Option<i64>, String> {
-                Ok(None)
-            }
-            fn string(&self, _: &str) -> Result<Option<String>, String> {
-                Ok(None)
-            }
-        }
         assert_eq!(
-            ChannelLayerNorm::from_attrs(&Eps(0.25)).unwrap().epsilon,
+            ChannelLayerNorm::from_attrs(&EveryFloat(0.25))
+                .unwrap()
+                .epsilon,
             0.25
         );
         for bad in [-1.0, f32::NAN, f32::INFINITY] {
-            assert!(ChannelLayerNorm::from_attrs(&Eps(bad))
+            assert!(ChannelLayerNorm::from_attrs(&EveryFloat(bad))
                 .unwrap_err()
                 .to_string()
                 .contains("attribute `epsilon` must be finite and >= 0"));

@@ -100,6 +100,24 @@ pub trait Attrs {
     fn string(&self, name: &str) -> Result<Option<String>, String>;
 }
 
+/// For the kernels' tests: a node whose every FLOAT attribute is this value, and which has no
+/// other attribute.
+#[cfg(test)]
+pub(crate) struct EveryFloat(pub f32);
+
+#[cfg(test)]
+impl Attrs for EveryFloat {
+    fn float(&self, _: &str) -> Result<Option<f32>, String> {
+        Ok(Some(self.0))
+    }
+    fn int(&self, _: &str) -> Result<Option<i64>, String> {
+        Ok(None)
+    }
+    fn string(&self, _: &str) -> Result<Option<String>, String> {
+        Ok(None)
+    }
+}
+
 /// The message for an attribute of the wrong type, with ONNX's type names (`FLOAT`, `INT`, ...).
 pub fn wrong_type(found: &str, expected: &str) -> String {
     format!("has type {found}; {expected} is expected")
@@ -138,6 +156,26 @@ pub(crate) fn concrete_shape(
         return Err(OpError::new(op, format!("input X of shape {x:?} is empty")));
     }
     Ok(vec![y.into_iter().map(|d| d as usize).collect()])
+}
+
+/// The one output's shape for `inputs`, once X's data fills its shape and the one output buffer
+/// has that shape's size: the checks of a one-input, one-output [`Kernel::compute`], which the
+/// onnxruntime adapters call directly (SoftArgmin and UpsampleVolume).
+pub(crate) fn single_output_shape<K: Kernel>(
+    k: &K,
+    inputs: &[TensorView],
+    outputs: &[&mut [f32]],
+) -> Result<Vec<usize>, OpError> {
+    let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
+    let out_shape = k.output_shapes(&shapes)?.remove(0);
+    let fills = |len: usize, shape: &[usize]| len == shape.iter().product::<usize>();
+    if outputs.len() != 1
+        || !fills(outputs[0].len(), &out_shape)
+        || !fills(inputs[0].data.len(), inputs[0].shape)
+    {
+        return Err(OpError::new(K::OP_TYPE, "buffers do not match the shapes"));
+    }
+    Ok(out_shape)
 }
 
 /// An operator of the domain: attributes, shape rule, and kernel.

@@ -368,6 +368,7 @@ fn quarters(g: &mut Graph, t: Value, rows: &Dim, cols: &Dim) -> phasor_graph::Re
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::EveryFloat;
 
     /// Direct O(n^2) DFT in f64: the reference the FFT path must match.
     fn reference(x: &[f32], h: usize, w: usize, eps: f64) -> Vec<f64> {
@@ -461,25 +462,19 @@ mod tests {
             .unwrap_err()
             .message
             .contains("empty"));
-        struct Eps(f32);
-        impl Attrs for Eps {
-            fn float(&self, _: &str) -> Result<Option<f32>, String> {
-                Ok(Some(self.0))
-            }
-            fn int(&self, _: &str) -> Result<Option<i64>, String> {
-                Ok(None)
-            }
-            fn string(&self, _: &str) -> Result<Option<String>, String> {
-                Ok(None)
-            }
-        }
-        assert!(PhaseOnly::from_attrs(&Eps(-1.0))
+        assert!(PhaseOnly::from_attrs(&EveryFloat(-1.0))
             .unwrap_err()
             .message
             .contains("epsilon"));
-        assert_eq!(PhaseOnly::from_attrs(&Eps(0.5)).unwrap().epsilon, 0.5);
+        assert_eq!(
+            PhaseOnly::from_attrs(&EveryFloat(0.5)).unwrap().epsilon,
+            0.5
+        );
         // zero is allowed: the pure phase, for inputs without empty bins
-        assert_eq!(PhaseOnly::from_attrs(&Eps(0.0)).unwrap().epsilon, 0.0);
+        assert_eq!(
+            PhaseOnly::from_attrs(&EveryFloat(0.0)).unwrap().epsilon,
+            0.0
+        );
     }
 
     #[test]

@@ -131,14 +131,6 @@ impl SoftArgmin {
         Ok(SoftArgmin { step, window })
     }
 
-    /// The window's half-width as the kernel compares it: every hypothesis is within infinity.
-    fn radius(&self) -> f32 {
-        match self.window {
-            0 => f32::INFINITY,
-            r => r as f32,
-        }
-    }
-
     /// The shape rule, for any dimension type: Y is X's shape with one hypothesis.
     pub fn output_shape<D: DimLike>(&self, x: &[D]) -> Result<Vec<D>, OpError> {
         if x.len() < 2 {
@@ -176,11 +168,27 @@ impl SoftArgmin {
         self.block_with::<true>(x, hw, start, out)
     }
 
+    /// [`SoftArgmin::block`] with fused multiply-adds where `FMA`; without a window, the peak's
+    /// index is neither tracked nor compared (the default model's path pays nothing for it).
     #[inline(always)]
     fn block_with<const FMA: bool>(&self, x: &[f32], hw: usize, start: usize, out: &mut [f32]) {
+        match self.window {
+            0 => self.block_windowed::<FMA, false>(x, hw, start, out),
+            _ => self.block_windowed::<FMA, true>(x, hw, start, out),
+        }
+    }
+
+    #[inline(always)]
+    fn block_windowed<const FMA: bool, const WINDOWED: bool>(
+        &self,
+        x: &[f32],
+        hw: usize,
+        start: usize,
+        out: &mut [f32],
+    ) {
         let len = out.len();
         let d = x.len() / hw;
-        let radius = self.radius();
+        let radius = self.window as f32;
         let mut top = [f32::NEG_INFINITY; MAX_BLOCK];
         let mut peak = [0.0f32; MAX_BLOCK];
         let mut nans = [0.0f32; MAX_BLOCK];
@@ -194,7 +202,9 @@ impl SoftArgmin {
             // the maximum and its first index skip NaNs, which are counted apart (branch-free)
             let (v, at) = (row(k), k as f32);
             for i in 0..len {
-                peak[i] = if v[i] > top[i] { at } else { peak[i] };
+                if WINDOWED {
+                    peak[i] = if v[i] > top[i] { at } else { peak[i] };
+                }
                 top[i] = if v[i] > top[i] { v[i] } else { top[i] };
                 nans[i] += if v[i].is_nan() { 1.0 } else { 0.0 };
             }
@@ -204,7 +214,7 @@ impl SoftArgmin {
             for i in 0..len {
                 let e = exp_nonpositive_with::<FMA>(v[i] - top[i]);
                 // indices below 2^24 are exact in float32, and so is their difference
-                let e = if (at - peak[i]).abs() <= radius {
+                let e = if !WINDOWED || (at - peak[i]).abs() <= radius {
                     e
                 } else {
                     0.0
@@ -262,18 +272,11 @@ impl Kernel for SoftArgmin {
     }
 
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
-        let out_shape = self.output_shapes(&shapes)?.remove(0);
+        crate::single_output_shape(self, inputs, outputs)?;
         let shape = inputs[0].shape;
         let (d, hw) = (shape[1], shape[2..].iter().product::<usize>());
         let x = inputs[0].data;
         let y = &mut *outputs[0];
-        if y.len() != out_shape.iter().product::<usize>() || x.len() != shape[0] * d * hw {
-            return Err(OpError::new(
-                Self::OP_TYPE,
-                "buffers do not match the shapes",
-            ));
-        }
         let block = block_len(d);
         in_pool(Self::OP_TYPE, || {
             // one task per (item, block of positions); each owns its part of Y
@@ -365,6 +368,7 @@ pub fn soft_argmin(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::EveryFloat;
 
     /// The contract's formula in float64, over the hypotheses within `window` of the first
     /// largest (0: all).
@@ -564,21 +568,9 @@ mod tests {
             e(k.output_shapes(&[&[1, 0, 2]])),
             "ai.phasornet.SoftArgmin: input X of shape [1, 0, 2] is empty"
         );
-        struct Step(f32);
-        impl Attrs for Step {
-            fn float(&self, _: &str) -> Result<Option<f32>, String> {
-                Ok(Some(self.0))
-            }
-            fn int(&self, _: &str) -> Result<Option<i64>, String> {
-                Ok(None)
-            }
-            fn string(&self, _: &str) -> Result<Option<String>, String> {
-                Ok(None)
-            }
-        }
-        assert_eq!(SoftArgmin::from_attrs(&Step(4.0)).unwrap().step, 4.0);
+        assert_eq!(SoftArgmin::from_attrs(&EveryFloat(4.0)).unwrap().step, 4.0);
         for bad in [f32::NAN, f32::INFINITY] {
-            assert!(SoftArgmin::from_attrs(&Step(bad))
+            assert!(SoftArgmin::from_attrs(&EveryFloat(bad))
                 .unwrap_err()
                 .to_string()
                 .contains("attribute `step` must be finite"));

@@ -79,21 +79,12 @@ impl Kernel for UpsampleVolume {
     }
 
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
-        let out_shape = self.output_shapes(&shapes)?.remove(0);
+        crate::single_output_shape(self, inputs, outputs)?;
         let &[_, d, h, w] = inputs[0].shape else {
             unreachable!("output_shapes checked the rank")
         };
         let x = inputs[0].data;
         let y = &mut *outputs[0];
-        if y.len() != out_shape.iter().product::<usize>()
-            || x.len() != inputs[0].shape.iter().product()
-        {
-            return Err(OpError::new(
-                Self::OP_TYPE,
-                "buffers do not match the shapes",
-            ));
-        }
         // per worker: one plane for an odd hypothesis of Z and one vertically blended row
         let scratch = || -> Result<(Vec<f32>, Vec<f32>), OpError> {
             Ok((
