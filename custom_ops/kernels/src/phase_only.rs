@@ -89,51 +89,56 @@ impl PhaseOnly {
         Ok(input.to_vec())
     }
 
-    fn plane(
-        &self,
-        p: &Plans,
-        h: usize,
-        w: usize,
-        x: &[f32],
-        y: &mut [f32],
-    ) -> Result<(), OpError> {
+    /// One plane, with `work`'s buffers. The transforms along H run on a few columns at a
+    /// time, gathered into `work.tile`, so that a column's forward transform, normalisation and
+    /// inverse happen while it is in cache, and no transposed copy of the plane is written.
+    fn plane(&self, p: &Plans, work: &mut Work, x: &[f32], y: &mut [f32]) -> Result<(), OpError> {
+        let (h, w) = (work.h, work.w);
         let wc = w / 2 + 1;
         let err = |e: realfft::FftError| OpError::new(Self::OP_TYPE, format!("fft: {e}"));
-        let op = Self::OP_TYPE;
-        let mut row: Vec<f32> = try_zeroed(op, "a row buffer", w)?;
-        let mut spec: Vec<Complex32> = try_zeroed(op, "the spectrum of a plane", h * wc)?;
-        let mut rscratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", p.r2c.get_scratch_len())?;
+        let Work {
+            row,
+            spec,
+            tile,
+            scratch,
+            ..
+        } = work;
         for r in 0..h {
             row.copy_from_slice(&x[r * w..(r + 1) * w]);
             p.r2c
-                .process_with_scratch(&mut row, &mut spec[r * wc..(r + 1) * wc], &mut rscratch)
+                .process_with_scratch(row, &mut spec[r * wc..(r + 1) * wc], scratch)
                 .map_err(err)?;
         }
-        // columns contiguous for the transforms along H
-        let mut cols: Vec<Complex32> = try_zeroed(op, "the transposed spectrum", h * wc)?;
-        for r in 0..h {
-            for c in 0..wc {
-                cols[c * h + r] = spec[r * wc + c];
-            }
-        }
-        let scratch_len = p
-            .fwd
-            .get_inplace_scratch_len()
-            .max(p.inv.get_inplace_scratch_len());
-        let mut scratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", scratch_len)?;
-        p.fwd.process_with_scratch(&mut cols, &mut scratch);
         let eps = self.epsilon;
-        for z in cols.iter_mut() {
-            *z /= z.norm() + eps;
-        }
-        p.inv.process_with_scratch(&mut cols, &mut scratch);
-        for r in 0..h {
-            for c in 0..wc {
-                spec[r * wc + c] = cols[c * h + r];
+        let tile_cols = tile.len() / h;
+        for c0 in (0..wc).step_by(tile_cols) {
+            let n = tile_cols.min(wc - c0);
+            let t = &mut tile[..n * h];
+            for r in 0..h {
+                for (j, z) in spec[r * wc + c0..r * wc + c0 + n].iter().enumerate() {
+                    t[j * h + r] = *z;
+                }
+            }
+            p.fwd.process_with_scratch(t, scratch);
+            for z in t.iter_mut() {
+                // |z| as a square root where the square is a normal float, which vectorises;
+                // hypot where it would overflow or lose precision
+                let n2 = z.re * z.re + z.im * z.im;
+                let norm = if n2.is_normal() {
+                    n2.sqrt()
+                } else {
+                    z.re.hypot(z.im)
+                };
+                *z *= 1.0 / (norm + eps);
+            }
+            p.inv.process_with_scratch(t, scratch);
+            for r in 0..h {
+                for (j, z) in spec[r * wc + c0..r * wc + c0 + n].iter_mut().enumerate() {
+                    *z = t[j * h + r];
+                }
             }
         }
         let scale = 1.0 / (h * w) as f32;
-        let mut cscratch: Vec<Complex32> = try_zeroed(op, "FFT scratch", p.c2r.get_scratch_len())?;
         for r in 0..h {
             let s = &mut spec[r * wc..(r + 1) * wc];
             // Hermitian input: these bins are real up to rounding; taking the real part of the
@@ -143,14 +148,56 @@ impl PhaseOnly {
                 s[wc - 1].im = 0.0;
             }
             let out = &mut y[r * w..(r + 1) * w];
-            p.c2r
-                .process_with_scratch(s, out, &mut cscratch)
-                .map_err(err)?;
+            p.c2r.process_with_scratch(s, out, scratch).map_err(err)?;
             for v in out.iter_mut() {
                 *v *= scale;
             }
         }
         Ok(())
+    }
+}
+
+/// Columns per tile of the transforms along H: about 64 KB of complex values, so a tile stays
+/// in a core's L2 cache through both transforms.
+const TILE_BYTES: usize = 64 * 1024;
+
+/// A worker's buffers, allocated once per rayon job (not per plane) and reused for its planes.
+struct Work {
+    h: usize,
+    w: usize,
+    row: Vec<f32>,
+    spec: Vec<Complex32>,
+    tile: Vec<Complex32>,
+    scratch: Vec<Complex32>,
+}
+
+impl Work {
+    fn new(p: &Plans, h: usize, w: usize) -> Result<Work, OpError> {
+        let tile_cols = TILE_BYTES / (h * std::mem::size_of::<Complex32>());
+        Work::with_tile(p, h, w, tile_cols)
+    }
+
+    fn with_tile(p: &Plans, h: usize, w: usize, tile_cols: usize) -> Result<Work, OpError> {
+        let op = PhaseOnly::OP_TYPE;
+        let wc = w / 2 + 1;
+        let tile_cols = tile_cols.clamp(1, wc);
+        let scratch_len = [
+            p.r2c.get_scratch_len(),
+            p.c2r.get_scratch_len(),
+            p.fwd.get_inplace_scratch_len(),
+            p.inv.get_inplace_scratch_len(),
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0);
+        Ok(Work {
+            h,
+            w,
+            row: try_zeroed(op, "a row buffer", w)?,
+            spec: try_zeroed(op, "the spectrum of a plane", h * wc)?,
+            tile: try_zeroed(op, "a tile of columns", h * tile_cols)?,
+            scratch: try_zeroed(op, "FFT scratch", scratch_len)?,
+        })
     }
 }
 
@@ -197,7 +244,13 @@ impl Kernel for PhaseOnly {
         in_pool(Self::OP_TYPE, || {
             x.par_chunks(h * w)
                 .zip(y.par_chunks_mut(h * w))
-                .try_for_each(|(xp, yp)| self.plane(&p, h, w, xp, yp))
+                .try_for_each_init(
+                    || Work::new(&p, h, w),
+                    |work, (xp, yp)| match work {
+                        Ok(work) => self.plane(&p, work, xp, yp),
+                        Err(e) => Err(e.clone()),
+                    },
+                )
         })?
     }
 }
@@ -445,6 +498,82 @@ mod tests {
                     "{shape:?}: max error {err:e} for scale {scale}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn column_tiles_of_any_width_give_the_same_planes() {
+        // the model's planes span many tiles; these small ones do too, with a partial last tile
+        let (h, w) = (6, 9);
+        let mut state = 0x2545_F491u32;
+        let x: Vec<f32> = (0..h * w)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                state as f32 / u32::MAX as f32 - 0.5
+            })
+            .collect();
+        let r = reference(&x, h, w, 1e-5);
+        let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = PhaseOnly::default();
+        let p = plans(h, w);
+        for tile_cols in [1, 2, 3, 4, 5] {
+            let mut work = Work::with_tile(&p, h, w, tile_cols).unwrap();
+            let mut y = vec![f32::NAN; h * w];
+            k.plane(&p, &mut work, &x, &mut y).unwrap();
+            let err = y
+                .iter()
+                .zip(&r)
+                .map(|(a, b)| (*a as f64 - b).abs())
+                .fold(
+                    0.0f64,
+                    |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) },
+                );
+            // the same rounding bound as the direct-DFT test above
+            assert!(
+                err <= 1e-5 * scale,
+                "tile of {tile_cols}: max error {err:e}"
+            );
+        }
+    }
+
+    #[test]
+    fn bins_whose_square_overflows_or_underflows_keep_their_phase() {
+        // |F|^2 is inf at 1e30 and 0 at 1e-30 in float32: those bins take the hypot path
+        let (h, w) = (6, 9);
+        let mut state = 0x1234_5679u32;
+        let x: Vec<f32> = (0..h * w)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                state as f32 / u32::MAX as f32 - 0.5
+            })
+            .collect();
+        let r = reference(&x, h, w, 0.0);
+        let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let k = PhaseOnly { epsilon: 0.0 };
+        for factor in [1e30f32, 1e-30] {
+            let xs: Vec<f32> = x.iter().map(|v| v * factor).collect();
+            let shape = [h, w];
+            let out = k
+                .evaluate(&[TensorView {
+                    shape: &shape,
+                    data: &xs,
+                }])
+                .unwrap();
+            let err = out[0]
+                .1
+                .iter()
+                .zip(&r)
+                .map(|(a, b)| (*a as f64 - b).abs())
+                .fold(
+                    0.0f64,
+                    |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) },
+                );
+            // the phase does not depend on the scale; the direct-DFT test's rounding bound
+            assert!(err <= 1e-5 * scale, "x * {factor:e}: max error {err:e}");
         }
     }
 
