@@ -150,3 +150,35 @@ def test_cost_volume_loss_is_the_cross_entropy_at_the_true_hypothesis():
     assert torch.allclose(L.cost_volume_loss(cv, torch.where(gt == 8.0, 9.9, gt)), want, atol=1e-6)
     other = -cv.log_softmax(1)[0, 3][keep].mean()
     assert torch.allclose(L.cost_volume_loss(cv, torch.where(gt == 8.0, 10.1, gt)), other, atol=1e-6)
+
+
+def test_fine_volume_loss_shares_the_target_between_the_hypotheses_either_side():
+    # 3.25 px is 3/4 on hypothesis 3 and 1/4 on 4, 6.75 px 1/4 on 6 and 3/4 on 7; 9.0 is the
+    # last hypothesis, all of it on 9; inf, -1 and 9.5 (beyond the last hypothesis) are left out
+    torch.manual_seed(0)
+    cv = torch.randn(1, 10, 4, 4)
+    gt = torch.full((1, 1, 4, 4), 3.25)
+    gt[..., 0, 1], gt[..., 3, 3] = 9.0, 6.75
+    gt[..., 0, 0], gt[..., 1, 1], gt[..., 2, 2] = float("inf"), -1.0, 9.5
+    logp = cv.log_softmax(1)[0]
+    terms = -(0.75 * logp[3] + 0.25 * logp[4])
+    terms[0, 1] = -logp[9, 0, 1]
+    terms[3, 3] = -(0.25 * logp[6, 3, 3] + 0.75 * logp[7, 3, 3])
+    keep = torch.ones(4, 4, dtype=torch.bool)
+    keep[0, 0] = keep[1, 1] = keep[2, 2] = False
+    want = terms[keep].mean()
+    assert torch.allclose(L.fine_volume_loss(cv, gt), want, atol=1e-6)
+    # a ground truth at twice the volume's size (refine_scale 2) is sampled at the nearest pixel
+    big = gt.repeat_interleave(2, -1).repeat_interleave(2, -2)
+    assert torch.allclose(L.fine_volume_loss(cv, big), want, atol=1e-6)
+
+
+def test_fine_volume_loss_costs_a_second_peak_that_the_window_would_hide():
+    # one peak at the truth (hypothesis 5) against the same peak plus a larger one at 15: the
+    # windowed d_init of the second is 15 px off, and its cross-entropy is the higher
+    cv = torch.full((1, 20, 1, 1), -10.0)
+    cv[0, 5] = 5.0
+    two = cv.clone()
+    two[0, 15] = 6.0
+    gt = torch.full((1, 1, 1, 1), 5.0)
+    assert L.fine_volume_loss(two, gt) > L.fine_volume_loss(cv, gt) + 1.0

@@ -112,6 +112,41 @@ def test_stage_0_trains_only_the_features_and_sharpens_the_volume(tiny):
     assert moved == {"feature"}, moved
 
 
+def held_back_fine_volume_loss(weights, config):
+    model = PhasorNet(Config.load(config)).eval()
+    model.load_state_dict(load_file(weights))
+    g = torch.Generator().manual_seed(12345)
+    left, right, gt = procedural.scenes(8, 64, 64, 16, g)
+    with torch.no_grad():
+        return losses.fine_volume_loss(model(left, right, probes=True)["probe.c2f.cvr1"], gt).item()
+
+
+def test_the_fine_volume_term_trains_the_finest_volume_and_is_recorded(tiny):
+    # the term lowers the finest volume's cross-entropy on held-back scenes below what the same
+    # run reaches without it; it is logged each step and in weights.json, and a resume with
+    # another weight is refused, since it would not continue the same run
+    out = tiny / "fine"
+    r = train(out, tiny / "tiny.json", "--steps", "12", "--lr", "3e-3", "--warmup", "0.2", "--fine-volume-loss", "5")
+    assert r.returncode == 0, r.stderr
+    plain = tiny / "without-fine"
+    assert train(plain, tiny / "tiny.json", "--steps", "12", "--lr", "3e-3", "--warmup", "0.2").returncode == 0
+    untrained = tiny / "untrained-fine"
+    assert train(untrained, tiny / "tiny.json", "--steps", "1", "--lr", "1e-12").returncode == 0
+    before, without, after = (
+        held_back_fine_volume_loss(d / "weights.safetensors", tiny / "tiny.json") for d in (untrained, plain, out)
+    )
+    print(f"held-back fine-volume cross-entropy {before:.3f}: {without:.3f} without the term, {after:.3f} with it")
+    # measured: 3.554 untrained, 3.353 after 12 steps without the term, 3.243 with it. The runs
+    # share every seed, so a term left out of the loss would give exactly `without`; 0.05 is
+    # half the measured gap
+    assert after < without - 0.05 < before, (before, without, after)
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert all(r["fine_volume.ce"] > 0 for r in log) and all("cost_volume.ce" not in r for r in log)
+    assert json.loads((out / "weights.json").read_text())["fine_volume_loss"] == 5.0
+    r = train(out, tiny / "tiny.json", "--steps", "12", "--lr", "3e-3", "--warmup", "0.2", "--fine-volume-loss", "1")
+    assert r.returncode != 0 and "was written with --fine-volume-loss 5.0, not 1.0" in r.stderr, r.stderr
+
+
 def test_a_checkpoint_exports_mid_run(tiny):
     out = tiny / "midrun"
     r = train(out, tiny / "tiny.json", "--steps", "10", "--until", "4")
@@ -178,6 +213,8 @@ def test_the_weights_export_as_they_are(tiny, tmp_path):
         (["--until", "5"], "--until 5: at most --steps 1"),
         (["--cost-volume-loss", "nan"], "argument --cost-volume-loss: nan: must be finite"),
         (["--cost-volume-loss", "-1"], "argument --cost-volume-loss: -1: must be at least 0"),
+        (["--fine-volume-loss", "inf"], "argument --fine-volume-loss: inf: must be finite"),
+        (["--fine-volume-loss", "-1"], "argument --fine-volume-loss: -1: must be at least 0"),
         (["--steps", "2.5"], "argument --steps: '2.5' is not a whole number"),
     ],
 )
@@ -419,7 +456,7 @@ def test_random_argument_vectors_end_cleanly(tiny, tmp_path):
     rng = random.Random(20261217)
     flags = [
         "--lr", "--warmup", "--weight-decay", "--threads", "--checkpoint-every", "--until",
-        "--cost-volume-loss", "--steps", "--batch", "--seed", "--crop", "--stage", "--data",
+        "--cost-volume-loss", "--fine-volume-loss", "--steps", "--batch", "--seed", "--crop", "--stage", "--data",
         "--camera-effects", "--photo-max-disp", "--data-max-disp", "--init", "--config",
     ]  # fmt: skip
     values = ["-1", "0", "1", "2", "nan", "inf", "1e309", "", "x", "0.5", "64x64", "63x64", "99999999999",

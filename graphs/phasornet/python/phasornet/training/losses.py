@@ -141,6 +141,24 @@ def stage2_loss(outputs: dict, gt: torch.Tensor, max_disp: float) -> tuple[torch
     return total, parts
 
 
+def fine_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the finest volume [N, D, H', W'] (1 px a hypothesis; H' the crop's
+    height, or half of it with `refine_scale` 2) against gt [N, 1, H, W], the target shared
+    between the two hypotheses either side of the truth in proportion to its nearness. Unlike
+    an L1 on d_init, it is lowest only with all the mass at the truth: a second peak, or the
+    first largest hypothesis on the wrong side of a depth edge, costs what its mass costs."""
+    hypotheses = cv.shape[1]
+    g = F.interpolate(gt, size=cv.shape[-2:], mode="nearest")
+    valid = torch.isfinite(g) & (g >= 0) & (g <= hypotheses - 1)
+    g = torch.where(valid, g, torch.zeros_like(g))
+    low = g.floor().clamp(max=hypotheses - 2)
+    frac = g - low
+    logp = cv.float().log_softmax(1)
+    low = low.long()
+    ce = -((1 - frac) * logp.gather(1, low) + frac * logp.gather(1, low + 1))
+    return (ce * valid).sum() / valid.sum().clamp(min=1)
+
+
 def cost_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of the 1/4 volume [N, D/4, H/4, W/4] against gt [N, 1, H, W]."""
     hypotheses = cv.shape[1]

@@ -108,6 +108,14 @@ def parser() -> argparse.ArgumentParser:
         help="stage 1: add W x the stage-0 cross-entropy to L_total, 0 to 1000 (default 0, the paper's loss)",
     )
     p.add_argument(
+        "--fine-volume-loss",
+        type=number(float, 0, 1000),
+        default=0.0,
+        metavar="W",
+        help="stage 1: add W x the cross-entropy of the finest volume (d_init's, losses.fine_volume_loss) "
+        "to L_total, 0 to 1000 (default 0)",
+    )
+    p.add_argument(
         "--steps", type=number(int, 1, 10**7), default=7000, help="optimiser steps in all, 1 to 1e7 (default 7000)"
     )
     p.add_argument(
@@ -433,15 +441,24 @@ class Trainer:
             loss, outputs = self.cost_volume_step(left, right, gt)
             parts = {"cost_volume.ce": loss.item()}
         else:
-            outputs = self.net(left, right, probes=self.args.cost_volume_loss > 0)
-            # the losses read the outputs and the cost volume: on the global batch under DDP
-            outputs = {k: self.gathered(v) for k, v in outputs.items() if k in OUTPUTS or k == "probe.cost_volume"}
+            volume_terms = [
+                (weight, probe, fn, part)
+                for weight, probe, fn, part in (
+                    (self.args.cost_volume_loss, "probe.cost_volume", losses.cost_volume_loss, "cost_volume.ce"),
+                    (self.args.fine_volume_loss, "probe.c2f.cvr1", losses.fine_volume_loss, "fine_volume.ce"),
+                )
+                if weight > 0
+            ]
+            outputs = self.net(left, right, probes=bool(volume_terms))
+            # the losses read the outputs and the volumes: on the global batch under DDP
+            kept = set(OUTPUTS) | {probe for _, probe, _, _ in volume_terms}
+            outputs = {k: self.gathered(v) for k, v in outputs.items() if k in kept}
             loss_fn = losses.stage1_loss if self.args.stage == 1 else losses.stage2_loss
             loss, parts = loss_fn(outputs, gt, float(self.cfg.max_disp))
-            if self.args.cost_volume_loss > 0:
-                ce = losses.cost_volume_loss(outputs["probe.cost_volume"], gt)
-                loss = loss + self.args.cost_volume_loss * ce
-                parts["cost_volume.ce"] = ce.item()
+            for weight, probe, fn, part in volume_terms:
+                ce = fn(outputs[probe], gt)
+                loss = loss + weight * ce
+                parts[part] = ce.item()
         return loss.float(), outputs, parts
 
 
@@ -524,6 +541,7 @@ def run(argv=None) -> int:
         for key in (
             "stage",
             "cost_volume_loss",
+            "fine_volume_loss",
             "steps",
             "batch",
             "crop",
@@ -591,6 +609,7 @@ def write_weights(trainer: Trainer, args) -> None:
         "trained_by": "phasor-train",
         "stage": args.stage,
         "cost_volume_loss": args.cost_volume_loss,
+        "fine_volume_loss": args.fine_volume_loss,
         "steps": trainer.step,
         "steps_planned": args.steps,
         "batch": args.batch,
