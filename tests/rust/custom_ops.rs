@@ -294,6 +294,44 @@ fn soft_argmin_custom_and_standard_agree_in_every_runtime() {
 }
 
 #[test]
+fn soft_argmin_of_rank_2_3_and_5_volumes_runs_in_both_forms() {
+    // the contract allows [N, D, ...] of any rank >= 2, and the standard form's sums are a 2-D
+    // Conv, so other ranks run as [N, D, 1, S]. The tolerance is the test above's
+    use phasor_graph::{DType, Dim, Graph};
+    let mut rng = Rng::new(37);
+    for (shape, window) in [
+        (vec![3usize, 12], 0u32),
+        (vec![3, 12], 2),
+        (vec![2, 12, 7], 0),
+        (vec![1, 12, 2, 3, 5], 2),
+    ] {
+        let mut dims: Vec<Dim> = (0..shape.len())
+            .map(|i| Dim::sym(&format!("S{i}")))
+            .collect();
+        dims[1] = 12.into();
+        let x = rng.array(&shape, 8.0);
+        let op = SoftArgmin::new(2.0, window).unwrap();
+        let want = evaluate_directly(&op, &[&x]).remove(0);
+        let mut y_shape = shape.clone();
+        y_shape[1] = 1;
+        for form in [OpForm::Custom, OpForm::Standard] {
+            let mut g = Graph::new("soft_argmin_ranks");
+            let xv = g.input("x", DType::F32, &dims).unwrap();
+            let y = phasor_ops::soft_argmin::soft_argmin(&mut g, xv, 2.0, window, form).unwrap();
+            g.output(y, "y").unwrap();
+            let name = format!("sa_rank{}_w{window}_{}", shape.len(), form.name());
+            let path = save_temp(&g, &name);
+            for (b, outs) in run_all(&path, form, &x) {
+                assert_eq!(outs[0].shape(), &y_shape[..], "{name} {b}");
+                // the range step * (D - 1) = 22
+                let err = max_abs_diff(&outs[0], &want) / 22.0;
+                assert!(err < TOL, "{name} {b}: error {err:e} of the range");
+            }
+        }
+    }
+}
+
+#[test]
 fn upsample_volume_custom_and_standard_agree_in_every_runtime() {
     // O(1) values through an interleaving and a bilinear resize: float32 rounds to about 1e-7
     // of the scale, so TOL leaves room and a wrong border, tap or hypothesis does not fit in it

@@ -29,7 +29,7 @@
 
 use rayon::prelude::*;
 
-use phasor_graph::{ConvOpts, DType, Graph, Tensor, Value};
+use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
 
 use crate::{check_f32, in_pool, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
 
@@ -322,6 +322,15 @@ pub fn soft_argmin(
                 attrs,
                 vec![(DType::F32, shape)],
             )?[0])
+        }
+        OpForm::Standard if shape.len() != 4 => {
+            // the sums' 1x1 Conv is 2-D: [N, D, ...] runs as [N, D, 1, S], S the positions
+            let dims = g.shape(x).to_vec();
+            let positions = dims[2..].iter().fold(Dim::from(1i64), |acc, d| &acc * d);
+            let planar = [dims[0].clone(), dims[1].clone(), Dim::from(1i64), positions];
+            let x = g.reshape(x, &planar)?;
+            let y = soft_argmin(g, x, step, window, form)?;
+            g.reshape(y, &shape)
         }
         OpForm::Standard => {
             let d = crate::channels_of(g, &ctx, x)?;
