@@ -85,14 +85,14 @@ def test_a_few_steps_lower_the_loss(tiny):
     assert label["steps"] == 12 and label["data"].startswith("procedural")
 
 
-def held_back_cost_volume_loss(weights, config):
+def held_back_volume_loss(weights, config, probe="probe.cost_volume", loss=losses.cost_volume_loss):
+    """A volume's cross-entropy (the 1/4 volume's by default) on 8 held-back scenes."""
     model = PhasorNet(Config.load(config)).eval()
     model.load_state_dict(load_file(weights))
     g = torch.Generator().manual_seed(12345)
     left, right, gt = procedural.scenes(8, 64, 64, 16, g)
     with torch.no_grad():
-        cv = model(left, right, probes=True)["probe.cost_volume"]
-        return losses.cost_volume_loss(cv, gt).item()
+        return loss(model(left, right, probes=True)[probe], gt).item()
 
 
 def test_stage_0_trains_only_the_features_and_sharpens_the_volume(tiny):
@@ -103,22 +103,13 @@ def test_stage_0_trains_only_the_features_and_sharpens_the_volume(tiny):
     assert r.returncode == 0, r.stderr
     untrained = tiny / "untrained0"
     assert train(untrained, tiny / "tiny.json", "--stage", "0", "--steps", "1", "--lr", "1e-12").returncode == 0
-    before = held_back_cost_volume_loss(untrained / "weights.safetensors", tiny / "tiny.json")
-    after = held_back_cost_volume_loss(out / "weights.safetensors", tiny / "tiny.json")
+    before = held_back_volume_loss(untrained / "weights.safetensors", tiny / "tiny.json")
+    after = held_back_volume_loss(out / "weights.safetensors", tiny / "tiny.json")
     print(f"held-back cost-volume cross-entropy {before:.3f} -> {after:.3f}")
     assert after < 0.9 * before, (before, after)
     a, b = load_file(untrained / "weights.safetensors"), load_file(out / "weights.safetensors")
     moved = {k.split(".")[0] for k in a if not torch.equal(a[k], b[k])}
     assert moved == {"feature"}, moved
-
-
-def held_back_fine_volume_loss(weights, config):
-    model = PhasorNet(Config.load(config)).eval()
-    model.load_state_dict(load_file(weights))
-    g = torch.Generator().manual_seed(12345)
-    left, right, gt = procedural.scenes(8, 64, 64, 16, g)
-    with torch.no_grad():
-        return losses.fine_volume_loss(model(left, right, probes=True)["probe.c2f.cvr1"], gt).item()
 
 
 def test_the_fine_volume_term_trains_the_finest_volume_and_is_recorded(tiny):
@@ -133,7 +124,8 @@ def test_the_fine_volume_term_trains_the_finest_volume_and_is_recorded(tiny):
     untrained = tiny / "untrained-fine"
     assert train(untrained, tiny / "tiny.json", "--steps", "1", "--lr", "1e-12").returncode == 0
     before, without, after = (
-        held_back_fine_volume_loss(d / "weights.safetensors", tiny / "tiny.json") for d in (untrained, plain, out)
+        held_back_volume_loss(d / "weights.safetensors", tiny / "tiny.json", "probe.c2f.cvr1", losses.fine_volume_loss)
+        for d in (untrained, plain, out)
     )
     print(f"held-back fine-volume cross-entropy {before:.3f}: {without:.3f} without the term, {after:.3f} with it")
     # measured: 3.554 untrained, 3.353 after 12 steps without the term, 3.243 with it. The runs

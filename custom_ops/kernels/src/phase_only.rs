@@ -458,6 +458,32 @@ mod tests {
         y
     }
 
+    /// Values in [-0.5, 0.5) from a xorshift stream: a structured ramp can have exactly-zero
+    /// bins, whose phase is noise.
+    fn pseudo_random(n: usize, seed: u32) -> Vec<f32> {
+        let mut state = seed;
+        (0..n)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                state as f32 / u32::MAX as f32 - 0.5
+            })
+            .collect()
+    }
+
+    /// max |got - want|, where a NaN is an infinite error, not one that max() skips.
+    fn max_error(got: &[f32], want: &[f64]) -> f64 {
+        got.iter().zip(want).fold(0.0f64, |m, (a, b)| {
+            let d = (*a as f64 - b).abs();
+            if d.is_nan() {
+                f64::INFINITY
+            } else {
+                m.max(d)
+            }
+        })
+    }
+
     #[test]
     fn matches_a_direct_dft_on_odd_and_even_sizes() {
         // ranks 2 to 5: the planes are the last two axes whatever the rank
@@ -465,16 +491,7 @@ mod tests {
         for shape in shapes {
             let (h, w) = (shape[shape.len() - 2], shape[shape.len() - 1]);
             let n = shape.iter().product::<usize>() / (h * w);
-            // pseudo-random: a structured ramp can have exactly-zero bins, whose phase is noise
-            let mut state = 0x9E37_79B9u32;
-            let x: Vec<f32> = (0..n * h * w)
-                .map(|_| {
-                    state ^= state << 13;
-                    state ^= state >> 17;
-                    state ^= state << 5;
-                    state as f32 / u32::MAX as f32 - 0.5
-                })
-                .collect();
+            let x = pseudo_random(n * h * w, 0x9E37_79B9);
             let out = PhaseOnly::default()
                 .evaluate(&[TensorView { shape, data: &x }])
                 .unwrap();
@@ -483,15 +500,7 @@ mod tests {
                 let r = reference(&x[p * h * w..(p + 1) * h * w], h, w, 1e-5);
                 let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 let got = &out[0].1[p * h * w..(p + 1) * h * w];
-                let err = got.iter().zip(&r).fold(0.0f64, |m, (a, b)| {
-                    // a NaN is an infinite error, not one that max() skips
-                    let d = (*a as f64 - b).abs();
-                    if d.is_nan() {
-                        f64::INFINITY
-                    } else {
-                        m.max(d)
-                    }
-                });
+                let err = max_error(got, &r);
                 // float32 FFT rounding is ~1e-7 per butterfly stage: 1e-5 of the output's scale
                 assert!(
                     err <= 1e-5 * scale,
@@ -505,15 +514,7 @@ mod tests {
     fn column_tiles_of_any_width_give_the_same_planes() {
         // the model's planes span many tiles; these small ones do too, with a partial last tile
         let (h, w) = (6, 9);
-        let mut state = 0x2545_F491u32;
-        let x: Vec<f32> = (0..h * w)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 17;
-                state ^= state << 5;
-                state as f32 / u32::MAX as f32 - 0.5
-            })
-            .collect();
+        let x = pseudo_random(h * w, 0x2545_F491);
         let r = reference(&x, h, w, 1e-5);
         let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let k = PhaseOnly::default();
@@ -522,14 +523,7 @@ mod tests {
             let mut work = Work::with_tile(&p, h, w, tile_cols).unwrap();
             let mut y = vec![f32::NAN; h * w];
             k.plane(&p, &mut work, &x, &mut y).unwrap();
-            let err = y
-                .iter()
-                .zip(&r)
-                .map(|(a, b)| (*a as f64 - b).abs())
-                .fold(
-                    0.0f64,
-                    |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) },
-                );
+            let err = max_error(&y, &r);
             // the same rounding bound as the direct-DFT test above
             assert!(
                 err <= 1e-5 * scale,
@@ -542,15 +536,7 @@ mod tests {
     fn bins_whose_square_overflows_or_underflows_keep_their_phase() {
         // |F|^2 is inf at 1e30 and 0 at 1e-30 in float32: those bins take the hypot path
         let (h, w) = (6, 9);
-        let mut state = 0x1234_5679u32;
-        let x: Vec<f32> = (0..h * w)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 17;
-                state ^= state << 5;
-                state as f32 / u32::MAX as f32 - 0.5
-            })
-            .collect();
+        let x = pseudo_random(h * w, 0x1234_5679);
         let r = reference(&x, h, w, 0.0);
         let scale = r.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let k = PhaseOnly { epsilon: 0.0 };
@@ -563,15 +549,7 @@ mod tests {
                     data: &xs,
                 }])
                 .unwrap();
-            let err = out[0]
-                .1
-                .iter()
-                .zip(&r)
-                .map(|(a, b)| (*a as f64 - b).abs())
-                .fold(
-                    0.0f64,
-                    |m, d| if d.is_nan() { f64::INFINITY } else { m.max(d) },
-                );
+            let err = max_error(&out[0].1, &r);
             // the phase does not depend on the scale; the direct-DFT test's rounding bound
             assert!(err <= 1e-5 * scale, "x * {factor:e}: max error {err:e}");
         }
