@@ -157,8 +157,8 @@ impl PhaseOnly {
     }
 }
 
-/// Columns per tile of the transforms along H: about 64 KB of complex values, so a tile stays
-/// in a core's L2 cache through both transforms.
+/// The size of a tile of columns for the transforms along H: about 64 KB of complex values,
+/// so that a tile stays in a core's L2 cache through both transforms.
 const TILE_BYTES: usize = 64 * 1024;
 
 /// A worker's buffers, allocated once per rayon job (not per plane) and reused for its planes.

@@ -141,6 +141,16 @@ def stage2_loss(outputs: dict, gt: torch.Tensor, max_disp: float) -> tuple[torch
     return total, parts
 
 
+def truth_in_hypotheses(cv: torch.Tensor, gt: torch.Tensor, step: float) -> torch.Tensor:
+    """gt [N, 1, H, W] at the volume's size (nearest), in hypotheses `step` px apart."""
+    return F.interpolate(gt, size=cv.shape[-2:], mode="nearest") / step
+
+
+def valid_mean(ce: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """The mean of `ce` over the valid positions (0 where there are none)."""
+    return (ce * valid).sum() / valid.sum().clamp(min=1)
+
+
 def fine_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of the finest volume [N, D, H', W'] (1 px a hypothesis; H' the crop's
     height, or half of it with `refine_scale` 2) against gt [N, 1, H, W], the target shared
@@ -148,7 +158,7 @@ def fine_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     an L1 on d_init, it is lowest only with all the mass at the truth: a second peak, or the
     first largest hypothesis on the wrong side of a depth edge, costs what its mass costs."""
     hypotheses = cv.shape[1]
-    g = F.interpolate(gt, size=cv.shape[-2:], mode="nearest")
+    g = truth_in_hypotheses(cv, gt, 1.0)
     valid = torch.isfinite(g) & (g >= 0) & (g <= hypotheses - 1)
     g = torch.where(valid, g, torch.zeros_like(g))
     low = g.floor().clamp(max=hypotheses - 2)
@@ -156,14 +166,14 @@ def fine_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     logp = cv.float().log_softmax(1)
     low = low.long()
     ce = -((1 - frac) * logp.gather(1, low) + frac * logp.gather(1, low + 1))
-    return (ce * valid).sum() / valid.sum().clamp(min=1)
+    return valid_mean(ce, valid)
 
 
 def cost_volume_loss(cv: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """Cross-entropy of the 1/4 volume [N, D/4, H/4, W/4] against gt [N, 1, H, W]."""
     hypotheses = cv.shape[1]
-    g = F.interpolate(gt, size=cv.shape[-2:], mode="nearest")[:, 0] / 4
+    g = truth_in_hypotheses(cv, gt, 4.0)[:, 0]
     valid = torch.isfinite(g) & (g > -0.5) & (g < hypotheses - 0.5)
     target = torch.where(valid, g, torch.zeros_like(g)).round().long()
     ce = F.cross_entropy(cv, target, reduction="none")
-    return (ce * valid).sum() / valid.sum().clamp(min=1)
+    return valid_mean(ce, valid)
