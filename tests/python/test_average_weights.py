@@ -7,6 +7,8 @@ import json
 import pytest
 import torch
 from conftest import tool
+from phasornet import Config
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 average_weights = tool("average_weights")
@@ -56,6 +58,18 @@ def test_average_is_the_weighted_mean_and_the_label_names_the_members(members):
         "trained by phasor-train on scenes, 775 steps on a CPU, then averaged: 0.75 x shipped A + "
         "0.25 x stage 4 of A's lineage; held-out synthetic EPE 0.9 px"
     )
+    # an average inside the lineage: the steps trained after it are named
+    line = ship_checkpoint.summary(
+        stages + [{"steps": 200}], "scenes", {"epe": 0.9, "d1": 4.6}, {"epe": 0.8, "d1": 3.0}
+    )
+    assert (
+        "975 steps on a CPU, then averaged: 0.75 x shipped A + 0.25 x stage 4 of A's lineage, then 200 more steps;"
+        in line
+    )
+    # the architecture travels in the file, every field resolved: a label without d_init_window means 0
+    with safe_open(members / "soup" / "weights.safetensors", "pt") as f:
+        recorded = json.loads(f.metadata()["phasornet.config"])
+    assert recorded == Config(max_disp=192).to_dict() and recorded["d_init_window"] == 0
 
 
 @pytest.mark.parametrize(

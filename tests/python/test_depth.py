@@ -166,28 +166,35 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     seen[:, 32:] = True
     err = np.abs(pred - truth)[seen]
     # the disparity first, so that what follows is about a plane that was found: the shipped
-    # default (phasornet-real-v2) measured a median of 0.26 px and a 95th percentile of 0.79 px
-    # here (phasornet-real-v1: 0.25 and 0.83; the procedural checkpoint: 0.65 and 1.68); the
-    # bounds leave room for another checkpoint, and a lost plane is off by many pixels
+    # default (phasornet-real-v3) measured a median of 0.27 px and a 95th percentile of 0.73 px
+    # here (phasornet-real-v2: 0.26 and 0.79; phasornet-real-v1: 0.25 and 0.83; the procedural
+    # checkpoint: 0.65 and 1.68); the bounds leave room for another checkpoint, and a lost plane
+    # is off by many pixels
     assert np.median(err) < 1.0 and np.percentile(err, 95) < 2.5, (np.median(err), np.percentile(err, 95))
-    # the depth file is the depth of the model's own disparity (float32 rounding)
+    # the depth file is the depth of the model's own disparity (float32 rounding), unknown where
+    # d + doffs is below --min-disparity's 1 px. In the strip the right view does not see, a model
+    # may guess below that (phasornet-real-v3: 6 pixels in the first 4 columns, down to -5.8 px)
     z = read_pfm(tmp_path / "z.pfm")
-    np.testing.assert_allclose(z, FOCAL * BASELINE_M / (pred.astype(np.float64) + DOFFS), rtol=4e-7)
+    kept = pred.astype(np.float64) + DOFFS >= 1.0
+    assert kept[seen].all() and kept.sum() > 0.99 * H * W, kept.sum()
+    np.testing.assert_allclose(
+        z, np.where(kept, FOCAL * BASELINE_M / (pred.astype(np.float64) + DOFFS), np.inf), rtol=4e-7
+    )
     # every point is as far from the true plane as its disparity error puts it: the point is
     # Z r with r = ((x - cx) / f, (y - cy) / f, 1), and n . r = d_true + doffs, so its distance
     # |n . Z r - f b| / |n| is exactly Z |d - d_true| / |n|. The PLY's float32 coordinates round
     # n . P (about f b = 60) by a few 1e-6, which is the absolute tolerance
     points, _ = read_ply(tmp_path / "p.ply")
-    assert len(points) == H * W
+    assert len(points) == kept.sum()  # one vertex per pixel with a depth, row by row
     n, offset = true_plane()
     distance = np.abs(points @ n - offset) / np.linalg.norm(n)
-    expected = (z * np.abs(pred - truth)).reshape(-1) / np.linalg.norm(n)
+    expected = (z * np.abs(pred - truth))[kept] / np.linalg.norm(n)
     np.testing.assert_allclose(distance, expected, rtol=1e-5, atol=2e-6)
     # and as a whole the cloud is that plane: a median disparity error of 0.65 px (the
     # procedural checkpoint's) is 2.8% of the median d + doffs (23 px), which bounds how far a
-    # point moves along its ray; measured here: a median distance of 0.77% of the median depth
-    # (phasornet-real-v1: 0.76%; the procedural checkpoint: 2.0%)
-    relative = np.median(distance[seen.reshape(-1)]) / np.median(points[:, 2])
+    # point moves along its ray; measured here: a median distance of 0.81% of the median depth
+    # (phasornet-real-v2: 0.77%; phasornet-real-v1: 0.76%; the procedural checkpoint: 2.0%)
+    relative = np.median(distance[seen[kept]]) / np.median(points[:, 2])
     assert relative < 0.035, relative
 
 

@@ -12,12 +12,15 @@ pixels). A wrong weight, tap or padding moves both by much more.
 import json
 import subprocess
 
+import onnx
 import pytest
 from conftest import RELEASE, ROOT
+from phasornet import Config
+from safetensors import safe_open
 
 WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
 # each checkpoint, and the phasor-export arguments whose architecture it was trained for
-CHECKPOINTS = {"phasornet-real-v2": [], "phasornet-lite-real-v1": ["--variant", "lite"]}
+CHECKPOINTS = {"phasornet-real-v3": [], "phasornet-lite-real-v1": ["--variant", "lite"]}
 EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.02
 
@@ -71,14 +74,15 @@ def test_is_labelled_with_how_it_was_trained(scored):
     label, _, _ = scored
     assert "procedural" in label["summary"] and "not trained on any real dataset" in label["summary"]
     assert label["dtype"] == "float16"
-    *trained, last = label["stages"]
-    assert all(s["trained_by"] == "phasor-train" for s in trained)
-    if last["trained_by"] == "average_weights":  # an average of checkpoints of its own lineage
-        assert trained and len(last["members"]) >= 2 and last["steps"] == 0
-        assert abs(sum(m["weight"] for m in last["members"]) - 1) < 1e-9
-        assert "then averaged" in label["summary"]
-    else:
-        assert last["trained_by"] == "phasor-train"
+    stages = label["stages"]
+    assert stages[0]["trained_by"] == "phasor-train"
+    for stage in stages:
+        assert stage["trained_by"] in ("phasor-train", "average_weights")
+        if stage["trained_by"] == "average_weights":  # an average of checkpoints of its own lineage
+            assert len(stage["members"]) >= 2 and stage["steps"] == 0
+            assert abs(sum(m["weight"] for m in stage["members"]) - 1) < 1e-9
+            assert "then averaged" in label["summary"]
+    assert f"{sum(s['steps'] for s in stages)} steps" in label["summary"]
     size = (WEIGHTS / f"{label['name']}.safetensors").stat().st_size
     assert size <= 25_000_000
 
@@ -88,3 +92,18 @@ def test_sees_depth(scored):
     # mean disparity gives an EPE of several pixels, which the model must beat by far
     _, subset, result = scored
     assert result["total"]["epe"] < 0.5 * subset["flat_epe"], (result["total"]["epe"], subset["flat_epe"])
+
+
+def test_the_default_file_records_its_architecture(tmp_path):
+    # phasor-export --weights with the shipped file alone exports the architecture of its label,
+    # every field given, the d_init window included
+    name = next(n for n, args in CHECKPOINTS.items() if not args)
+    label = json.loads((WEIGHTS / f"{name}.json").read_text())
+    with safe_open(WEIGHTS / f"{name}.safetensors", "np") as f:
+        recorded = json.loads(f.metadata()["phasornet.config"])
+    assert recorded == Config.from_dict(label["config"]).to_dict() == label["config"]
+    assert recorded["d_init_window"] == Config.variant("default").d_init_window > 0
+    o = run([RELEASE / "phasor-export", tmp_path / "m.onnx", "--weights", WEIGHTS / f"{name}.safetensors"])
+    assert o.returncode == 0 and "warning" not in o.stderr and "note" not in o.stderr, o.stderr
+    meta = {p.key: p.value for p in onnx.load(tmp_path / "m.onnx", load_external_data=False).metadata_props}
+    assert json.loads(meta["phasornet.config"]) == recorded

@@ -5,11 +5,13 @@ weights load into phasor-export as they are, and bad arguments are clear errors.
 import json
 import subprocess
 
+import onnx
 import pytest
 import torch
 from conftest import RELEASE, ROOT
 from phasornet import Config, PhasorNet
 from phasornet.training import datasets, losses, procedural
+from safetensors import safe_open
 from safetensors.torch import load_file
 
 TINY = {
@@ -174,14 +176,26 @@ def test_a_resumed_run_takes_the_same_steps(tiny):
 
 
 def test_the_weights_export_as_they_are(tiny, tmp_path):
+    # the file records its architecture, every field resolved, so --weights alone exports it
     weights = tiny / "whole" / "weights.safetensors"
-    model = tmp_path / "m.onnx"
-    r = subprocess.run(
-        [str(RELEASE / "phasor-export"), str(model), "--config", str(tiny / "tiny.json"), "--weights", str(weights)],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
+    with safe_open(weights, "pt") as f:
+        recorded = json.loads(f.metadata()["phasornet.config"])
+    assert recorded == Config.load(tiny / "tiny.json").to_dict()
+    assert recorded == json.loads((tiny / "whole" / "weights.json").read_text())["config"]
+    configs = []
+    for name, extra in (("given", ["--config", str(tiny / "tiny.json")]), ("recorded", [])):
+        model = tmp_path / f"{name}.onnx"
+        r = subprocess.run(
+            [str(RELEASE / "phasor-export"), str(model), "--weights", str(weights), *extra],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
+        configs.append(
+            {p.key: p.value for p in onnx.load(model, load_external_data=False).metadata_props}["phasornet.config"]
+        )
+    assert json.loads(configs[0]) == json.loads(configs[1]) == recorded
+    assert "the architecture they record" in r.stderr
 
 
 @pytest.mark.parametrize(

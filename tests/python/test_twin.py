@@ -166,13 +166,13 @@ def test_each_variant_equals_its_export(plugin, tmp_path, variant):
     compare(exports(d, variant), plugin, tmp_path, 1, 67, 131)
 
 
-def test_a_d_init_window_equals_its_export(plugin, tmp_path):
-    # d_init over the 17 hypotheses around the largest: the window, its centre (the first
-    # largest) and its edges are the twin's in every runtime (same tolerance as above)
+def test_the_papers_full_soft_argmin_equals_its_export(plugin, tmp_path):
+    # the default variant (the setup above) takes d_init over the 17 hypotheses around the
+    # largest; the paper's soft-argmin over all of them is the twin's too (same tolerance as above)
     d = tmp_path / "export"
     d.mkdir()
-    setup = exports(d, config={"d_init_window": 8})
-    assert setup[2].cfg.d_init_window == 8
+    setup = exports(d, config={"d_init_window": 0})
+    assert setup[2].cfg.d_init_window == 0
     compare(setup, plugin, tmp_path, 1, 67, 131)
 
 

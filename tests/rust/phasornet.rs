@@ -254,7 +254,7 @@ fn weights_round_trip_by_name() {
     let path = dir.join("w.safetensors");
     let mut w = Weights::seeded(7);
     let g1 = build(OpForm::Custom, &mut w);
-    phasornet::weights::save_safetensors(&path, &w.finish().unwrap()).unwrap();
+    phasornet::weights::save_safetensors(&path, &w.finish().unwrap(), None).unwrap();
     let mut loaded = Weights::from_file(&path).unwrap();
     let g2 = build(OpForm::Custom, &mut loaded);
     loaded.finish().unwrap();

@@ -115,7 +115,7 @@ pub fn loaded_from_safetensors(params: &[(String, Tensor)]) -> phasornet::Weight
         .tempfile()
         .unwrap()
         .into_temp_path();
-    phasornet::weights::save_safetensors(&file, params).unwrap();
+    phasornet::weights::save_safetensors(&file, params, None).unwrap();
     phasornet::Weights::from_file(&file).unwrap()
 }
 

@@ -86,7 +86,7 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
     assert_eq!(m.metadata("ai.phasornet.version"), Some("1"));
     let weights = m.metadata("phasornet.weights").unwrap();
     assert!(
-        weights.starts_with("shipped:phasornet-real-v2 (trained by phasor-train"),
+        weights.starts_with("shipped:phasornet-real-v3 (trained by phasor-train"),
         "{weights}"
     );
     // the per-pixel FLOPs that `phasor bench` reads, at 384x1248, equal the --summary total
@@ -183,6 +183,137 @@ fn saved_weights_load_back_and_name_every_parameter() {
         b.metadata("phasornet.weights"),
         Some(format!("file:{}", w.display()).as_str())
     );
+    assert_eq!(
+        a.metadata("phasornet.config"),
+        b.metadata("phasornet.config")
+    );
+}
+
+/// The `phasornet.config` safetensors metadata of `path`.
+fn recorded_config(path: &Path) -> Option<String> {
+    let bytes = std::fs::read(path).unwrap();
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    meta.metadata().as_ref()?.get("phasornet.config").cloned()
+}
+
+#[test]
+fn weights_carry_their_architecture_and_a_mismatch_is_said() {
+    let tmp = scratch();
+    let path = |n: &str| tmp.path().join(n).to_str().unwrap().to_string();
+    let lite = path("lite.safetensors");
+    let o = export(&[
+        &path("a.onnx"),
+        "--variant",
+        "lite",
+        "--seed",
+        "3",
+        "--save-weights",
+        &lite,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let recorded =
+        recorded_config(Path::new(&lite)).expect("--save-weights records the architecture");
+    assert_eq!(
+        Some(recorded.as_str()),
+        load(Path::new(&path("a.onnx"))).metadata("phasornet.config")
+    );
+
+    // with no --config or --variant, the file's own architecture is exported: lite's, not default's
+    let o = export(&[&path("b.onnx"), "--weights", &lite]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the architecture they record"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let (a, b) = (
+        load(Path::new(&path("a.onnx"))),
+        load(Path::new(&path("b.onnx"))),
+    );
+    assert_eq!(a.graph, b.graph);
+    // a variant that is not theirs: the warning names the fields, then the shapes do not fit
+    let o = export(&[&path("d.onnx"), "--weights", &lite, "--variant", "default"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains(&format!(
+            "warning: weights {lite} record another architecture"
+        )) && e.contains("feature_channels: 32 vs 16")
+            && e.contains("d_init_window: 8 vs 0"),
+        "{e}"
+    );
+    assert!(!Path::new(&path("d.onnx")).exists());
+
+    // a window is not a parameter: the same weights with another window export, with the warning
+    let window = path("window.json");
+    std::fs::write(&window, r#"{"variant": "lite", "d_init_window": 4}"#).unwrap();
+    let o = export(&[&path("e.onnx"), "--weights", &lite, "--config", &window]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("(d_init_window: 4 vs 0;"),
+        "{}",
+        stderr(&o)
+    );
+
+    // a file that records nothing (another tool's, or one from before the key) gets the default
+    // variant, and the note says how to give weights trained with the paper's soft-argmin theirs
+    let plain = path("plain.safetensors");
+    let bytes = std::fs::read(&lite).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    std::fs::write(
+        &plain,
+        safetensors::tensor::serialize(st.tensors(), None).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(recorded_config(Path::new(&plain)), None);
+    let quiet = |o: &Output| {
+        o.status.success() && !stderr(o).contains("note") && !stderr(o).contains("warning")
+    };
+    let o = export(&[&path("f.onnx"), "--weights", &plain, "--variant", "lite"]);
+    assert!(quiet(&o), "{}", stderr(&o));
+    let shipped = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../graphs/phasornet/weights/phasornet-real-v2.safetensors"
+    );
+    let o = export(&[&path("g.onnx"), "--weights", shipped]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("record no architecture (phasornet.config), so they get the `default` variant's, whose d_init_window is 8")
+            && stderr(&o).contains("need --config with their weights.json"),
+        "{}",
+        stderr(&o)
+    );
+    let paper = path("paper.json");
+    std::fs::write(&paper, "{}").unwrap();
+    let o = export(&[&path("h.onnx"), "--weights", shipped, "--config", &paper]);
+    assert!(quiet(&o), "{}", stderr(&o));
+    let config = load(Path::new(&path("h.onnx")))
+        .metadata("phasornet.config")
+        .unwrap()
+        .to_string();
+    assert!(config.contains("\"d_init_window\":0"), "{config}");
+
+    // a record that is not a configuration is refused, naming the file
+    let broken = path("broken.safetensors");
+    let meta = [(
+        "phasornet.config".to_string(),
+        r#"{"colour": 1}"#.to_string(),
+    )]
+    .into();
+    std::fs::write(
+        &broken,
+        safetensors::tensor::serialize(st.tensors(), Some(meta)).unwrap(),
+    )
+    .unwrap();
+    let o = export(&[&path("i.onnx"), "--weights", &broken]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains(&broken) && e.contains("phasornet.config") && e.contains("colour"),
+        "{e}"
+    );
+    assert!(!e.contains("panicked"), "{e}");
 }
 
 /// Values by name, f16 and f32 read as f32.
@@ -273,7 +404,7 @@ fn the_default_weights_are_the_shipped_checkpoints_and_seed_or_variant_opt_out()
     let o = export(&[other.to_str().unwrap(), "--variant", "no-pac"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(
-        "warning: no shipped checkpoint (phasornet-real-v2, phasornet-lite-real-v1) was trained for this architecture"
+        "warning: no shipped checkpoint (phasornet-real-v3, phasornet-lite-real-v1) was trained for this architecture"
     ), "{}", stderr(&o));
     assert_eq!(load(&other).metadata("phasornet.weights"), Some("seeded:0"));
     let o = export(&[

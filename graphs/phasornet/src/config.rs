@@ -59,7 +59,14 @@ pub enum WqaForm {
     None,
 }
 
-/// The named configurations: the paper's model, its ablations, and a light model for CPUs.
+/// The d_init window of the `default` variant and of the paper's ablations built on it: the
+/// shipped default checkpoint was trained with it (docs/training.md). `lite` and `half-refine`
+/// keep 0, as their checkpoint and their measured run were trained. [`Config::default`] keeps 0, the
+/// paper's soft-argmin, because a configuration written before the field existed means 0.
+pub const DEFAULT_VARIANT_WINDOW: u32 = 8;
+
+/// The named configurations: the shipped default architecture, the paper's ablations of it, and
+/// a light model for CPUs.
 pub const VARIANTS: [&str; 7] = [
     "default",
     "no-pac",
@@ -70,6 +77,9 @@ pub const VARIANTS: [&str; 7] = [
     "half-refine",
 ];
 
+/// The field defaults: the paper's model as the paper gives it. A configuration file that names no
+/// variant builds on these, so that every weights.json written before a field existed keeps its
+/// meaning. The `default` *variant* differs from it in [`DEFAULT_VARIANT_WINDOW`].
 impl Default for Config {
     fn default() -> Self {
         Config {
@@ -101,7 +111,10 @@ impl Config {
     }
 
     fn named(name: &str) -> Result<Config, String> {
-        let mut c = Config::default();
+        let mut c = Config {
+            d_init_window: DEFAULT_VARIANT_WINDOW,
+            ..Config::default()
+        };
         match name {
             "default" => {}
             "no-pac" => c.phase = false,
@@ -109,6 +122,8 @@ impl Config {
             "no-cdga" => c.cdga = false,
             "symmetric-wqa" => c.wqa = WqaForm::Symmetric,
             "lite" => {
+                // the shipped lite checkpoint was trained with the paper's soft-argmin
+                c.d_init_window = 0;
                 c.feature_channels = 16;
                 c.feature_blocks = [1, 1, 2];
                 c.cvr_channels = 36;
@@ -116,7 +131,11 @@ impl Config {
                 c.refine_channels = 16;
                 c.stream1_channels = 8;
             }
-            "half-refine" => c.refine_scale = 2,
+            "half-refine" => {
+                // its measured run (docs/training.md) was trained with the paper's soft-argmin
+                c.d_init_window = 0;
+                c.refine_scale = 2;
+            }
             other => {
                 return Err(format!(
                     "unknown variant `{other}`; the variants are {}",
@@ -129,7 +148,7 @@ impl Config {
 
     /// A configuration file's contents: the fields of [`Config`], each optional, over the
     /// variant its `"variant"` field names, else over `base` (a variant named on the command
-    /// line), else over the default.
+    /// line), else over the field defaults ([`Config::default`], not the `default` variant).
     pub fn from_json(text: &str, base: Option<&str>) -> Result<Config, Error> {
         Config::parse(text, base).map_err(Error::Config)
     }
@@ -159,6 +178,22 @@ impl Config {
             return Err("a configuration is a JSON object".into());
         }
         serde_json::from_value(merged).map_err(|e| e.to_string())
+    }
+
+    /// The fields where `other` differs from `self`, as `name: mine vs theirs`, in field order.
+    pub fn differences(&self, other: &Config) -> Vec<String> {
+        let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+            (serde_json::to_value(self), serde_json::to_value(other))
+        else {
+            return vec!["the configurations cannot be compared".into()];
+        };
+        a.iter()
+            .filter(|(k, v)| b.get(*k) != Some(*v))
+            .map(|(k, v)| {
+                let theirs = b.get(k).map_or("nothing".into(), |t| t.to_string());
+                format!("{k}: {v} vs {theirs}")
+            })
+            .collect()
     }
 }
 
@@ -334,6 +369,22 @@ mod tests {
         let c = Config::from_json(r#"{"cdga": false}"#, Some("no-pac")).unwrap();
         assert!(!c.cdga && !c.phase && c.wqa == WqaForm::Asymmetric);
         assert_eq!(Config::from_json("{}", None).unwrap(), Config::default());
+        // a file without a variant, like every weights.json from before d_init_window, means 0;
+        // the default variant and the ablations on it have the shipped window, lite has none
+        let old = Config::from_json(r#"{"max_disp": 192, "cdga": true}"#, None).unwrap();
+        assert_eq!(old.d_init_window, 0);
+        let window = |v: &str| Config::variant(v).unwrap().d_init_window;
+        assert_eq!(window("default"), DEFAULT_VARIANT_WINDOW);
+        assert_eq!(window("no-pac"), DEFAULT_VARIANT_WINDOW);
+        assert_eq!(window("symmetric-wqa"), DEFAULT_VARIANT_WINDOW);
+        assert_eq!((window("lite"), window("half-refine")), (0, 0));
+        let named = Config::from_json(r#"{"variant": "default"}"#, None).unwrap();
+        assert_eq!(named, Config::variant("default").unwrap());
+        assert_eq!(
+            Config::default().differences(&named),
+            ["d_init_window: 0 vs 8"]
+        );
+        assert!(named.differences(&named).is_empty());
         let e = Config::from_json(r#"{"variant": "lite"}"#, Some("no-pac"))
             .unwrap_err()
             .to_string();

@@ -57,8 +57,15 @@ enum Source {
     },
 }
 
+/// The safetensors metadata key under which phasor-train, the shipping tools and
+/// `phasor-export --save-weights` record the architecture the weights are for, as
+/// [`Config`](crate::Config)'s JSON.
+pub const CONFIG_METADATA_KEY: &str = "phasornet.config";
+
 pub struct Weights {
     source: Source,
+    /// The file's [`CONFIG_METADATA_KEY`] entry, as written.
+    config_metadata: Option<String>,
     used: Vec<(String, Tensor)>,
     requested: BTreeSet<String>,
     problems: WeightProblems,
@@ -87,6 +94,7 @@ impl Weights {
     pub fn seeded(seed: u64) -> Weights {
         Weights {
             source: Source::Seeded(seed),
+            config_metadata: None,
             used: Vec::new(),
             requested: BTreeSet::new(),
             problems: WeightProblems::default(),
@@ -98,6 +106,23 @@ impl Weights {
     /// tensors cast to float32.
     pub fn notes(&self) -> &[String] {
         &self.notes
+    }
+
+    /// The architecture the file says its weights are for (its `phasornet.config` metadata), or
+    /// `None` where it says nothing (seeded weights, files from other tools or from before the
+    /// key). A malformed entry is an error naming the file.
+    pub fn trained_config(&self) -> Option<Result<crate::Config, Error>> {
+        let text = self.config_metadata.as_ref()?;
+        let path = match &self.source {
+            Source::File { path, .. } => path.clone(),
+            Source::Seeded(_) => PathBuf::new(),
+        };
+        Some(
+            crate::Config::from_json(text, None).map_err(|e| Error::WeightsRead {
+                path,
+                message: format!("its `{CONFIG_METADATA_KEY}` metadata: {e}"),
+            }),
+        )
     }
 
     /// Reads a safetensors file. f32 loads as is; f16, bf16 and f64 convert to f32 (f64 with a
@@ -128,6 +153,9 @@ impl Weights {
             }
             Err(e) => return Err(read_err(format!("not a safetensors file: {e}"))),
         };
+        let config_metadata = safetensors::SafeTensors::read_metadata(bytes)
+            .ok()
+            .and_then(|(_, m)| m.metadata().as_ref()?.get(CONFIG_METADATA_KEY).cloned());
         let mut notes = Vec::new();
         let names = st.names();
         let prefixed =
@@ -207,6 +235,7 @@ impl Weights {
                 path: path.to_path_buf(),
                 tensors,
             },
+            config_metadata,
             used: Vec::new(),
             requested: BTreeSet::new(),
             problems: WeightProblems::default(),
@@ -302,8 +331,13 @@ fn seeded_values(seed: u64, name: &str, n: usize, init: Init) -> Vec<f32> {
     }
 }
 
-/// Writes `tensors` as a float32 safetensors file, atomically.
-pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(), Error> {
+/// Writes `tensors` as a float32 safetensors file, atomically, recording `config` under
+/// [`CONFIG_METADATA_KEY`] where one is given.
+pub fn save_safetensors(
+    path: &Path,
+    tensors: &[(String, Tensor)],
+    config: Option<&crate::Config>,
+) -> Result<(), Error> {
     let failed = |message: String| Error::Save {
         path: path.to_path_buf(),
         message,
@@ -332,7 +366,18 @@ pub fn save_safetensors(path: &Path, tensors: &[(String, Tensor)]) -> Result<(),
             ))
         })
         .collect::<Result<_, Error>>()?;
-    let data = safetensors::tensor::serialize(views, None).map_err(|e| failed(e.to_string()))?;
+    let metadata = match config {
+        Some(c) => Some(
+            [(
+                CONFIG_METADATA_KEY.to_string(),
+                serde_json::to_string(c).map_err(|e| failed(e.to_string()))?,
+            )]
+            .into(),
+        ),
+        None => None,
+    };
+    let data =
+        safetensors::tensor::serialize(views, metadata).map_err(|e| failed(e.to_string()))?;
     phasor_graph::write_atomic(path, &data).map_err(|e| failed(e.to_string()))
 }
 

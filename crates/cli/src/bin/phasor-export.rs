@@ -27,8 +27,10 @@ struct Args {
     /// Where to write the model (written atomically)
     out: PathBuf,
     /// Load parameters from a safetensors file with PyTorch names and layouts (f32, f16, bf16 or
-    /// f64). Without it (and without --seed) the default and `lite` architectures get their
-    /// shipped checkpoints, trained on procedural scenes (see docs/training.md)
+    /// f64); the architecture it records (phasor-train's files do) is exported unless --config or
+    /// --variant is given. Without it (and without --seed) the default and `lite` architectures
+    /// get their shipped checkpoints, trained on photo-made and procedural scenes (see
+    /// docs/training.md)
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Operator form for the FFT and wavelet ops
@@ -38,11 +40,13 @@ struct Args {
     #[arg(long, value_name = "D")]
     max_disp: Option<usize>,
     /// A JSON configuration of the architecture's open choices (see docs/architecture.md); its
-    /// fields override the variant's
+    /// fields override the variant's, or, where neither it nor --variant names one, the field
+    /// defaults (the paper's model: d_init_window 0), as in every weights.json
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// A named configuration: default, no-pac, no-wqa, no-cdga, symmetric-wqa (the paper's
-    /// ablations), lite (a light model for CPUs) or half-refine (GCFRM at 1/2, convex upsampling)
+    /// A named configuration: default (the paper's model with a d_init window of 8, the shipped
+    /// checkpoint's), no-pac, no-wqa, no-cdga, symmetric-wqa (the paper's ablations of it), lite
+    /// (a light model for CPUs) or half-refine (GCFRM at 1/2, convex upsampling)
     #[arg(long, value_name = "NAME")]
     variant: Option<String>,
     /// Fix the input height (with --width) instead of a symbolic H; 64 to 16384
@@ -109,11 +113,16 @@ fn print_summary(
     println!("| total | {tp} | {:.2} |", tf / 1e9);
 }
 
-/// --weights, then --seed, then the shipped checkpoint where it fits the architecture, else
-/// seed 0 with a warning. Returns the weights and the metadata entry naming them.
-fn choose_weights(args: &Args, config: &Config) -> anyhow::Result<(Weights, String)> {
-    if let Some(p) = &args.weights {
-        return Ok((Weights::from_file(p)?, format!("file:{}", p.display())));
+/// --weights (already read), then --seed, then the shipped checkpoint where it fits the
+/// architecture, else seed 0 with a warning. Returns the weights and the metadata entry naming
+/// them.
+fn choose_weights(
+    args: &Args,
+    file: Option<Weights>,
+    config: &Config,
+) -> anyhow::Result<(Weights, String)> {
+    if let (Some(w), Some(p)) = (file, &args.weights) {
+        return Ok((w, format!("file:{}", p.display())));
     }
     if let Some(seed) = args.seed {
         return Ok((Weights::seeded(seed), format!("seeded:{seed}")));
@@ -135,23 +144,73 @@ fn choose_weights(args: &Args, config: &Config) -> anyhow::Result<(Weights, Stri
     Ok((Weights::seeded(0), "seeded:0".into()))
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
-    let mut config = match &args.config {
-        Some(p) => {
+/// The architecture: --config (over --variant), else --variant, else the one the --weights file
+/// records (`phasornet.config` metadata), else the `default` variant; then --max-disp. What
+/// the user should know about the choice goes to stderr.
+fn choose_config(args: &Args, file: Option<&Weights>) -> anyhow::Result<Config> {
+    let trained = match file.and_then(Weights::trained_config) {
+        Some(c) => Some(c?),
+        None => None,
+    };
+    let weights_name = || {
+        args.weights
+            .as_ref()
+            .map_or(String::new(), |p| p.display().to_string())
+    };
+    let mut config = match (&args.config, &args.variant, &trained) {
+        (Some(p), _, _) => {
             // a configuration is a few hundred bytes; 1 MiB leaves room for any formatting
             let text = phasor_graph::read_input_text(p, 1 << 20)
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             Config::from_json(&text, args.variant.as_deref())
                 .map_err(|e| anyhow::anyhow!("configuration {}: {e}", p.display()))?
         }
-        None => match &args.variant {
-            Some(v) => Config::variant(v).map_err(|e| anyhow::anyhow!("--variant: {e}"))?,
-            None => Config::default(),
-        },
+        (None, Some(v), _) => Config::variant(v).map_err(|e| anyhow::anyhow!("--variant: {e}"))?,
+        (None, None, Some(t)) => {
+            eprintln!(
+                "phasor-export: weights {}: exporting the architecture they record (phasornet.config)",
+                weights_name()
+            );
+            t.clone()
+        }
+        (None, None, None) => Config::variant("default").map_err(anyhow::Error::msg)?,
     };
     if let Some(d) = args.max_disp {
         config.max_disp = d;
     }
+    match (&trained, &args.weights) {
+        (Some(t), _) => {
+            let differ = config.differences(t);
+            if !differ.is_empty() {
+                eprintln!(
+                    "phasor-export: warning: weights {} record another architecture than the one \
+                     exported ({}; this export vs their phasornet.config); leave out --config and \
+                     --variant to export theirs",
+                    weights_name(),
+                    differ.join(", ")
+                );
+            }
+        }
+        (None, Some(_)) if args.config.is_none() && config.d_init_window != 0 => eprintln!(
+            "phasor-export: note: weights {} record no architecture (phasornet.config), so they \
+             get the `{}` variant's, whose d_init_window is {}; weights trained with 0 (the \
+             paper's soft-argmin: phasor-train's default before it moved to 8, and the twin's \
+             plain Config()) need --config with their weights.json",
+            weights_name(),
+            args.variant.as_deref().unwrap_or("default"),
+            config.d_init_window
+        ),
+        _ => {}
+    }
+    Ok(config)
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let file = match &args.weights {
+        Some(p) => Some(Weights::from_file(p)?),
+        None => None,
+    };
+    let config = choose_config(&args, file.as_ref())?;
     config
         .validate()
         .map_err(|e| match (&args.config, args.max_disp) {
@@ -184,7 +243,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         Ops::Custom => OpForm::Custom,
         Ops::Standard => OpForm::Standard,
     };
-    let (mut weights, source) = choose_weights(&args, &config)?;
+    let (mut weights, source) = choose_weights(&args, file, &config)?;
     if let Some(p) = &args.weights {
         for note in weights.notes() {
             eprintln!("phasor-export: weights {}: {note}", p.display());
@@ -242,7 +301,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             .push(("ai.phasornet.plugin".into(), "libphasornet_ops.so".into()));
     }
     if let Some(p) = &args.save_weights {
-        phasornet::weights::save_safetensors(p, &used).map_err(anyhow::Error::msg)?;
+        phasornet::weights::save_safetensors(p, &used, Some(&config))
+            .map_err(anyhow::Error::msg)?;
     }
     g.save(&args.out)?;
     if args.summary {

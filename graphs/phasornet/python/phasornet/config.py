@@ -10,6 +10,17 @@ import dataclasses
 import json
 from pathlib import Path
 
+# The d_init window of the `default` variant and the paper's ablations built on it, as config.rs
+# has it: the shipped default checkpoint was trained with it (lite and half-refine keep 0). The
+# field's own default stays 0 (the paper's soft-argmin): a configuration written before the field
+# existed means 0.
+DEFAULT_VARIANT_WINDOW = 8
+
+# The safetensors metadata key under which phasor-train and the shipping tools record the
+# architecture of the weights (this class's JSON), as weights.rs reads it.
+CONFIG_METADATA_KEY = "phasornet.config"
+
+# The shipped default architecture, the paper's ablations of it, and a light model for CPUs.
 VARIANTS = ("default", "no-pac", "no-wqa", "no-cdga", "symmetric-wqa", "lite", "half-refine")
 
 
@@ -26,6 +37,11 @@ def _unique_keys(pairs: list[tuple[str, object]]) -> dict:
 
 @dataclasses.dataclass
 class Config:
+    """The field defaults are the paper's model as the paper gives it; `Config.variant("default")`
+    is the shipped default architecture, which adds `d_init_window` 8. A file that names no variant
+    builds on the field defaults, so every weights.json written before a field existed keeps its
+    meaning."""
+
     max_disp: int = 192
     feature_channels: int = 32
     feature_blocks: tuple[int, int, int] = (1, 2, 4)
@@ -49,13 +65,14 @@ class Config:
     @classmethod
     def variant(cls, name: str) -> Config:
         """The named configurations, as `phasor-export --variant` has them."""
-        presets = {
+        presets: dict[str, dict] = {
             "default": {},
             "no-pac": {"phase": False},
             "no-wqa": {"wqa": "none"},
             "no-cdga": {"cdga": False},
             "symmetric-wqa": {"wqa": "symmetric"},
             "lite": {
+                "d_init_window": 0,  # the shipped lite checkpoint was trained with the paper's soft-argmin
                 "feature_channels": 16,
                 "feature_blocks": (1, 1, 2),
                 "cvr_channels": 36,
@@ -63,11 +80,11 @@ class Config:
                 "refine_channels": 16,
                 "stream1_channels": 8,
             },
-            "half-refine": {"refine_scale": 2},
+            "half-refine": {"d_init_window": 0, "refine_scale": 2},  # its measured run had the paper's soft-argmin
         }
         if name not in presets:
             raise ValueError(f"unknown variant {name!r}; the variants are {', '.join(VARIANTS)}")
-        return dataclasses.replace(cls(), **presets[name])
+        return dataclasses.replace(cls(d_init_window=DEFAULT_VARIANT_WINDOW), **presets[name])
 
     @classmethod
     def from_dict(cls, d: dict, base: str | None = None) -> Config:
@@ -87,7 +104,8 @@ class Config:
         window = d.get("d_init_window", 0)
         if type(window) is not int or not 0 <= window < 2**31:
             raise ValueError(f"d_init_window must be a whole number from 0 to 2^31 - 1, got {window!r}")
-        return dataclasses.replace(cls.variant(named or base or "default"), **d)
+        over = cls.variant(named or base) if (named or base) else cls()
+        return dataclasses.replace(over, **d)
 
     @classmethod
     def load(cls, path: str | Path, base: str | None = None) -> Config:

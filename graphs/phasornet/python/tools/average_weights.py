@@ -27,6 +27,8 @@ import sys
 from pathlib import Path
 
 import torch
+from phasornet import Config
+from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training.files import atomic_write_bytes
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save
@@ -110,7 +112,11 @@ def main(argv: list[str] | None = None) -> int:
             "config": config,
         }
         a.out.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(a.out / "weights.safetensors", save(mean))
+        try:  # the metadata holds every field, so a field added later cannot change its meaning
+            architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(config).to_dict())}
+        except (ValueError, TypeError) as e:
+            raise AverageError(f"--config {a.config}: {e}") from None
+        atomic_write_bytes(a.out / "weights.safetensors", save(mean, metadata=architecture))
         atomic_write_bytes(a.out / "weights.json", (json.dumps(label, indent=2) + "\n").encode())
     except (AverageError, OSError) as e:
         print(f"average_weights: {e}", file=sys.stderr)

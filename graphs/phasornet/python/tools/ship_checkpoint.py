@@ -12,7 +12,9 @@ the summary names. EVAL.json and SGBM.json: `phasor eval --json` on the held-out
 of the float16 export and of the SGBM baseline. The subset (the first scenes of the same set) is
 what tests/python/test_shipped.py re-scores; its flat EPE is that of predicting each scene's mean
 ground-truth disparity everywhere. float16 keeps 11 significant bits; the largest
-relative change it makes to any tensor is printed and recorded.
+relative change it makes to any tensor is printed and recorded (null for weights that were
+already float16 when scored). The safetensors metadata records the architecture, every field
+resolved, under `phasornet.config`.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from phasornet import Config
+from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training import datasets
 from phasornet.training.files import atomic_write_bytes
 from safetensors.torch import load_file, save
@@ -42,8 +46,13 @@ def summary(stages: list[dict], data_note: str, model: dict, sgbm: dict) -> str:
     """The label's one line, which phasor-export writes into the model's metadata."""
     steps = sum(s["steps"] for s in stages)
     averaged = ""
-    if stages[-1].get("trained_by") == "average_weights":  # tools/average_weights.py's stage
-        averaged = ", then averaged: " + " + ".join(f"{m['weight']:g} x {m['weights']}" for m in stages[-1]["members"])
+    for i, stage in enumerate(stages):
+        if stage.get("trained_by") != "average_weights":  # tools/average_weights.py's stage
+            continue
+        averaged += ", then averaged: " + " + ".join(f"{m['weight']:g} x {m['weights']}" for m in stage["members"])
+        after = sum(s["steps"] for s in stages[i + 1 :])
+        if after:
+            averaged += f", then {after} more steps"
     return (
         f"trained by phasor-train on {data_note}, {steps} steps on a CPU{averaged}; "
         f"held-out synthetic EPE {model['epe']} px, D1 {model['d1']}% (SGBM: {sgbm['epe']} px, "
@@ -77,6 +86,9 @@ def main() -> int:
     p.add_argument("--out", type=Path, required=True, help="path without extension")
     a = p.parse_args()
     state = load_file(a.runs[-1] / "weights.safetensors")
+    # weights halved before (as they were scored) are kept as they are; what halving changed was
+    # measured against the float32 weights, which this tool no longer sees
+    already_half = all(t.dtype == torch.float16 for t in state.values() if t.is_floating_point())
     halved, worst = {}, 0.0
     for name, t in state.items():
         if not t.is_floating_point():
@@ -93,7 +105,7 @@ def main() -> int:
         "name": a.out.name,
         "summary": summary(stages, a.data_note, model, sgbm),
         "dtype": "float16",
-        "float16_largest_relative_change": worst,
+        "float16_largest_relative_change": None if already_half else worst,
         "config": stages[-1]["config"],
         "stages": stages,
         "training": {"wall_hours": a.hours, "machine": a.machine},
@@ -135,13 +147,15 @@ def main() -> int:
         except (OSError, ValueError) as e:
             p.error(f"--selection {a.selection}: {e}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved))
+    # every field, resolved, so that phasor-export --weights needs no --config for this file
+    architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(label["config"]).to_dict())}
+    atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved, metadata=architecture))
     atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
     size = a.out.with_suffix(".safetensors").stat().st_size
-    print(
-        f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; float16 changes any tensor by "
-        f"at most {worst:.2e} of its largest value"
+    change = (
+        "already float16" if already_half else f"float16 changes any tensor by at most {worst:.2e} of its largest value"
     )
+    print(f"{a.out}.safetensors: {len(halved)} tensors, {size / 1e6:.1f} MB; {change}")
     return 0
 
 
