@@ -5,9 +5,10 @@
 # run it again to resume exactly (split a run across sittings with --until STEP).
 #   scripts/train_real.sh lite|default OUT [--device cuda] [--until STEP] [other phasor-train flags]
 # `default OUT --until 1100 --config PAPER.json` is the third stage of phasornet-real-v1
-# (default-real-v1), where PAPER.json holds {"d_init_window": 0}: the `default` variant of that
-# day, before it took the shipped window of 8. `lite` is the recipe of lite-real-v1, which was
-# not shipped. The later stages and the averages that shipped are in docs/training.md.
+# (default-real-v1), where PAPER.json holds {"d_init_window": 0}: the variant of that day, before
+# the variants took the shipped window of 8. `lite OUT --config PAPER.json` is the recipe of the
+# run lite-real-v1, which was not shipped. The later stages and the averages that shipped are in
+# docs/training.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -ge 2 ] || { echo "usage: scripts/train_real.sh lite|default OUT [phasor-train flags]" >&2; exit 2; }

@@ -240,7 +240,7 @@ fn weights_carry_their_architecture_and_a_mismatch_is_said() {
         e.contains(&format!(
             "warning: weights {lite} record another architecture"
         )) && e.contains("feature_channels: 32 vs 16")
-            && e.contains("d_init_window: 8 vs 0"),
+            && !e.contains("d_init_window"),
         "{e}"
     );
     assert!(!Path::new(&path("d.onnx")).exists());
@@ -251,7 +251,7 @@ fn weights_carry_their_architecture_and_a_mismatch_is_said() {
     let o = export(&[&path("e.onnx"), "--weights", &lite, "--config", &window]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("(d_init_window: 4 vs 0;"),
+        stderr(&o).contains("(d_init_window: 4 vs 8;"),
         "{}",
         stderr(&o)
     );
@@ -271,6 +271,21 @@ fn weights_carry_their_architecture_and_a_mismatch_is_said() {
         o.status.success() && !stderr(o).contains("note") && !stderr(o).contains("warning")
     };
     let o = export(&[&path("f.onnx"), "--weights", &plain, "--variant", "lite"]);
+    assert!(
+        o.status.success()
+            && stderr(&o).contains("so they get the `lite` variant's, whose d_init_window is 8"),
+        "{}",
+        stderr(&o)
+    );
+    let lite_paper = path("lite-paper.json");
+    std::fs::write(&lite_paper, r#"{"variant": "lite", "d_init_window": 0}"#).unwrap();
+    let o = export(&[
+        &path("f.onnx"),
+        "--weights",
+        &plain,
+        "--config",
+        &lite_paper,
+    ]);
     assert!(quiet(&o), "{}", stderr(&o));
     let shipped = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -404,7 +419,7 @@ fn the_default_weights_are_the_shipped_checkpoints_and_seed_or_variant_opt_out()
     let o = export(&[other.to_str().unwrap(), "--variant", "no-pac"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(
-        "warning: no shipped checkpoint (phasornet-real-v3, phasornet-lite-real-v1) was trained for this architecture"
+        "warning: no shipped checkpoint (phasornet-real-v3, phasornet-lite-real-v2) was trained for this architecture"
     ), "{}", stderr(&o));
     assert_eq!(load(&other).metadata("phasornet.weights"), Some("seeded:0"));
     let o = export(&[

@@ -59,9 +59,8 @@ pub enum WqaForm {
     None,
 }
 
-/// The d_init window of the `default` variant and of the paper's ablations built on it: the
-/// shipped default checkpoint was trained with it (docs/training.md). `lite` and `half-refine`
-/// keep 0, as their checkpoint and their measured run were trained. [`Config::default`] keeps 0, the
+/// The d_init window of the named variants: the shipped default and `lite` checkpoints were
+/// trained with it (docs/training.md). `half-refine` keeps 0, as its measured run was trained. [`Config::default`] keeps 0, the
 /// paper's soft-argmin, because a configuration written before the field existed means 0.
 pub const DEFAULT_VARIANT_WINDOW: u32 = 8;
 
@@ -122,8 +121,6 @@ impl Config {
             "no-cdga" => c.cdga = false,
             "symmetric-wqa" => c.wqa = WqaForm::Symmetric,
             "lite" => {
-                // the shipped lite checkpoint was trained with the paper's soft-argmin
-                c.d_init_window = 0;
                 c.feature_channels = 16;
                 c.feature_blocks = [1, 1, 2];
                 c.cvr_channels = 36;
@@ -370,14 +367,15 @@ mod tests {
         assert!(!c.cdga && !c.phase && c.wqa == WqaForm::Asymmetric);
         assert_eq!(Config::from_json("{}", None).unwrap(), Config::default());
         // a file without a variant, like every weights.json from before d_init_window, means 0;
-        // the default variant and the ablations on it have the shipped window, lite has none
+        // the variants have the shipped window, but for half-refine's measured run
         let old = Config::from_json(r#"{"max_disp": 192, "cdga": true}"#, None).unwrap();
         assert_eq!(old.d_init_window, 0);
         let window = |v: &str| Config::variant(v).unwrap().d_init_window;
         assert_eq!(window("default"), DEFAULT_VARIANT_WINDOW);
         assert_eq!(window("no-pac"), DEFAULT_VARIANT_WINDOW);
         assert_eq!(window("symmetric-wqa"), DEFAULT_VARIANT_WINDOW);
-        assert_eq!((window("lite"), window("half-refine")), (0, 0));
+        assert_eq!(window("lite"), DEFAULT_VARIANT_WINDOW);
+        assert_eq!(window("half-refine"), 0);
         let named = Config::from_json(r#"{"variant": "default"}"#, None).unwrap();
         assert_eq!(named, Config::variant("default").unwrap());
         assert_eq!(

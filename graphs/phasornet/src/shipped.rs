@@ -27,7 +27,7 @@ macro_rules! shipped {
 /// The default architecture's checkpoint, then `lite`'s.
 pub static CHECKPOINTS: [Shipped; 2] = [
     shipped!("phasornet-real-v3"),
-    shipped!("phasornet-lite-real-v1"),
+    shipped!("phasornet-lite-real-v2"),
 ];
 
 impl Shipped {

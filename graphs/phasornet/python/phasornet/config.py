@@ -10,8 +10,8 @@ import dataclasses
 import json
 from pathlib import Path
 
-# The d_init window of the `default` variant and the paper's ablations built on it, as config.rs
-# has it: the shipped default checkpoint was trained with it (lite and half-refine keep 0). The
+# The d_init window of the named variants, as config.rs has it: the shipped default and lite
+# checkpoints were trained with it (half-refine keeps 0, as its measured run was trained). The
 # field's own default stays 0 (the paper's soft-argmin): a configuration written before the field
 # existed means 0.
 DEFAULT_VARIANT_WINDOW = 8
@@ -72,7 +72,6 @@ class Config:
             "no-cdga": {"cdga": False},
             "symmetric-wqa": {"wqa": "symmetric"},
             "lite": {
-                "d_init_window": 0,  # the shipped lite checkpoint was trained with the paper's soft-argmin
                 "feature_channels": 16,
                 "feature_blocks": (1, 1, 2),
                 "cvr_channels": 36,

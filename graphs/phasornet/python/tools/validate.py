@@ -25,6 +25,8 @@ import tempfile
 from pathlib import Path
 
 import torch
+from phasornet import Config
+from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training.photos import PhotoError
 from real_pairs import phasor_eval  # this folder, on the path when run as a script
 from safetensors.torch import save_file
@@ -61,7 +63,11 @@ def main() -> int:
     kept = a.run / "validated"
     kept.mkdir(exist_ok=True)
     weights = kept / f"step_{state['step']}.safetensors"
-    save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights))
+    # the architecture travels with the kept weights, as phasor-train's own files carry it
+    architecture = None
+    if "config" in state:
+        architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(state["config"]).to_dict())}
+    save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights), metadata=architecture)
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"
         # the architecture the run trained (d_init_window included); --variant only for a
