@@ -89,14 +89,21 @@ def test_plugin_and_standard_forms_agree(exports, plugin, shape):
         assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
 
 
-def test_the_disparity_is_aligned_with_the_left_image(exports, plugin):
+def test_the_disparity_is_aligned_with_the_left_image(tmp_path, plugin):
     # The disparity map is in the left image's coordinates: a bright 5x5 patch in the left view
     # at (y0, x0) changes the disparity most near (y0, x0), even under seeded weights. Measured:
     # the peak lies within 2 px of the patch; padding on the wrong side, or a crop off by the
     # padding, moves it by about 31 px. 4 px allows for the receptive field's asymmetry.
+    # The paper's full soft-argmin (d_init_window 0): the default's window jumps by whole
+    # hypotheses wherever the patch tips a far pixel's largest one (measured: 17 px away), and
+    # padding and cropping are the same with it or without it.
+    (tmp_path / "paper.json").write_text("{}")
+    model = tmp_path / "paper.onnx"
+    export = [str(RELEASE / "phasor-export"), str(model), "--config", str(tmp_path / "paper.json"), "--seed", "0"]
+    subprocess.run(export, check=True, capture_output=True)
     rng = np.random.default_rng(3)
     left = rng.uniform(0, 255, (1, 3, 67, 131)).astype(np.float32)
-    s = session(exports["custom"], plugin)
+    s = session(model, plugin)
 
     def disparity(left):
         return s.run(["disparity"], {"left": left, "right": np.roll(left, -3, axis=3)})[0][0, 0]
