@@ -60,8 +60,9 @@ pub enum WqaForm {
 }
 
 /// The d_init window of the named variants: the shipped default and `lite` checkpoints were
-/// trained with it (docs/training.md). `half-refine` keeps 0, as its measured run was trained. [`Config::default`] keeps 0, the
-/// paper's soft-argmin, because a configuration written before the field existed means 0.
+/// trained with it (docs/training.md). `half-refine` keeps 0, as its measured run was trained,
+/// and so does [`Config::default`] (the paper's soft-argmin), because a configuration written
+/// before the field existed means 0.
 pub const DEFAULT_VARIANT_WINDOW: u32 = 8;
 
 /// The named configurations: the shipped default architecture, the paper's ablations of it, and
@@ -177,7 +178,7 @@ impl Config {
         serde_json::from_value(merged).map_err(|e| e.to_string())
     }
 
-    /// The fields where `other` differs from `self`, as `name: mine vs theirs`, in field order.
+    /// The fields where `other` differs from `self`, as `name: mine vs theirs`, by name.
     pub fn differences(&self, other: &Config) -> Vec<String> {
         let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
             (serde_json::to_value(self), serde_json::to_value(other))
