@@ -153,6 +153,8 @@ impl Weights {
             }
             Err(e) => return Err(read_err(format!("not a safetensors file: {e}"))),
         };
+        // SafeTensors keeps the header's metadata private, so the header (tens of KB, against
+        // megabytes of tensors) is read a second time for it
         let config_metadata = safetensors::SafeTensors::read_metadata(bytes)
             .ok()
             .and_then(|(_, m)| m.metadata().as_ref()?.get(CONFIG_METADATA_KEY).cloned());

@@ -121,6 +121,11 @@ class Config:
         except (OSError, ValueError, TypeError) as e:
             raise ValueError(f"configuration {path}: {e}") from None
 
+    def metadata(self) -> dict[str, str]:
+        """The safetensors metadata that records this architecture, every field given, as
+        phasor-export --weights reads it."""
+        return {CONFIG_METADATA_KEY: json.dumps(self.to_dict())}
+
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 

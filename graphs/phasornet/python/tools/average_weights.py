@@ -28,7 +28,6 @@ from pathlib import Path
 
 import torch
 from phasornet import Config
-from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training.files import atomic_write_bytes
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save
@@ -113,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         a.out.mkdir(parents=True, exist_ok=True)
         try:  # the metadata holds every field, so a field added later cannot change its meaning
-            architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(config).to_dict())}
+            architecture = Config.from_dict(config).metadata()
         except (ValueError, TypeError) as e:
             raise AverageError(f"--config {a.config}: {e}") from None
         atomic_write_bytes(a.out / "weights.safetensors", save(mean, metadata=architecture))

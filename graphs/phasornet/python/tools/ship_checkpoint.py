@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from phasornet import Config
-from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training import datasets
 from phasornet.training.files import atomic_write_bytes
 from safetensors.torch import load_file, save
@@ -148,7 +147,7 @@ def main() -> int:
             p.error(f"--selection {a.selection}: {e}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     # every field, resolved, so that phasor-export --weights needs no --config for this file
-    architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(label["config"]).to_dict())}
+    architecture = Config.from_dict(label["config"]).metadata()
     atomic_write_bytes(a.out.with_suffix(".safetensors"), save(halved, metadata=architecture))
     atomic_write_bytes(a.out.with_suffix(".json"), (json.dumps(label, indent=2) + "\n").encode())
     size = a.out.with_suffix(".safetensors").stat().st_size

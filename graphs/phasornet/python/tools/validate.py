@@ -26,7 +26,6 @@ from pathlib import Path
 
 import torch
 from phasornet import Config
-from phasornet.config import CONFIG_METADATA_KEY
 from phasornet.training.photos import PhotoError
 from real_pairs import phasor_eval  # this folder, on the path when run as a script
 from safetensors.torch import save_file
@@ -64,9 +63,7 @@ def main() -> int:
     kept.mkdir(exist_ok=True)
     weights = kept / f"step_{state['step']}.safetensors"
     # the architecture travels with the kept weights, as phasor-train's own files carry it
-    architecture = None
-    if "config" in state:
-        architecture = {CONFIG_METADATA_KEY: json.dumps(Config.from_dict(state["config"]).to_dict())}
+    architecture = Config.from_dict(state["config"]).metadata() if "config" in state else None
     save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights), metadata=architecture)
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"

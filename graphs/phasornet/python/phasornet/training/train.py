@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..config import CONFIG_METADATA_KEY, VARIANTS, Config
+from ..config import VARIANTS, Config
 from ..cost_volume import cost_volume, soft_argmin
 from ..model import OUTPUTS, PhasorNet, normalise
 from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
@@ -605,8 +605,7 @@ def write_weights(trainer: Trainer, args) -> None:
 
     state = {k: v.detach().cpu().contiguous() for k, v in trainer.model.state_dict().items()}
     # phasor-export takes the architecture from here when given no --config or --variant
-    architecture = {CONFIG_METADATA_KEY: json.dumps(trainer.cfg.to_dict())}
-    atomic_write_bytes(args.out / "weights.safetensors", save(state, metadata=architecture))
+    atomic_write_bytes(args.out / "weights.safetensors", save(state, metadata=trainer.cfg.metadata()))
     label = {
         "trained_by": "phasor-train",
         "stage": args.stage,
