@@ -256,6 +256,8 @@ def test_init_from_another_architecture_names_the_tensor(tiny, tmp_path):
         r"weights\.safetensors: (\S+) is (\[[0-9, ]+\]) in the file and (\[[0-9, ]+\]) in the model", r.stderr
     )
     assert m and m.group(2) != m.group(3), r.stderr
+    # and the architecture the file records, field by field, this run's first
+    assert "the file records another architecture: feature_channels: 8 vs 16; this run vs the file" in r.stderr
 
 
 def test_init_partial_fills_what_a_variant_adds_and_nothing_else(tiny, tmp_path):
@@ -267,12 +269,18 @@ def test_init_partial_fills_what_a_variant_adds_and_nothing_else(tiny, tmp_path)
     half.write_text(json.dumps(dict(TINY, refine_scale=2)))
     r = train(tmp_path / "strict", half, "--steps", "1", "--init", str(base))
     assert r.returncode == 2 and "missing ['refine.upsample.0.weight'" in r.stderr, r.stderr
+    assert "records another architecture: refine_scale: 2 vs 1;" in r.stderr, r.stderr
     # another seed, so that a fresh initialisation would not equal the file's
     r = train(
         tmp_path / "half", half, "--steps", "1", "--lr", "1e-12", "--seed", "1", "--init", str(base), "--init-partial"
     )
     assert r.returncode == 0, r.stderr
     assert "--init lacks 4 tensors (refine.upsample.0.weight," in r.stderr, r.stderr
+    # a fit from another architecture trains, and says what differs
+    assert (
+        f"note: --init {base} records another architecture than this run's (refine_scale: 2 vs 1; this run vs "
+        "the file's phasornet.config)" in r.stderr
+    ), r.stderr
     label = json.loads((tmp_path / "half" / "weights.json").read_text())
     fresh = ["refine.upsample.0.weight", "refine.upsample.0.bias", "refine.upsample.1.weight", "refine.upsample.1.bias"]
     assert label["init_fresh"] == fresh and label["config"]["refine_scale"] == 2
@@ -490,3 +498,31 @@ def test_init_with_non_finite_weights_names_the_tensors(tiny, tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert f"--init {bad}: 2 tensors hold NaN or infinite values" in r.stderr, r.stderr
     assert "feature.stem.bias (2 of 8)" in r.stderr and "refine.output.weight (1 of" in r.stderr, r.stderr
+
+
+def test_init_reads_the_recorded_architecture(tiny, tmp_path):
+    from safetensors.torch import save_file
+
+    r = train(tmp_path / "o", tiny / "tiny.json", "--steps", "1", "--lr", "1e-12")
+    assert r.returncode == 0, r.stderr
+    own = tmp_path / "o" / "weights.safetensors"
+    r = train(tmp_path / "same", tiny / "tiny.json", "--steps", "1", "--lr", "1e-12", "--init", str(own))
+    assert r.returncode == 0 and "records another architecture" not in r.stderr, r.stderr
+    state = load_file(str(own))
+    for record, said in [
+        ("{", "phasornet.config: Expecting property name"),
+        ('{"d_init_window": -1}', "phasornet.config: d_init_window must be a whole number"),
+        ("[1]", "phasornet.config: "),
+    ]:
+        broken = tmp_path / "broken.safetensors"
+        save_file(state, str(broken), metadata={"phasornet.config": record})
+        r = train(tmp_path / "b", tiny / "tiny.json", "--steps", "1", "--init", str(broken))
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert f"--init {broken}: {said}" in r.stderr, (record, r.stderr)
+    # a window differs and nothing misfits: the run trains its own configuration, and says so
+    window = tmp_path / "window.json"
+    window.write_text(json.dumps(dict(TINY, d_init_window=4)))
+    r = train(tmp_path / "w", window, "--steps", "1", "--lr", "1e-12", "--init", str(own))
+    assert r.returncode == 0 and "(d_init_window: 4 vs 0; this run vs the file's" in r.stderr, r.stderr
+    label = json.loads((tmp_path / "w" / "weights.json").read_text())
+    assert label["config"]["d_init_window"] == 4

@@ -126,6 +126,26 @@ class Config:
         phasor-export --weights reads it."""
         return {CONFIG_METADATA_KEY: json.dumps(self.to_dict())}
 
+    def differences(self, other: Config) -> list[str]:
+        """`name: this vs other` for each field where the two differ, by field name, as
+        config.rs's `differences` writes them."""
+        a, b = self.to_dict(), other.to_dict()
+        return [f"{k}: {json.dumps(a[k])} vs {json.dumps(b[k])}" for k in sorted(a) if a[k] != b[k]]
+
+    @classmethod
+    def recorded(cls, metadata: dict[str, str] | None) -> Config | None:
+        """The architecture a safetensors file's metadata records (`metadata()`), or None where
+        it records none; ValueError where the record is not a configuration."""
+        text = (metadata or {}).get(CONFIG_METADATA_KEY)
+        if text is None:
+            return None
+        try:
+            return cls.from_dict(json.loads(text, object_pairs_hook=_unique_keys))
+        except RecursionError:
+            raise ValueError(f"{CONFIG_METADATA_KEY}: nested too deeply to be a configuration") from None
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"{CONFIG_METADATA_KEY}: {e}") from None
+
     def to_dict(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 

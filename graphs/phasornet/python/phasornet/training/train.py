@@ -225,16 +225,27 @@ def atomic_save(obj, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_weights(model: PhasorNet, path: Path, partial: bool = False) -> list[str]:
-    """Loads `path` into `model`; returns the model's tensors the file lacks (only with `partial`)."""
+def load_weights(model: PhasorNet, path: Path, partial: bool = False, quiet: bool = False) -> list[str]:
+    """Loads `path` into `model`; returns the model's tensors the file lacks (only with `partial`).
+    Where the file records another architecture than the model's, says which fields differ:
+    fine-tuning into another window or max_disp is legitimate, so only a misfit fails."""
+    from safetensors import safe_open
     from safetensors.torch import load_file
 
     if not Path(path).is_file():  # a FIFO would block the read
         fail(f"--init {path}: missing or not a regular file")
     try:
         state = load_file(str(path))
+        with safe_open(str(path), "pt") as f:
+            metadata = f.metadata()
     except Exception as e:  # safetensors raises its own error types
         fail(f"--init {path}: cannot read safetensors: {e}")
+    try:
+        recorded = Config.recorded(metadata)
+    except ValueError as e:
+        fail(f"--init {path}: {e}")
+    differ = model.cfg.differences(recorded) if recorded else []
+    theirs = f" (the file records another architecture: {', '.join(differ)}; this run vs the file)" if differ else ""
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
     bad = [(k, int((~torch.isfinite(v)).sum())) for k, v in state.items() if v.is_floating_point()]
     bad = [(k, n) for k, n in bad if n]
@@ -246,14 +257,23 @@ def load_weights(model: PhasorNet, path: Path, partial: bool = False) -> list[st
         if name in own and value.shape != own[name].shape:
             fail(
                 f"--init {path}: {name} is {list(value.shape)} in the file and {list(own[name].shape)} in the "
-                f"model; weights of another architecture? (pass its --config or --variant)"
+                f"model; weights of another architecture?{theirs} (pass its --config or --variant)"
             )
     result = model.load_state_dict(state, strict=False)
     missing = [k for k in result.missing_keys if not k.endswith("num_batches_tracked")]
     if (missing and not partial) or result.unexpected_keys:
-        fail(f"--init {path}: does not fit the model: missing {missing[:5]}, unexpected {result.unexpected_keys[:5]}")
+        fail(
+            f"--init {path}: does not fit the model: missing {missing[:5]}, unexpected "
+            f"{result.unexpected_keys[:5]}{theirs}"
+        )
     if not set(state) & set(own):
-        fail(f"--init {path}: shares no tensor with the model")
+        fail(f"--init {path}: shares no tensor with the model{theirs}")
+    if differ and not quiet:
+        print(
+            f"phasor-train: note: --init {path} records another architecture than this run's "
+            f"({', '.join(differ)}; this run vs the file's phasornet.config); training this run's",
+            file=sys.stderr,
+        )
     return missing
 
 
@@ -275,7 +295,7 @@ class Trainer:
         self.model = PhasorNet(cfg).to(self.device)
         self.fresh = []  # the model's tensors that --init lacked (--init-partial)
         if args.init:
-            self.fresh = load_weights(self.model, args.init, args.init_partial)
+            self.fresh = load_weights(self.model, args.init, args.init_partial, quiet=rank != 0)
             if self.fresh and rank == 0:
                 listed = ", ".join(self.fresh[:4]) + (", ..." if len(self.fresh) > 4 else "")
                 print(
