@@ -166,14 +166,15 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     seen[:, 32:] = True
     err = np.abs(pred - truth)[seen]
     # the disparity first, so that what follows is about a plane that was found: the shipped
-    # default (phasornet-real-v3) measured a median of 0.27 px and a 95th percentile of 0.73 px
-    # here (phasornet-real-v2: 0.26 and 0.79; phasornet-real-v1: 0.25 and 0.83; the procedural
-    # checkpoint: 0.65 and 1.68); the bounds leave room for another checkpoint, and a lost plane
-    # is off by many pixels
+    # default (phasornet-real-v4) measured a median of 0.25 px and a 95th percentile of 0.72 px
+    # here (phasornet-real-v3: 0.27 and 0.73; phasornet-real-v2: 0.26 and 0.79; phasornet-real-v1:
+    # 0.25 and 0.83; the procedural checkpoint: 0.65 and 1.68); the bounds leave room for another
+    # checkpoint, and a lost plane is off by many pixels
     assert np.median(err) < 1.0 and np.percentile(err, 95) < 2.5, (np.median(err), np.percentile(err, 95))
     # the depth file is the depth of the model's own disparity (float32 rounding), unknown where
     # d + doffs is below --min-disparity's 1 px. In the strip the right view does not see, a model
-    # may guess below that (phasornet-real-v3: 6 pixels in the first 4 columns, down to -5.8 px)
+    # may guess below that (phasornet-real-v4: 2 pixels in the first 2 columns, d + doffs down to
+    # 0.12 px; phasornet-real-v3: 6 pixels in the first 4 columns)
     z = read_pfm(tmp_path / "z.pfm")
     kept = pred.astype(np.float64) + DOFFS >= 1.0
     assert kept[seen].all() and kept.sum() > 0.99 * H * W, kept.sum()
@@ -192,8 +193,9 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     np.testing.assert_allclose(distance, expected, rtol=1e-5, atol=2e-6)
     # and as a whole the cloud is that plane: a median disparity error of 0.65 px (the
     # procedural checkpoint's) is 2.8% of the median d + doffs (23 px), which bounds how far a
-    # point moves along its ray; measured here: a median distance of 0.81% of the median depth
-    # (phasornet-real-v2: 0.77%; phasornet-real-v1: 0.76%; the procedural checkpoint: 2.0%)
+    # point moves along its ray; measured here: a median distance of 0.76% of the median depth
+    # (phasornet-real-v3: 0.81%; phasornet-real-v2: 0.77%; phasornet-real-v1: 0.76%; the
+    # procedural checkpoint: 2.0%)
     relative = np.median(distance[seen[kept]]) / np.median(points[:, 2])
     assert relative < 0.035, relative
 
