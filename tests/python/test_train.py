@@ -1,6 +1,8 @@
 """phasor-train on a tiny configuration: a few steps lower the loss on held-back procedural
 scenes, a run split by --until and resumed takes exactly the steps of an uninterrupted one, the
-weights load into phasor-export as they are, and bad arguments are clear errors."""
+weights load into phasor-export as they are, --init reads the architecture a file records,
+tools/validate.py scores a run's latest checkpoint and keeps its weights, and bad arguments are
+clear errors."""
 
 import json
 import subprocess
@@ -526,3 +528,51 @@ def test_init_reads_the_recorded_architecture(tiny, tmp_path):
     assert r.returncode == 0 and "(d_init_window: 4 vs 0; this run vs the file's" in r.stderr, r.stderr
     label = json.loads((tmp_path / "w" / "weights.json").read_text())
     assert label["config"]["d_init_window"] == 4
+
+
+def test_validate_scores_the_latest_checkpoint_and_keeps_its_weights(tiny, tmp_path):
+    # tools/validate.py, the curve of score against steps that checkpoints are chosen by
+    validate = [str(ROOT / ".venv" / "bin" / "python"), str(ROOT / "graphs/phasornet/python/tools/validate.py")]
+    run = tmp_path / "run"
+    r = train(run, tiny / "tiny.json", "--steps", "2")
+    assert r.returncode == 0, r.stderr
+    scenes = tmp_path / "scenes"
+    r = subprocess.run(
+        [str(RELEASE / "phasor"), "synth", str(scenes), "--count", "2", "--size", "64x96", "--max-disp", "12"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([*validate, str(run), "--validation", str(scenes)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    (record,) = [json.loads(line) for line in (run / "validation.jsonl").read_text().splitlines()]
+    assert record["step"] == 2 and sorted(record["validation"]["images"]) == ["scene_000", "scene_001"]
+    # the kept weights are the checkpoint's, and record the run's architecture: exported with
+    # --weights alone (no --config), as a user would ship the step, they score what was recorded
+    kept = run / "validated" / "step_2.safetensors"
+    model = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=True)["model"]
+    weights = load_file(str(kept))
+    assert sorted(weights) == sorted(model) and all(torch.equal(weights[k], model[k]) for k in model)
+    with safe_open(str(kept), "pt") as f:
+        assert Config.recorded(f.metadata()) == Config.load(tiny / "tiny.json")
+    onnx_path = tmp_path / "step2.onnx"
+    r = subprocess.run(
+        [str(RELEASE / "phasor-export"), str(onnx_path), "--weights", str(kept)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    report = tmp_path / "eval.json"
+    r = subprocess.run(
+        [str(RELEASE / "phasor"), "eval", "--model", str(onnx_path), "--dataset", "middlebury", "--root", str(scenes),
+         "--threads", "2", "--json", str(report)],
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    # validate.py rounds EPE to 4 places; the same export on the same runtime and threads
+    assert round(json.loads(report.read_text())["total"]["epe"], 4) == record["validation"]["epe"]
+    # a second call appends, and a folder without a checkpoint is a clear error
+    r = subprocess.run([*validate, str(run), "--validation", str(scenes)], capture_output=True, text=True)
+    assert r.returncode == 0 and len((run / "validation.jsonl").read_text().splitlines()) == 2, r.stderr
+    r = subprocess.run([*validate, str(tmp_path), "--validation", str(scenes)], capture_output=True, text=True)
+    assert r.returncode == 2 and f"{tmp_path / 'checkpoint.pt'}: no checkpoint" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
