@@ -115,11 +115,20 @@ class Config:
         if path.is_file() and path.stat().st_size > 1 << 20:
             raise ValueError(f"configuration {path}: is over 1 MiB, not a configuration")
         try:
-            return cls.from_dict(json.loads(path.read_text(), object_pairs_hook=_unique_keys), base)
-        except RecursionError:
-            raise ValueError(f"configuration {path}: nested too deeply to be a configuration") from None
-        except (OSError, ValueError, TypeError) as e:
+            return cls.from_json(path.read_text(), base)
+        except (OSError, ValueError) as e:
             raise ValueError(f"configuration {path}: {e}") from None
+
+    @classmethod
+    def from_json(cls, text: str, base: str | None = None) -> Config:
+        """A configuration's JSON text, as config.rs's `from_json` reads it: a key given twice,
+        a deep nesting or a misfit field is a ValueError."""
+        try:
+            return cls.from_dict(json.loads(text, object_pairs_hook=_unique_keys), base)
+        except RecursionError:
+            raise ValueError("nested too deeply to be a configuration") from None
+        except TypeError as e:  # from_dict of JSON that is not an object
+            raise ValueError(str(e)) from None
 
     def metadata(self) -> dict[str, str]:
         """The safetensors metadata that records this architecture, every field given, as
@@ -140,10 +149,8 @@ class Config:
         if text is None:
             return None
         try:
-            return cls.from_dict(json.loads(text, object_pairs_hook=_unique_keys))
-        except RecursionError:
-            raise ValueError(f"{CONFIG_METADATA_KEY}: nested too deeply to be a configuration") from None
-        except (ValueError, TypeError) as e:
+            return cls.from_json(text)
+        except ValueError as e:
             raise ValueError(f"{CONFIG_METADATA_KEY}: {e}") from None
 
     def to_dict(self) -> dict:

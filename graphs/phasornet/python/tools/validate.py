@@ -67,15 +67,11 @@ def main() -> int:
     save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights), metadata=architecture)
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"
-        # the architecture the run trained (d_init_window included); --variant only for a
-        # checkpoint written before checkpoints recorded it
-        architecture = ["--variant", a.variant]
-        if "config" in state:
-            config = Path(tmp) / "config.json"
-            config.write_text(json.dumps(state["config"]))
-            architecture = ["--config", str(config)]
+        # the kept weights record the architecture the run trained (d_init_window included), and
+        # phasor-export exports it; --variant only for a checkpoint from before checkpoints held it
+        variant = [] if architecture else ["--variant", a.variant]
         run = subprocess.run(
-            [str(RELEASE / "phasor-export"), str(model), *architecture, "--weights", str(weights)],
+            [str(RELEASE / "phasor-export"), str(model), *variant, "--weights", str(weights)],
             capture_output=True,
             text=True,
         )

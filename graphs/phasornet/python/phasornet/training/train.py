@@ -230,13 +230,12 @@ def load_weights(model: PhasorNet, path: Path, partial: bool = False, quiet: boo
     Where the file records another architecture than the model's, says which fields differ:
     fine-tuning into another window or max_disp is legitimate, so only a misfit fails."""
     from safetensors import safe_open
-    from safetensors.torch import load_file
 
     if not Path(path).is_file():  # a FIFO would block the read
         fail(f"--init {path}: missing or not a regular file")
-    try:
-        state = load_file(str(path))
+    try:  # one read for the tensors and the record
         with safe_open(str(path), "pt") as f:
+            state = {k: f.get_tensor(k) for k in f.keys()}
             metadata = f.metadata()
     except Exception as e:  # safetensors raises its own error types
         fail(f"--init {path}: cannot read safetensors: {e}")
