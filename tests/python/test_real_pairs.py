@@ -171,8 +171,8 @@ def test_a_real_point_cloud(pairs, tmp_path):
     # (phasornet-real-v5) median is 0.48 px of a median 35.5 px here (1.4%), measured 1.5% in
     # depth (phasornet-real-v4: 0.48 px, 1.5%; phasornet-real-v3: 0.49 px, 1.5%; phasornet-real-v2:
     # 0.50 px, 1.5%; phasornet-real-v1: 0.52 px, 1.6%; the procedural checkpoint: 0.76 px, 2.4%);
-    # 4% bounds it with room for another checkpoint, and a wrong focal length, baseline or doffs moves it by
-    # far more (measured: doffs left out, 84%; a baseline 10% long, 12%)
+    # 4% bounds it with room for another checkpoint, and a wrong focal length, baseline or doffs
+    # moves it by far more (measured: doffs left out, 84%; a baseline 10% long, 12%)
     relative = np.abs(z - truth_z)[known] / truth_z[known]
     assert np.median(relative) < 0.04, np.median(relative)
     # the cloud holds the depth file's points, in the image's order
