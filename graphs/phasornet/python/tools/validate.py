@@ -26,9 +26,10 @@ from pathlib import Path
 
 import torch
 from phasornet import Config
+from phasornet.training.files import atomic_write_bytes
 from phasornet.training.photos import PhotoError
 from real_pairs import phasor_eval  # this folder, on the path when run as a script
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 ROOT = Path(__file__).resolve().parents[4]
 RELEASE = ROOT / "target" / "release"
@@ -64,7 +65,8 @@ def main() -> int:
     weights = kept / f"step_{state['step']}.safetensors"
     # the architecture travels with the kept weights, as phasor-train's own files carry it
     architecture = Config.from_dict(state["config"]).metadata() if "config" in state else None
-    save_file({k: v.contiguous() for k, v in state["model"].items()}, str(weights), metadata=architecture)
+    # written as phasor-train writes its weights: whole or not at all
+    atomic_write_bytes(weights, save({k: v.contiguous() for k, v in state["model"].items()}, metadata=architecture))
     with tempfile.TemporaryDirectory() as tmp:
         model = Path(tmp) / "m.onnx"
         # the kept weights record the architecture the run trained (d_init_window included), and
