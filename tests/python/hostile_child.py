@@ -28,7 +28,7 @@ def attr(v):
 
 def build(case):
     op = case["op"]
-    n_in = 4 if op == "Idwt2" else 1
+    n_in = len(case.get("inputs", case.get("expand", [])))
     n_out = 4 if op == "Dwt2" else 1
     nodes, inits, inputs = [], [], []
     names = [f"x{i}" for i in range(n_in)]

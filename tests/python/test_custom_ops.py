@@ -156,6 +156,35 @@ def test_upsample_volume_of_an_empty_input_is_an_error(zoo):
     )
 
 
+def dynamic_conv_ref(x, w):
+    """Each item's 3x3 cross-correlation with its own weight, one zero pixel of padding: the nine
+    shifted views of the padded input against the nine taps, summed over the input channels."""
+    x = np.pad(x.astype(np.float64), ((0, 0), (0, 0), (1, 1), (1, 1)))
+    h, wd = x.shape[2] - 2, x.shape[3] - 2
+    return sum(
+        np.einsum("noc,nchw->nohw", w[:, :, :, a, e].astype(np.float64), x[:, :, a : a + h, e : e + wd])
+        for a in range(3)
+        for e in range(3)
+    )
+
+
+@pytest.mark.parametrize("nhw", [(1, 48, 156), (2, 5, 7), (1, 1, 1), (3, 2, 300)])
+@pytest.mark.parametrize("form", ["custom", "standard"])
+def test_dynamic_conv_matches_numpy(zoo, plugin, nhw, form):
+    n, h, w = nhw
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-1, 1, (n, 32, h, w)).astype(np.float32)
+    wt = rng.uniform(-1, 1, (n, 24, 32, 3, 3)).astype(np.float32)
+    s = session(zoo / f"dynamic_conv_{form}.onnx", plugin if form == "custom" else None)
+    y = s.run(None, {"x": x, "w": wt})[0]
+    assert y.shape == (n, 24, h, w)
+    want = dynamic_conv_ref(x, wt)
+    assert rel(y, want) < TOL
+    if h > 1 and w > 1:
+        # a weight flipped in space is another conv (a 1x1 plane meets only the centre tap)
+        assert rel(dynamic_conv_ref(x, wt[:, :, :, ::-1, ::-1]), want) > 100 * TOL
+
+
 @pytest.mark.parametrize("wavelet", ["haar", "db2", "db3", "db4"])
 @pytest.mark.parametrize("shape", [(1, 3, 96, 312), (2, 3, 37, 53), (1, 3, 16, 17)])
 @pytest.mark.parametrize("form", ["custom", "standard"])

@@ -134,6 +134,11 @@ SHAPE_CASES = [
     ({"op": "SoftArgmin", "inputs": [f32(7)]}, "input X has rank 1; [N, D, ...] (rank >= 2) is required"),
     ({"op": "SoftArgmin", "inputs": [f32(1, 4, 0)]}, "is empty"),
     ({"op": "UpsampleVolume", "inputs": [f32(1, 4, 4)]}, "input X has rank 3; [N, D, H, W] (rank 4) is required"),
+    (
+        {"op": "DynamicConv3x3", "inputs": [f32(2, 4, 5, 5), f32(1, 3, 4, 3, 3)]},
+        "input W has shape [1, 3, 4, 3, 3]; [2, Cout, 4, 3, 3] (X's batch and channels) is required",
+    ),
+    ({"op": "DynamicConv3x3", "inputs": [f32(1, 4, 0, 5), f32(1, 3, 4, 3, 3)]}, "is empty"),
 ]
 
 

@@ -8,7 +8,9 @@
 //! OpenVINO.
 
 use ndarray::ArrayD;
-use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, OpForm, PhaseOnly, SoftArgmin, UpsampleVolume};
+use phasor_ops::{
+    wavelet::Wavelet, Dwt2, DynamicConv3x3, Idwt2, OpForm, PhaseOnly, SoftArgmin, UpsampleVolume,
+};
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 
@@ -370,6 +372,61 @@ fn upsample_volume_of_an_empty_input_is_refused_by_both_runtimes() {
             "{b}: {e}"
         );
     }
+}
+
+#[test]
+fn dynamic_conv_custom_and_standard_agree_in_every_runtime() {
+    // sums of 288 products of U(-1, 1) values (a few units): float32 rounds them to about 1e-6
+    // of the scale in any order of summation; a tap, a border or another item's weight moves
+    // outputs by a tenth of it
+    let custom = save_temp(
+        &dynamic_conv_graph(OpForm::Custom, 32, 24).unwrap(),
+        "dc_custom",
+    );
+    let standard = save_temp(
+        &dynamic_conv_graph(OpForm::Standard, 32, 24).unwrap(),
+        "dc_standard",
+    );
+    let mut rng = Rng::new(43);
+    for [n, h, w] in [[1usize, 48, 156], [2, 5, 7], [1, 1, 1], [3, 2, 300]] {
+        let x = rng.array(&[n, 32, h, w], 1.0);
+        let wt = rng.array(&[n, 24, 32, 3, 3], 1.0);
+        let want = evaluate_directly(&DynamicConv3x3, &[&x, &wt]).remove(0);
+        assert_eq!(want.shape(), &[n, 24, h, w]);
+        let inputs = [x, wt];
+        for (path, form) in [(&custom, OpForm::Custom), (&standard, OpForm::Standard)] {
+            for (b, outs) in run_all_on(path, form, &inputs) {
+                let err = scaled_diff(&outs[0], &want);
+                assert!(err < TOL, "{} {n}x{h}x{w} {b}: error {err:e}", form.name());
+            }
+        }
+    }
+}
+
+#[test]
+fn dynamic_conv_with_a_weight_of_another_batch_is_refused_by_each_runtime() {
+    let path = save_temp(
+        &dynamic_conv_graph(OpForm::Custom, 32, 24).unwrap(),
+        "dc_bad",
+    );
+    let inputs = [
+        ArrayD::<f32>::zeros(vec![2, 32, 4, 4]),
+        ArrayD::<f32>::zeros(vec![1, 24, 32, 3, 3]),
+    ];
+    // phasor-runtime's tract session checks the inputs' shared symbol N before running;
+    // onnxruntime does not, and the kernel refuses the weight
+    let e = run_err(&path, Backend::Tract, &inputs);
+    assert!(
+        e.contains("input `w`: dimension N is 1 here but 2 in an earlier input"),
+        "{e}"
+    );
+    let e = run_err(&path, Backend::Ort, &inputs);
+    assert!(
+        e.contains(
+            "ai.phasornet.DynamicConv3x3: input W has shape [1, 24, 32, 3, 3]; [2, Cout, 32, 3, 3]"
+        ),
+        "{e}"
+    );
 }
 
 fn load_err(path: &std::path::Path, b: Backend) -> String {

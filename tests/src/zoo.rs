@@ -270,6 +270,27 @@ pub fn upsample_volume_graph(form: OpForm, hypotheses: usize) -> Result<Graph> {
     Ok(g)
 }
 
+/// `DynamicConv3x3(x, w)`: x `[N, cin, H, W]` and the per-sample weight w `[N, cout, cin, 3, 3]`,
+/// both inputs, N, H and W symbolic (the channels fixed: the standard form's reshapes need them).
+pub fn dynamic_conv_graph(form: OpForm, cin: usize, cout: usize) -> Result<Graph> {
+    let mut g = Graph::new(&format!("dynamic_conv_{}", form.name()));
+    let x = nchw(&mut g, "x", cin)?;
+    let w = g.input(
+        "w",
+        DType::F32,
+        &[
+            Dim::sym("N"),
+            cout.into(),
+            cin.into(),
+            3i64.into(),
+            3i64.into(),
+        ],
+    )?;
+    let y = phasor_ops::dynamic_conv::dynamic_conv3x3(&mut g, x, w, form)?;
+    g.output(y, "y")?;
+    Ok(g)
+}
+
 /// Every graph the Python tests read, by file stem.
 pub fn zoo() -> Result<Vec<(String, Graph)>> {
     let mut v = vec![
@@ -313,6 +334,10 @@ pub fn zoo() -> Result<Vec<(String, Graph)>> {
         v.push((
             format!("upsample_volume_{}", form.name()),
             upsample_volume_graph(form, 24)?,
+        ));
+        v.push((
+            format!("dynamic_conv_{}", form.name()),
+            dynamic_conv_graph(form, 32, 24)?,
         ));
         for w in ["haar", "db2", "db3", "db4"] {
             v.push((

@@ -518,7 +518,9 @@ impl Graph {
     }
 
     /// Floating-point operations (2 per multiply-add) of each Conv, ConvTranspose and MatMul node,
-    /// with the symbols given values: `(node name, op type, flops)`. Other ops are not counted.
+    /// and of `ai.phasornet.DynamicConv3x3` (a Conv whose weight is per sample, the same count
+    /// as the standard form's MatMul), with the symbols given values: `(node name, op type,
+    /// flops)`. Other ops are not counted.
     pub fn node_flops(&self, symbols: &dyn Fn(&str) -> Option<i64>) -> Vec<(String, String, f64)> {
         let dims = |v: Value| -> Option<Vec<f64>> {
             self.shape(v)
@@ -543,6 +545,11 @@ impl Graph {
                     "MatMul" => {
                         let (a, y) = (dims(n.inputs[0]?)?, dims(n.outputs[0])?);
                         2.0 * y.iter().product::<f64>() * a[a.len() - 1]
+                    }
+                    "DynamicConv3x3" if n.domain == "ai.phasornet" => {
+                        // W [N, Cout, Cin, 3, 3]: Cin * 9 multiply-adds per output element
+                        let (w, y) = (dims(n.inputs[1]?)?, dims(n.outputs[0])?);
+                        2.0 * y.iter().product::<f64>() * w[2..].iter().product::<f64>()
                     }
                     _ => return None,
                 };

@@ -6,8 +6,8 @@
 use std::time::Instant;
 
 use phasor_ops::{
-    wavelet::Wavelet, ChannelLayerNorm, Dwt2, Idwt2, Kernel, PhaseOnly, SoftArgmin, TensorView,
-    UpsampleVolume,
+    wavelet::Wavelet, ChannelLayerNorm, Dwt2, DynamicConv3x3, Idwt2, Kernel, PhaseOnly, SoftArgmin,
+    TensorView, UpsampleVolume,
 };
 
 fn median_ms(mut f: impl FnMut()) -> f64 {
@@ -75,6 +75,16 @@ fn main() {
         "Idwt2 db3, GCFRM level 0",
         &Idwt2 { wavelet: db3 },
         &vec![band; 4],
+    );
+    bench(
+        "DynamicConv3x3, GCFRM level 0 (8.8 GFLOPs)",
+        &DynamicConv3x3,
+        &[full.clone(), vec![1, 32, 32, 3, 3]],
+    );
+    bench(
+        "DynamicConv3x3, GCFRM level 2 (8.8 GFLOPs)",
+        &DynamicConv3x3,
+        &[vec![1, 128, 96, 312], vec![1, 128, 128, 3, 3]],
     );
     bench("PhaseOnly, PAT level 0", &PhaseOnly::default(), &[full]);
     bench(

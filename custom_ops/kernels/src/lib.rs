@@ -13,18 +13,21 @@
 //! | `ChannelLayerNorm` | X, Scale, Bias -> Y | `epsilon` float = 1e-5 | see [`channel_layer_norm`] |
 //! | `UpsampleVolume` | X -> Y | none | see [`upsample_volume`] |
 //! | `SoftArgmin` | X -> Y | `step` float = 1, `window` int = 0 | see [`soft_argmin`] |
+//! | `DynamicConv3x3` | X, W -> Y | none | see [`dynamic_conv`] |
 //!
 //! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
 //! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across
 //! an FFI boundary: adapters run kernels under [`guarded`].
 
 pub mod channel_layer_norm;
+pub mod dynamic_conv;
 pub mod phase_only;
 pub mod soft_argmin;
 pub mod upsample_volume;
 pub mod wavelet;
 
 pub use channel_layer_norm::ChannelLayerNorm;
+pub use dynamic_conv::DynamicConv3x3;
 pub use phase_only::PhaseOnly;
 pub use soft_argmin::SoftArgmin;
 pub use upsample_volume::UpsampleVolume;
@@ -47,7 +50,8 @@ pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
     registrar.add::<Idwt2>()?;
     registrar.add::<ChannelLayerNorm>()?;
     registrar.add::<UpsampleVolume>()?;
-    registrar.add::<SoftArgmin>()
+    registrar.add::<SoftArgmin>()?;
+    registrar.add::<DynamicConv3x3>()
 }
 
 /// The op types of the domain, in [`register_all`]'s order.
@@ -371,6 +375,8 @@ pub trait DimLike: Clone + PartialEq + std::fmt::Debug + std::fmt::Display {
     fn known_different(&self, other: &Self) -> bool {
         self != other
     }
+    /// The dim's value where it is known.
+    fn as_known(&self) -> Option<i64>;
 }
 
 impl DimLike for i64 {
@@ -383,6 +389,9 @@ impl DimLike for i64 {
     fn div_floor_i(&self, d: i64) -> i64 {
         self.div_euclid(d)
     }
+    fn as_known(&self) -> Option<i64> {
+        Some(*self)
+    }
 }
 
 impl DimLike for phasor_graph::Dim {
@@ -394,6 +403,9 @@ impl DimLike for phasor_graph::Dim {
     }
     fn div_floor_i(&self, d: i64) -> Self {
         self.div_floor(d)
+    }
+    fn as_known(&self) -> Option<i64> {
+        self.as_const()
     }
 }
 
@@ -429,7 +441,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_registry_lists_the_domains_six_ops_once() {
+    fn the_registry_lists_the_domains_seven_ops_once() {
         assert_eq!(
             op_types(),
             [
@@ -438,7 +450,8 @@ mod tests {
                 "Idwt2",
                 "ChannelLayerNorm",
                 "UpsampleVolume",
-                "SoftArgmin"
+                "SoftArgmin",
+                "DynamicConv3x3"
             ]
         );
     }

@@ -134,6 +134,9 @@ impl DimLike for Td {
     fn known_different(&self, other: &Self) -> bool {
         matches!((self.0.to_i64(), other.0.to_i64()), (Ok(a), Ok(b)) if a != b)
     }
+    fn as_known(&self) -> Option<i64> {
+        self.0.to_i64().ok()
+    }
 }
 
 impl std::fmt::Display for Td {

@@ -1,14 +1,15 @@
 //! Cross-dimensional gated attention (CDGA, eq. 11) and its omni-dimensional dynamic conv
 //! (ODConv, CDC3, eq. 12).
 
-use phasor_graph::{ConvOpts, Dim, PadMode, Result, Tensor, Value};
+use phasor_graph::{ConvOpts, Dim, Result, Tensor, Value};
 
 use crate::{c_of, Init, Net};
 
 impl Net<'_> {
     /// ODConv 3x3 (CDC3): kernel, filter, channel and spatial attention from a pooled
-    /// descriptor; the per-sample weight is computed at run time and applied as a batched MatMul
-    /// over an unfolded input, so N stays symbolic. BatchNorm is folded into its 1x1 conv.
+    /// descriptor; the per-sample weight is computed at run time and applied by
+    /// `ai.phasornet.DynamicConv3x3` (or its standard unfold), so N stays symbolic. BatchNorm is
+    /// folded into its 1x1 conv.
     pub fn odconv(&mut self, x: Value, cout: usize) -> Result<Value> {
         let cin = c_of(&self.g, x);
         let kn = self.cfg.odconv_kernels;
@@ -60,70 +61,32 @@ impl Net<'_> {
             let spatial = n.g.sigmoid(spatial)?;
             let kernel = n.conv("kernel_fc", hid, kn, 1, 1, 1, true)?;
             let kernel = n.g.softmax(kernel, 1)?;
-            // weight [K, Cout, Cin, 3, 3] -> [1, K, Cout, 3, 3, Cin] (tap-major like the unfold)
+            // the per-sample weight [N, Cout, Cin, 3, 3]: the K kernels mixed by the kernel
+            // attention, with the spatial, channel and filter attentions folded in. Scaling
+            // input channel c by a or output o by b scales the weight's [o, c] taps alike, so the
+            // full-resolution maps are never multiplied
             let w = n.param(
                 "weight",
                 &[kn, cout, cin, 3, 3],
                 Init::Uniform { fan_in: cin * 9 },
             )?;
-            let w = n.g.transpose(w, &[0, 1, 3, 4, 2])?;
             let w = n.g.unsqueeze(w, &[0])?;
             let nn = n.g.dim(x, 0);
-            let one = Dim::from(1i64);
-            let katt = n.g.reshape(
-                kernel,
-                &[
-                    nn.clone(),
-                    kn.into(),
-                    one.clone(),
-                    one.clone(),
-                    one.clone(),
-                    one.clone(),
-                ],
-            )?;
-            let satt = n.g.reshape(
-                spatial,
-                &[
-                    nn.clone(),
-                    one.clone(),
-                    one.clone(),
-                    3i64.into(),
-                    3i64.into(),
-                    one.clone(),
-                ],
-            )?;
+            let one = || Dim::from(1i64);
+            let katt = [nn.clone(), kn.into(), one(), one(), one(), one()];
+            let katt = n.g.reshape(kernel, &katt)?;
+            let satt = [nn.clone(), one(), one(), one(), 3i64.into(), 3i64.into()];
+            let satt = n.g.reshape(spatial, &satt)?;
             let w = n.g.mul(w, katt)?;
             let w = n.g.mul(w, satt)?;
             let w = n.g.reduce_sum(w, &[1], false)?;
-            let w =
-                n.g.reshape(w, &[nn.clone(), cout.into(), (9 * cin).into()])?;
-            // unfold the channel-attended input: 9 shifted views, tap-major
-            let xa = n.g.mul(x, channel)?;
-            let xp =
-                n.g.pad(xa, &[0, 0, 1, 1, 0, 0, 1, 1], PadMode::Constant, 0.0)?;
-            let mut taps = Vec::with_capacity(9);
-            for a in 0..3i64 {
-                for e in 0..3i64 {
-                    let end = |o: i64| {
-                        if o == 2 {
-                            Dim::from(i64::MAX)
-                        } else {
-                            Dim::from(o - 2)
-                        }
-                    };
-                    taps.push(
-                        n.g.slice(xp, &[(2, Dim::from(a), end(a)), (3, Dim::from(e), end(e))])?,
-                    );
-                }
-            }
-            let cols = n.g.concat(&taps, 1)?;
-            let s = n.g.shape(x).to_vec();
-            let hw = &s[2] * &s[3];
-            let cols = n.g.reshape(cols, &[nn.clone(), (9 * cin).into(), hw])?;
-            let y = n.g.matmul(w, cols)?;
-            let y =
-                n.g.reshape(y, &[nn, cout.into(), s[2].clone(), s[3].clone()])?;
-            n.g.mul(y, filter)
+            let catt = [nn.clone(), one(), cin.into(), one(), one()];
+            let catt = n.g.reshape(channel, &catt)?;
+            let fatt = [nn, cout.into(), one(), one(), one()];
+            let fatt = n.g.reshape(filter, &fatt)?;
+            let w = n.g.mul(w, catt)?;
+            let w = n.g.mul(w, fatt)?;
+            phasor_ops::dynamic_conv::dynamic_conv3x3(&mut n.g, x, w, n.form)
         })
     }
 

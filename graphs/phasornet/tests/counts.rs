@@ -6,9 +6,13 @@
 use phasornet::{build, Config, ExportOptions, Weights};
 
 fn flops_by_scope(h: i64, w: i64) -> Vec<(String, String, f64)> {
+    flops_in_form(h, w, phasor_ops::OpForm::Custom)
+}
+
+fn flops_in_form(h: i64, w: i64, ops: phasor_ops::OpForm) -> Vec<(String, String, f64)> {
     let opts = ExportOptions {
         config: Config::default(),
-        ops: phasor_ops::OpForm::Custom,
+        ops,
         size: None,
         probes: false,
     };
@@ -45,6 +49,25 @@ fn stem_and_first_downsampling_flops_match_a_hand_derivation_at_a_padded_size() 
     // the first stride-2 conv between levels: 3x3, C -> 2C at half resolution, both views
     let down0 = 2.0 * (2.0 * 64.0 * (hp / 2.0) * (wp / 2.0) * 32.0 * 9.0);
     assert_eq!(sum_in(&nodes, "feature.down.1"), down0);
+}
+
+#[test]
+fn odconv_flops_match_a_hand_derivation_in_both_forms() {
+    // each decoder level's ODConv is a 3x3 conv c -> c (c = 32 << level) at 1 / 2^level of the
+    // padded size; the custom DynamicConv3x3 counts as its standard form's MatMul
+    let (hp, wp) = (96.0, 160.0);
+    for ops in [phasor_ops::OpForm::Custom, phasor_ops::OpForm::Standard] {
+        let nodes = flops_in_form(67, 131, ops);
+        for level in 0..3 {
+            let c = (32 << level) as f64;
+            let s = (1 << level) as f64;
+            let conv = 2.0 * c * (hp / s) * (wp / s) * c * 9.0;
+            let scope = format!("refine.decoder.{level}.cdga.odconv/");
+            // plus the descriptor's folded fc, c -> 16 on the pooled 1x1 map
+            let fc = 2.0 * 16.0 * c;
+            assert_eq!(sum_in(&nodes, &scope), conv + fc, "{} {level}", ops.name());
+        }
+    }
 }
 
 #[test]
