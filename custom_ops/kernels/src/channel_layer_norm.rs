@@ -255,6 +255,7 @@ pub fn channel_layer_norm(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pseudo_random;
     use crate::EveryFloat;
 
     /// The contract's formula in float64, position by position.
@@ -276,12 +277,6 @@ mod tests {
             }
         }
         y
-    }
-
-    /// `n` values in [-1, 1) from the project's seeded stream.
-    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = phasor_graph::XorShift::new(seed);
-        (0..n).map(|_| s.signed_f32()).collect()
     }
 
     #[test]
@@ -322,12 +317,7 @@ mod tests {
             let out = ChannelLayerNorm { epsilon: eps }.evaluate(&views).unwrap();
             assert_eq!(out[0].0, shape);
             let want = reference(&x, &shape, &s, &b, eps as f64);
-            let err = out[0]
-                .1
-                .iter()
-                .zip(&want)
-                .map(|(a, w)| (*a as f64 - w).abs())
-                .fold(0.0, f64::max);
+            let err = crate::max_error(&out[0].1, &want);
             // |Y| is a few units; float32 sums over at most 192 channels round to about 1e-6
             assert!(err < 1e-5, "{shape:?}: {err}");
         }

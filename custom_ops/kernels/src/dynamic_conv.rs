@@ -265,6 +265,7 @@ pub fn dynamic_conv3x3(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pseudo_random;
 
     /// The contract's sum in float64, output by output.
     fn reference(x: &[f32], xs: [usize; 4], wt: &[f32], cout: usize) -> Vec<f64> {
@@ -296,11 +297,6 @@ mod tests {
         y
     }
 
-    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = phasor_graph::XorShift::new(seed);
-        (0..n).map(|_| s.signed_f32()).collect()
-    }
-
     #[test]
     fn the_kernel_equals_the_sum_across_items_runs_and_borders() {
         // 1x1 and 1xW planes (every tap but the centre row reads padding), a row split into
@@ -328,12 +324,7 @@ mod tests {
             let out = DynamicConv3x3.evaluate(&views).unwrap();
             assert_eq!(out[0].0, [xs[0], cout, xs[2], xs[3]]);
             let want = reference(&x, xs, &wt, cout);
-            let err = out[0]
-                .1
-                .iter()
-                .zip(&want)
-                .map(|(a, w)| (*a as f64 - w).abs())
-                .fold(0.0, f64::max);
+            let err = crate::max_error(&out[0].1, &want);
             // sums of at most 576 products of U(-1, 1) values: float32 rounds them to about 1e-5
             // of their size (a few units); a wrong tap or border moves an output by about 0.3
             assert!(err < 1e-4, "{xs:?} {cout}: {err}");

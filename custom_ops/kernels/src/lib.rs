@@ -122,6 +122,32 @@ impl Attrs for EveryFloat {
     }
 }
 
+/// For the kernels' tests: `n` values in [-1, 1) from the project's seeded stream.
+#[cfg(test)]
+pub(crate) fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = phasor_graph::XorShift::new(seed);
+    (0..n).map(|_| s.signed_f32()).collect()
+}
+
+/// For the kernels' tests: the largest |got - want| against a float64 reference, where a NaN is
+/// an infinite error, not one that `f64::max` skips.
+#[cfg(test)]
+pub(crate) fn max_error(got: &[f32], want: &[f64]) -> f64 {
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "an output and its reference differ in length"
+    );
+    got.iter().zip(want).fold(0.0f64, |m, (a, b)| {
+        let d = (*a as f64 - b).abs();
+        if d.is_nan() {
+            f64::INFINITY
+        } else {
+            m.max(d)
+        }
+    })
+}
+
 /// The message for an attribute of the wrong type, with ONNX's type names (`FLOAT`, `INT`, ...).
 pub fn wrong_type(found: &str, expected: &str) -> String {
     format!("has type {found}; {expected} is expected")

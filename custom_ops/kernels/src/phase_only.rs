@@ -421,6 +421,7 @@ fn quarters(g: &mut Graph, t: Value, rows: &Dim, cols: &Dim) -> phasor_graph::Re
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::max_error;
     use crate::EveryFloat;
 
     /// Direct O(n^2) DFT in f64: the reference the FFT path must match.
@@ -470,18 +471,6 @@ mod tests {
                 state as f32 / u32::MAX as f32 - 0.5
             })
             .collect()
-    }
-
-    /// max |got - want|, where a NaN is an infinite error, not one that max() skips.
-    fn max_error(got: &[f32], want: &[f64]) -> f64 {
-        got.iter().zip(want).fold(0.0f64, |m, (a, b)| {
-            let d = (*a as f64 - b).abs();
-            if d.is_nan() {
-                f64::INFINITY
-            } else {
-                m.max(d)
-            }
-        })
     }
 
     #[test]

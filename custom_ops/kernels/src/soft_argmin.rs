@@ -377,6 +377,7 @@ pub fn soft_argmin(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pseudo_random;
     use crate::EveryFloat;
 
     /// The contract's formula in float64, over the hypotheses within `window` of the first
@@ -399,11 +400,6 @@ mod tests {
             }
         }
         y
-    }
-
-    fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
-        let mut s = phasor_graph::XorShift::new(seed);
-        (0..n).map(|_| s.signed_f32()).collect()
     }
 
     #[test]
@@ -456,12 +452,7 @@ mod tests {
             want_shape[1] = 1;
             assert_eq!(out[0].0, want_shape);
             let want = reference(&x, &shape, step as f64, window as usize);
-            let err = out[0]
-                .1
-                .iter()
-                .zip(&want)
-                .map(|(a, w)| (*a as f64 - w).abs())
-                .fold(0.0, f64::max);
+            let err = crate::max_error(&out[0].1, &want);
             // Y is at most step * (D - 1) = 382; float32 sums of up to 192 terms, each with the
             // exp's 2 ulps, round to a few 1e-7 relative: 1e-5 of the range
             let range = (step.abs() as f64 * (shape[1] - 1) as f64).max(1.0);
@@ -488,11 +479,7 @@ mod tests {
                     false => k.block_with::<false>(&x, 100, 0, &mut y),
                     true => k.block_with::<true>(&x, 100, 0, &mut y),
                 }
-                let err = y
-                    .iter()
-                    .zip(&want)
-                    .map(|(a, w)| (*a as f64 - w).abs())
-                    .fold(0.0, f64::max);
+                let err = crate::max_error(&y, &want);
                 // as above: 1e-5 of the range of 191 hypotheses
                 assert!(err < 1e-5 * 191.0, "fused {fused} window {window}: {err}");
             }

@@ -232,12 +232,7 @@ mod tests {
             let [n, d, h, w] = shape;
             assert_eq!(out[0].0, [n, 2 * d, 2 * h, 2 * w]);
             let want = reference(&x, shape);
-            let err = out[0]
-                .1
-                .iter()
-                .zip(&want)
-                .map(|(a, w)| (*a as f64 - w).abs())
-                .fold(0.0, f64::max);
+            let err = crate::max_error(&out[0].1, &want);
             // values below 3 in magnitude through three float32 roundings: a few 1e-7
             assert!(err < 2e-6, "{shape:?}: {err}");
         }
