@@ -140,23 +140,19 @@ impl Kernel for DynamicConv3x3 {
     }
 
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
-        let shapes: Vec<&[usize]> = inputs.iter().map(|t| t.shape).collect();
-        let y_shape = self.output_shapes(&shapes)?.remove(0);
+        let y_shape = crate::single_output_shape(self, inputs, outputs)?;
         let (x, wt) = (inputs[0], inputs[1]);
         let [n, cin, h, w] = x.shape[..] else {
             unreachable!("the shape rule checked the rank")
         };
         let cout = y_shape[1];
-        let y = &mut *outputs[0];
-        if y.len() != y_shape.iter().product::<usize>()
-            || x.data.len() != x.shape.iter().product::<usize>()
-            || wt.data.len() != wt.shape.iter().product::<usize>()
-        {
+        if wt.data.len() != wt.shape.iter().product::<usize>() {
             return Err(OpError::new(
                 Self::OP_TYPE,
                 "buffers do not match the shapes",
             ));
         }
+        let y = &mut *outputs[0];
         if cout == 0 {
             return Ok(());
         }

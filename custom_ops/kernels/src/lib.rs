@@ -190,7 +190,7 @@ pub(crate) fn concrete_shape(
 
 /// The one output's shape for `inputs`, once X's data fills its shape and the one output buffer
 /// has that shape's size: the checks of a one-input, one-output [`Kernel::compute`], which the
-/// onnxruntime adapters call directly (SoftArgmin and UpsampleVolume).
+/// onnxruntime adapters call directly (SoftArgmin, UpsampleVolume and DynamicConv3x3).
 pub(crate) fn single_output_shape<K: Kernel>(
     k: &K,
     inputs: &[TensorView],
