@@ -5,6 +5,7 @@
 
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
+use tract_onnx::prelude::*;
 
 const TOL: f64 = 1e-5;
 
@@ -41,6 +42,74 @@ fn channel_attention_matches_the_reference_in_both_runtimes() {
         |x| ref_channel_attention(&g, x),
         ATTN_C,
     );
+}
+
+/// The reference of [`pointwise_convs`]'s five outputs.
+fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
+    let w = weights(g);
+    let with_bias = ref_conv(
+        x,
+        &w["with_bias.weight"],
+        Some(&w["with_bias.bias"]),
+        1,
+        0,
+        1,
+    );
+    let without_bias = ref_conv(&with_bias, &w["without_bias.weight"], None, 1, 0, 1);
+    let strided = ref_conv(
+        &without_bias,
+        &w["strided.weight"],
+        Some(&w["strided.bias"]),
+        2,
+        0,
+        1,
+    );
+    let grouped = ref_conv(&without_bias, &w["grouped.weight"], None, 1, 0, 7);
+    let padded = ref_conv(x, &w["padded.weight"], Some(&w["padded.bias"]), 1, 1, 1);
+    vec![with_bias, without_bias, strided, grouped, padded]
+}
+
+#[test]
+fn pointwise_convs_match_the_reference_in_both_runtimes() {
+    let g = pointwise_convs().unwrap();
+    let mut rng = Rng::new(8);
+    // a plane of one position, and two items of an odd plane
+    for shape in [[1, 6, 16, 24], [2, 6, 13, 9], [1, 6, 1, 1]] {
+        let x = rng.array(&shape, 1.0);
+        let want = ref_pointwise_convs(&g, &T4::of(&x));
+        for (backend, outs) in run_both(&g, &[x]) {
+            assert_eq!(outs.len(), want.len());
+            for (i, (got, want)) in outs.iter().zip(&want).enumerate() {
+                let err = scaled_error(got, want);
+                assert!(err < TOL, "output {i} {shape:?} {backend}: error {err:e}");
+            }
+        }
+    }
+}
+
+/// tract's session replaces the plain 1x1 convs with constant weights, and only those.
+#[test]
+fn tract_runs_exactly_the_plain_1x1_convs_natively() {
+    let count = |g: &phasor_graph::Graph| {
+        let path = save_temp(g, "natively");
+        let mut m = tract_onnx::onnx()
+            .model_for_path(&path)
+            .unwrap()
+            .into_typed()
+            .unwrap();
+        let replaced = phasor_ops_tract::run_pointwise_convs_natively(&mut m).unwrap();
+        let m = m.into_decluttered().unwrap();
+        let kept = m
+            .nodes()
+            .iter()
+            .filter(|n| n.op.name() == "PointwiseConv")
+            .count();
+        (replaced, kept)
+    };
+    // with_bias and without_bias; not the strided, grouped or padded ones
+    assert_eq!(count(&pointwise_convs().unwrap()), (2, 2));
+    // conv_stack's 1x1 conv has a weight computed at run time
+    assert_eq!(count(&conv_stack().unwrap()), (0, 0));
 }
 
 #[test]

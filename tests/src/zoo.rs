@@ -49,6 +49,38 @@ pub fn conv_stack() -> Result<Graph> {
     Ok(g)
 }
 
+/// 1x1 convs that tract runs through phasor-ops' kernel (custom_ops/tract/src/pointwise_conv.rs),
+/// with a bias and without, and beside them the 1x1 convs it leaves to tract: strided, grouped,
+/// padded. Outputs in that order.
+pub fn pointwise_convs() -> Result<Graph> {
+    let mut g = Graph::new("pointwise_convs");
+    let mut rng = Rng::new(9);
+    let x = nchw(&mut g, "x", 6)?;
+    let w = param(&mut g, &mut rng, "with_bias.weight", &[5, 6, 1, 1], 0.5)?;
+    let b = param(&mut g, &mut rng, "with_bias.bias", &[5], 0.3)?;
+    let with_bias = g.conv(x, w, Some(b), &ConvOpts::valid())?;
+    let w = param(&mut g, &mut rng, "without_bias.weight", &[7, 5, 1, 1], 0.5)?;
+    let without_bias = g.conv(with_bias, w, None, &ConvOpts::valid())?;
+    let w = param(&mut g, &mut rng, "strided.weight", &[4, 7, 1, 1], 0.5)?;
+    let b = param(&mut g, &mut rng, "strided.bias", &[4], 0.3)?;
+    let strided = g.conv(without_bias, w, Some(b), &ConvOpts::valid().stride(2))?;
+    let w = param(&mut g, &mut rng, "grouped.weight", &[7, 1, 1, 1], 0.5)?;
+    let grouped = g.conv(without_bias, w, None, &ConvOpts::valid().groups(7))?;
+    let w = param(&mut g, &mut rng, "padded.weight", &[3, 6, 1, 1], 0.5)?;
+    let b = param(&mut g, &mut rng, "padded.bias", &[3], 0.3)?;
+    let padded = g.conv(x, w, Some(b), &ConvOpts::valid().pads(&[1, 1, 1, 1]))?;
+    for (y, name) in [
+        (with_bias, "with_bias"),
+        (without_bias, "without_bias"),
+        (strided, "strided"),
+        (grouped, "grouped"),
+        (padded, "padded"),
+    ] {
+        g.output(y, name)?;
+    }
+    Ok(g)
+}
+
 pub const ATTN_C: usize = 8;
 pub const ATTN_HEADS: usize = 2;
 

@@ -188,7 +188,9 @@ pub fn op_kind(node: &str, op: &str) -> &'static str {
         "Dwt2/Idwt2 (wavelets)"
     } else if scope.contains(".odconv") {
         "ODConv"
-    } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose") || leaf.starts_with("Conv") {
+    } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose" | "PointwiseConv")
+        || leaf.starts_with("Conv")
+    {
         "convs"
     } else if scope.contains(".attn") && !scope.contains(".attn.norm") {
         "attention maps"
@@ -480,6 +482,7 @@ mod tests {
                 "ODConv",
             ),
             ("c2f.cvr2/LeakyRelu_nchwc", "Conv", "convs"),
+            ("refine.input/Add", "PointwiseConv", "convs"),
             (
                 "feature.stages.1.0.attn/Conv_2.matmul",
                 "OptMatMul",

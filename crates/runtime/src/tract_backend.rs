@@ -57,7 +57,10 @@ impl TractSession {
             .collect();
         let model = model
             .into_typed()
-            .and_then(|m| m.into_decluttered())
+            .and_then(|mut m| {
+                phasor_ops_tract::run_pointwise_convs_natively(&mut m)?;
+                m.into_decluttered()
+            })
             .map_err(|e| RuntimeError::Tract(format!("typing {}: {e:#}", path.display())))?;
         let threads = match opts.threads {
             0 => std::thread::available_parallelism().map_or(1, |n| n.get()),

@@ -5,6 +5,7 @@
 
 use std::time::Instant;
 
+use phasor_ops::pointwise_conv::pointwise_conv;
 use phasor_ops::{
     wavelet::Wavelet, ChannelLayerNorm, Dwt2, DynamicConv3x3, Idwt2, Kernel, PhaseOnly, SoftArgmin,
     TensorView, UpsampleVolume,
@@ -54,6 +55,26 @@ fn bench<K: Kernel>(label: &str, k: &K, shapes: &[Vec<usize>]) {
     println!("| {label} | {shapes:?} | {ms:.1} | {:.1} |", mb / ms);
 }
 
+/// The 1x1 conv kernel (not a `Kernel`: it takes the weight as an argument), with a bias.
+fn bench_pointwise(label: &str, x_shape: [usize; 4], cout: usize) {
+    let x = values(x_shape.iter().product());
+    let weight = values(cout * x_shape[1]);
+    let bias = values(cout);
+    let mut y = vec![std::mem::MaybeUninit::new(0f32); x_shape[0] * cout * x_shape[2] * x_shape[3]];
+    let view = TensorView {
+        shape: &x_shape,
+        data: &x,
+    };
+    let ms = median_ms(|| {
+        pointwise_conv(view, &weight, cout, Some(&bias), &mut y).expect("the kernel runs");
+    });
+    let mb = (x.len() + y.len()) as f64 * 4.0 / 1e6;
+    println!(
+        "| {label} | {x_shape:?} -> {cout} | {ms:.1} | {:.1} |",
+        mb / ms
+    );
+}
+
 fn main() {
     println!("| kernel | inputs | ms | GB/s moved |\n|---|---|---:|---:|");
     let full = vec![1usize, 32, 384, 1248];
@@ -85,6 +106,21 @@ fn main() {
         "DynamicConv3x3, GCFRM level 2 (8.8 GFLOPs)",
         &DynamicConv3x3,
         &[vec![1, 128, 96, 312], vec![1, 128, 128, 3, 3]],
+    );
+    bench_pointwise(
+        "1x1 conv (tract's), GCFRM fusion (2.6 GFLOPs)",
+        [1, 85, 384, 1248],
+        32,
+    );
+    bench_pointwise(
+        "1x1 conv (tract's), PAT level 0 (1.0 GFLOPs)",
+        [1, 32, 384, 1248],
+        32,
+    );
+    bench_pointwise(
+        "1x1 conv (tract's), 1/4 size (2.6 GFLOPs)",
+        [1, 340, 96, 312],
+        128,
     );
     bench("PhaseOnly, PAT level 0", &PhaseOnly::default(), &[full]);
     bench(

@@ -15,6 +15,9 @@
 //! | `SoftArgmin` | X -> Y | `step` float = 1, `window` int = 0 | see [`soft_argmin`] |
 //! | `DynamicConv3x3` | X, W -> Y | none | see [`dynamic_conv`] |
 //!
+//! Beside the domain's ops, [`pointwise_conv`] is the kernel the tract adapter runs the graph's
+//! standard 1x1 `Conv`s through (tract's own packs the whole activation on one core).
+//!
 //! All tensors are float32. Errors (wrong rank or dtype, mismatched subbands or parameters,
 //! unknown wavelet or mode, empty input) are [`OpError`]s naming the op; no kernel panics across
 //! an FFI boundary: adapters run kernels under [`guarded`].
@@ -22,6 +25,7 @@
 pub mod channel_layer_norm;
 pub mod dynamic_conv;
 pub mod phase_only;
+pub mod pointwise_conv;
 pub mod soft_argmin;
 pub mod upsample_volume;
 pub mod wavelet;

@@ -3,6 +3,9 @@
 //! tract's op register is keyed by op_type alone, so each builder checks that the node's domain
 //! is `ai.phasornet`; the op names are ones no standard op has.
 
+pub mod pointwise_conv;
+pub use pointwise_conv::run_pointwise_convs_natively;
+
 use tract_onnx::model::{OnnxOpRegister, ParsingContext};
 use tract_onnx::pb::NodeProto;
 use tract_onnx::prelude::*;
