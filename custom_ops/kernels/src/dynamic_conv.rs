@@ -25,7 +25,9 @@ use rayon::prelude::*;
 
 use phasor_graph::{DType, Dim, Graph, PadMode, Value};
 
-use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{
+    check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, SharedOut, TensorView,
+};
 
 #[derive(Clone, Debug, Default, PartialEq, Eq, Hash)]
 pub struct DynamicConv3x3;
@@ -101,21 +103,6 @@ fn unfold_run(x: &[f32], (h, w): (usize, usize), row: usize, col0: usize, buf: &
         let src0 = col0 + first + e - 1;
         dst[first..end].copy_from_slice(&plane[src0..src0 + end - first]);
         dst[end..].fill(0.0);
-    }
-}
-
-/// Y's data, shared by the tasks: each writes only its own positions of every output channel.
-#[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: the tasks' writes are disjoint (see `compute`)
-unsafe impl Send for SharedOut {}
-unsafe impl Sync for SharedOut {}
-
-impl SharedOut {
-    /// The pointer, through a method: a closure that reads the field would capture the raw
-    /// pointer alone, which is not `Sync`.
-    fn ptr(self) -> *mut f32 {
-        self.0
     }
 }
 

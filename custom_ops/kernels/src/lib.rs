@@ -320,6 +320,23 @@ pub(crate) fn channels_of(
         .ok_or_else(|| ctx.err("the standard-op form needs a constant channel count (axis 1)"))
 }
 
+/// An output buffer shared by a kernel's tasks on the pool. Each kernel that shares one gives
+/// every task its own elements to write (its SAFETY comments say which), so no two tasks touch
+/// the same float.
+#[derive(Clone, Copy)]
+pub(crate) struct SharedOut(pub(crate) *mut f32);
+// SAFETY: the tasks' writes are disjoint, as above
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    /// The pointer, through a method: a closure that reads the field would capture the raw
+    /// pointer alone, which is not `Sync`.
+    pub(crate) fn ptr(self) -> *mut f32 {
+        self.0
+    }
+}
+
 /// A zero-filled buffer of `len` elements, or an error naming the op and the size. Kernels never
 /// allocate with `vec!`: a failed allocation there aborts the process (and with it any host that
 /// loaded the plugin), which `catch_unwind` cannot stop.

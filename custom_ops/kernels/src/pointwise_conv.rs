@@ -17,7 +17,7 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
-use crate::{in_pool, OpError, TensorView};
+use crate::{in_pool, OpError, SharedOut, TensorView};
 
 /// The name errors carry: the standard op, as the tract adapter runs it.
 pub const OP_NAME: &str = "Conv (1x1)";
@@ -35,21 +35,6 @@ fn block_len(channels: usize, plane: usize) -> usize {
     let most = (TILE_FLOATS / channels.max(1)).clamp(256, 4096);
     let blocks = plane.div_ceil(most).max(1);
     plane.div_ceil(blocks).next_multiple_of(16).min(plane)
-}
-
-/// Y's data, shared by the tasks: each writes only its own positions of its item.
-#[derive(Clone, Copy)]
-struct SharedOut(*mut f32);
-// SAFETY: the tasks' writes are disjoint (see `pointwise_conv`)
-unsafe impl Send for SharedOut {}
-unsafe impl Sync for SharedOut {}
-
-impl SharedOut {
-    /// The pointer, through a method: a closure that reads the field would capture the raw
-    /// pointer alone, which is not `Sync`.
-    fn ptr(self) -> *mut f32 {
-        self.0
-    }
 }
 
 /// Computes the 1x1 convolution of `x` (`[N, Cin, H, W]`) by `weight` (`[Cout, Cin]`, row-major)

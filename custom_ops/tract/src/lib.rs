@@ -93,6 +93,21 @@ fn check_domain_version(ctx: &ParsingContext, node: &NodeProto) -> TractResult<(
     }
 }
 
+/// An f32 tensor's elements as possibly uninitialised floats, for a kernel that writes each one
+/// before anything reads it.
+pub(crate) fn uninit_floats(t: &mut Tensor) -> &mut [std::mem::MaybeUninit<f32>] {
+    let len = t.len();
+    // SAFETY: the tensor holds `len` f32s (callers make f32 tensors only), borrowed exclusively
+    // for the slice's life; seen as MaybeUninit, no element is read before it is written
+    unsafe {
+        std::slice::from_raw_parts_mut(
+            t.as_ptr_mut_unchecked::<f32>()
+                .cast::<std::mem::MaybeUninit<f32>>(),
+            len,
+        )
+    }
+}
+
 fn build<K: Kernel>(
     ctx: &ParsingContext,
     node: &NodeProto,
@@ -245,17 +260,7 @@ impl<K: Kernel> EvalOp for TractOp<K> {
             // SAFETY: floats that are zeroed just below, before anything reads them
             let mut t = unsafe { Tensor::uninitialized::<f32>(shape) }
                 .map_err(|e| phasor_ops::OpError::new(K::OP_TYPE, e.to_string()))?;
-            let len = t.len();
-            // SAFETY: the tensor holds `len` f32s, borrowed exclusively here; seen as
-            // MaybeUninit, they are written before they are read
-            let raw = unsafe {
-                std::slice::from_raw_parts_mut(
-                    t.as_ptr_mut_unchecked::<f32>()
-                        .cast::<std::mem::MaybeUninit<f32>>(),
-                    len,
-                )
-            };
-            phasor_ops::zero_in_pool(K::OP_TYPE, raw)?;
+            phasor_ops::zero_in_pool(K::OP_TYPE, uninit_floats(&mut t))?;
             Ok(t)
         };
         fn floats(t: &mut Tensor) -> &mut [f32] {

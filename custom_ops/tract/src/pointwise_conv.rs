@@ -146,15 +146,7 @@ impl EvalOp for PointwiseConv {
         // SAFETY: floats that the kernel writes, every one, before anything reads them; it only
         // writes through the MaybeUninit view below
         let mut y = unsafe { Tensor::uninitialized::<f32>(&out_shape)? };
-        let len = y.len();
-        // SAFETY: the tensor holds `len` f32s, borrowed exclusively here
-        let raw = unsafe {
-            std::slice::from_raw_parts_mut(
-                y.as_ptr_mut_unchecked::<f32>()
-                    .cast::<std::mem::MaybeUninit<f32>>(),
-                len,
-            )
-        };
+        let raw = crate::uninit_floats(&mut y);
         guarded(OP_NAME, || {
             pointwise_conv(TensorView { shape, data }, weight, self.cout(), bias, raw)
         })
