@@ -44,7 +44,7 @@ fn channel_attention_matches_the_reference_in_both_runtimes() {
     );
 }
 
-/// The reference of [`pointwise_convs`]'s five outputs.
+/// The reference of [`pointwise_convs`]'s six outputs.
 fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     let w = weights(g);
     let with_bias = ref_conv(
@@ -56,6 +56,7 @@ fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
         1,
     );
     let without_bias = ref_conv(&with_bias, &w["without_bias.weight"], None, 1, 0, 1);
+    let to_one = ref_conv(x, &w["to_one.weight"], Some(&w["to_one.bias"]), 1, 0, 1);
     let strided = ref_conv(
         &without_bias,
         &w["strided.weight"],
@@ -66,7 +67,7 @@ fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     );
     let grouped = ref_conv(&without_bias, &w["grouped.weight"], None, 1, 0, 7);
     let padded = ref_conv(x, &w["padded.weight"], Some(&w["padded.bias"]), 1, 1, 1);
-    vec![with_bias, without_bias, strided, grouped, padded]
+    vec![with_bias, without_bias, to_one, strided, grouped, padded]
 }
 
 #[test]
@@ -106,8 +107,8 @@ fn tract_runs_exactly_the_plain_1x1_convs_natively() {
             .count();
         (replaced, kept)
     };
-    // with_bias and without_bias; not the strided, grouped or padded ones
-    assert_eq!(count(&pointwise_convs().unwrap()), (2, 2));
+    // with_bias, without_bias and to_one; not the strided, grouped or padded ones
+    assert_eq!(count(&pointwise_convs().unwrap()), (3, 3));
     // conv_stack's 1x1 conv has a weight computed at run time
     assert_eq!(count(&conv_stack().unwrap()), (0, 0));
 }

@@ -50,8 +50,8 @@ pub fn conv_stack() -> Result<Graph> {
 }
 
 /// 1x1 convs that tract runs through phasor-ops' kernel (custom_ops/tract/src/pointwise_conv.rs),
-/// with a bias and without, and beside them the 1x1 convs it leaves to tract: strided, grouped,
-/// padded. Outputs in that order.
+/// with a bias and without, and to one channel, and beside them the 1x1 convs it leaves to
+/// tract: strided, grouped, padded. Outputs in that order.
 pub fn pointwise_convs() -> Result<Graph> {
     let mut g = Graph::new("pointwise_convs");
     let mut rng = Rng::new(9);
@@ -61,6 +61,10 @@ pub fn pointwise_convs() -> Result<Graph> {
     let with_bias = g.conv(x, w, Some(b), &ConvOpts::valid())?;
     let w = param(&mut g, &mut rng, "without_bias.weight", &[7, 5, 1, 1], 0.5)?;
     let without_bias = g.conv(with_bias, w, None, &ConvOpts::valid())?;
+    // one output channel: tract's conv holds a bias of one value as a scalar
+    let w = param(&mut g, &mut rng, "to_one.weight", &[1, 6, 1, 1], 0.5)?;
+    let b = param(&mut g, &mut rng, "to_one.bias", &[1], 0.3)?;
+    let to_one = g.conv(x, w, Some(b), &ConvOpts::valid())?;
     let w = param(&mut g, &mut rng, "strided.weight", &[4, 7, 1, 1], 0.5)?;
     let b = param(&mut g, &mut rng, "strided.bias", &[4], 0.3)?;
     let strided = g.conv(without_bias, w, Some(b), &ConvOpts::valid().stride(2))?;
@@ -72,6 +76,7 @@ pub fn pointwise_convs() -> Result<Graph> {
     for (y, name) in [
         (with_bias, "with_bias"),
         (without_bias, "without_bias"),
+        (to_one, "to_one"),
         (strided, "strided"),
         (grouped, "grouped"),
         (padded, "padded"),
