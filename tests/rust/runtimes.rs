@@ -44,29 +44,19 @@ fn channel_attention_matches_the_reference_in_both_runtimes() {
     );
 }
 
-/// The reference of [`pointwise_convs`]'s six outputs.
+/// The reference of [`pointwise_convs`]'s six outputs, in the graph's order.
 fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     let w = weights(g);
-    let with_bias = ref_conv(
-        x,
-        &w["with_bias.weight"],
-        Some(&w["with_bias.bias"]),
-        1,
-        0,
-        1,
-    );
-    let without_bias = ref_conv(&with_bias, &w["without_bias.weight"], None, 1, 0, 1);
-    let to_one = ref_conv(x, &w["to_one.weight"], Some(&w["to_one.bias"]), 1, 0, 1);
-    let strided = ref_conv(
-        &without_bias,
-        &w["strided.weight"],
-        Some(&w["strided.bias"]),
-        2,
-        0,
-        1,
-    );
-    let grouped = ref_conv(&without_bias, &w["grouped.weight"], None, 1, 0, 7);
-    let padded = ref_conv(x, &w["padded.weight"], Some(&w["padded.bias"]), 1, 1, 1);
+    let conv = |x: &T4, name: &str, stride, pad, group| {
+        let bias = w.get(&format!("{name}.bias"));
+        ref_conv(x, &w[&format!("{name}.weight")], bias, stride, pad, group)
+    };
+    let with_bias = conv(x, "with_bias", 1, 0, 1);
+    let without_bias = conv(&with_bias, "without_bias", 1, 0, 1);
+    let to_one = conv(x, "to_one", 1, 0, 1);
+    let strided = conv(&without_bias, "strided", 2, 0, 1);
+    let grouped = conv(&without_bias, "grouped", 1, 0, 7);
+    let padded = conv(x, "padded", 1, 1, 1);
     vec![with_bias, without_bias, to_one, strided, grouped, padded]
 }
 

@@ -56,33 +56,42 @@ pub fn pointwise_convs() -> Result<Graph> {
     let mut g = Graph::new("pointwise_convs");
     let mut rng = Rng::new(9);
     let x = nchw(&mut g, "x", 6)?;
-    let w = param(&mut g, &mut rng, "with_bias.weight", &[5, 6, 1, 1], 0.5)?;
-    let b = param(&mut g, &mut rng, "with_bias.bias", &[5], 0.3)?;
-    let with_bias = g.conv(x, w, Some(b), &ConvOpts::valid())?;
-    let w = param(&mut g, &mut rng, "without_bias.weight", &[7, 5, 1, 1], 0.5)?;
-    let without_bias = g.conv(with_bias, w, None, &ConvOpts::valid())?;
-    // one output channel: tract's conv holds a bias of one value as a scalar
-    let w = param(&mut g, &mut rng, "to_one.weight", &[1, 6, 1, 1], 0.5)?;
-    let b = param(&mut g, &mut rng, "to_one.bias", &[1], 0.3)?;
-    let to_one = g.conv(x, w, Some(b), &ConvOpts::valid())?;
-    let w = param(&mut g, &mut rng, "strided.weight", &[4, 7, 1, 1], 0.5)?;
-    let b = param(&mut g, &mut rng, "strided.bias", &[4], 0.3)?;
-    let strided = g.conv(without_bias, w, Some(b), &ConvOpts::valid().stride(2))?;
-    let w = param(&mut g, &mut rng, "grouped.weight", &[7, 1, 1, 1], 0.5)?;
-    let grouped = g.conv(without_bias, w, None, &ConvOpts::valid().groups(7))?;
-    let w = param(&mut g, &mut rng, "padded.weight", &[3, 6, 1, 1], 0.5)?;
-    let b = param(&mut g, &mut rng, "padded.bias", &[3], 0.3)?;
-    let padded = g.conv(x, w, Some(b), &ConvOpts::valid().pads(&[1, 1, 1, 1]))?;
-    for (y, name) in [
-        (with_bias, "with_bias"),
-        (without_bias, "without_bias"),
-        (to_one, "to_one"),
-        (strided, "strided"),
-        (grouped, "grouped"),
-        (padded, "padded"),
-    ] {
+    // one conv, its output under its name; a bias (`bias`) has shape[0] values
+    let mut conv = |name: &str, x, shape: &[usize], bias: bool, opts: ConvOpts| {
+        let w = param(&mut g, &mut rng, &format!("{name}.weight"), shape, 0.5)?;
+        let b = bias
+            .then(|| param(&mut g, &mut rng, &format!("{name}.bias"), &shape[..1], 0.3))
+            .transpose()?;
+        let y = g.conv(x, w, b, &opts)?;
         g.output(y, name)?;
-    }
+        Ok::<_, phasor_graph::GraphError>(y)
+    };
+    let valid = ConvOpts::valid;
+    let with_bias = conv("with_bias", x, &[5, 6, 1, 1], true, valid())?;
+    let without_bias = conv("without_bias", with_bias, &[7, 5, 1, 1], false, valid())?;
+    // one output channel: tract's conv holds a bias of one value as a scalar
+    conv("to_one", x, &[1, 6, 1, 1], true, valid())?;
+    conv(
+        "strided",
+        without_bias,
+        &[4, 7, 1, 1],
+        true,
+        valid().stride(2),
+    )?;
+    conv(
+        "grouped",
+        without_bias,
+        &[7, 1, 1, 1],
+        false,
+        valid().groups(7),
+    )?;
+    conv(
+        "padded",
+        x,
+        &[3, 6, 1, 1],
+        true,
+        valid().pads(&[1, 1, 1, 1]),
+    )?;
     Ok(g)
 }
 

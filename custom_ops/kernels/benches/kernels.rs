@@ -55,31 +55,24 @@ fn bench<K: Kernel>(label: &str, k: &K, shapes: &[Vec<usize>]) {
     println!("| {label} | {shapes:?} | {ms:.1} | {:.1} |", mb / ms);
 }
 
-/// A kernel the tract adapter runs standard convs through (not a `Kernel`: it takes its weight
-/// and bias as arguments), on X of `x_shape`, writing `out_len` floats.
-fn bench_conv(
-    label: &str,
-    x_shape: [usize; 4],
-    out_len: usize,
-    mut run: impl FnMut(TensorView, &mut [std::mem::MaybeUninit<f32>]),
-) {
+/// The 1x1 conv the tract adapter runs standard convs through (not a `Kernel`: it takes its
+/// weight and bias as arguments), with a bias.
+fn bench_pointwise(label: &str, x_shape: [usize; 4], cout: usize) {
     let x = values(x_shape.iter().product());
-    let mut y = vec![std::mem::MaybeUninit::new(0f32); out_len];
+    let (weight, bias) = (values(cout * x_shape[1]), values(cout));
+    let mut y = vec![std::mem::MaybeUninit::new(0f32); x_shape[0] * cout * x_shape[2] * x_shape[3]];
     let view = TensorView {
         shape: &x_shape,
         data: &x,
     };
-    let ms = median_ms(|| run(view, &mut y));
-    let mb = (x.len() + y.len()) as f64 * 4.0 / 1e6;
-    println!("| {label} | {x_shape:?} | {ms:.1} | {:.1} |", mb / ms);
-}
-
-fn bench_pointwise(label: &str, x_shape: [usize; 4], cout: usize) {
-    let (weight, bias) = (values(cout * x_shape[1]), values(cout));
-    let out_len = x_shape[0] * cout * x_shape[2] * x_shape[3];
-    bench_conv(&format!("{label}, to {cout}"), x_shape, out_len, |x, y| {
-        pointwise_conv(x, &weight, cout, Some(&bias), y).expect("the kernel runs")
+    let ms = median_ms(|| {
+        pointwise_conv(view, &weight, cout, Some(&bias), &mut y).expect("the kernel runs")
     });
+    let mb = (x.len() + y.len()) as f64 * 4.0 / 1e6;
+    println!(
+        "| {label}, to {cout} | {x_shape:?} | {ms:.1} | {:.1} |",
+        mb / ms
+    );
 }
 
 fn main() {
