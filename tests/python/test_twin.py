@@ -18,9 +18,23 @@ Tolerance, per tensor: the reference is the twin in float64. Any float32 evaluat
 maths differs from it by accumulated rounding, and the twin in float32 measures that for each
 tensor on each input. A runner passes when its difference from float64 is at most 8 times the
 float32 twin's (summation orders differ: im2col vs direct convs, pocketfft vs rustfft, fused vs
-split projections, and a sum of products can round a few times worse in one order than another),
-plus 2^-20 of the tensor's scale for tensors whose float32 twin happens to round almost exactly.
+split projections, AVX2 vs AVX-512 blockings, and a sum of products can round a few times worse in
+one order than another), plus 2^-20 of the tensor's scale for tensors whose float32 twin happens to
+round almost exactly. That the bound covers another order is tested on every host: two more
+float32 evaluations of the twin, one with 1-ulp noise on its inputs and weights and one in
+channels-last memory (other conv algorithms, other orders), are held to it as runners are.
 A planted bug (a padding side, a tap, a sign) moves a tensor by 1e-3 to 1e2 of its scale.
+
+What reads the finest volume (`c2f.cvr1`: d_init, GCFRM, the disparity) is compared given the
+runner's own volume: the float64 and float32 twins are fed it (a forward hook on `c2f.cvr1`), and
+the runner's tensors there are held to the bound those two give. The volume itself is held to its
+bound against float64 like every other tensor. Splitting there keeps the bound true where the
+volume's soft-argmin is sensitive: d_init's window is centred on the volume's argmax, which jumps
+where two hypotheses are within rounding of each other, and its softmax moves by up to
+(max |error of the volume|) x sum_k p_k |k - d| where two hypotheses inside the window nearly tie.
+Both are first-order effects of the volume's rounding that a tensor-wide 8x can miss at one pixel.
+A runner's volume within its bound B has the float64 argmax wherever the float64 top two differ by
+more than 2B; a flip at such an (unambiguous) position fails.
 """
 
 import json
@@ -101,11 +115,61 @@ def stereo_pair(n, h, w, seed):
     return left.astype(np.float32), right.astype(np.float32)
 
 
-def run_twin(twin, left, right, dtype):
+def run_twin(twin, left, right, dtype, volume=None, channels_last=False):
+    """The twin's outputs and probes in `dtype`, as float64 arrays; `volume`: the finest refined
+    volume (`c2f.cvr1`'s output) replaced by this array; `channels_last`: the images in that
+    memory format, which the convs propagate and compute with other algorithms (other orders)."""
     model = twin.to(dtype)
-    with torch.no_grad():
-        out = model(torch.from_numpy(left).to(dtype), torch.from_numpy(right).to(dtype), probes=True)
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    images = [torch.from_numpy(x).to(dtype).contiguous(memory_format=fmt) for x in (left, right)]
+    hook = None
+    if volume is not None:
+        fed = torch.from_numpy(volume).to(dtype)
+        hook = model.c2f.cvr1.register_forward_hook(lambda module, args, out: fed)
+    try:
+        with torch.no_grad():
+            out = model(*images, probes=True)
+    finally:
+        if hook is not None:
+            hook.remove()
     return {k: v.double().numpy() for k, v in out.items()}
+
+
+def reads_the_volume(name):
+    """Whether the tensor is computed from the finest volume (d_init, GCFRM and its output)."""
+    return name in ("disparity", "disparity_init") or name.startswith("probe.refine.")
+
+
+def run_twin_noisy(twin, left, right, seed):
+    """The float32 twin with each weight and input value moved by one float32 ulp, up or down at
+    random: the same maths rounded otherwise from the first op on."""
+    import copy
+
+    rng = np.random.default_rng(seed)
+
+    def nudge(a):
+        a = np.asarray(a, dtype=np.float32)
+        return np.where(rng.random(a.shape) < 0.5, np.nextafter(a, np.float32(np.inf)), np.nextafter(a, np.float32(-np.inf)))
+
+    noisy = copy.deepcopy(twin).float()
+    with torch.no_grad():
+        for t in noisy.state_dict().values():
+            if t.is_floating_point():
+                t.copy_(torch.from_numpy(nudge(t.numpy())))
+    return run_twin(noisy, nudge(left), nudge(right), torch.float32)
+
+
+def peaks_and_gaps(volume):
+    """Per position of a volume [N, D, H, W]: the first index of the largest hypothesis (as
+    argmax and the SoftArgmin kernel take it) and the gap from it to the second largest."""
+    top2 = np.partition(volume, -2, axis=1)[:, -2:]
+    return volume.argmax(1)[:, None], top2[:, 1:2] - top2[:, 0:1]
+
+
+def bound(reference, float32, name):
+    """The tensor's tolerance against float64 (the module's docstring)."""
+    own = np.abs(float32[name] - reference[name]).max()
+    return 8 * own + np.abs(reference[name]).max() * 2.0**-20
 
 
 def run_tract(model, left, right, d):
@@ -154,7 +218,7 @@ def test_state_dict_is_the_saved_layout(setup):
 
 @pytest.mark.parametrize("n,h,w", CASES)
 def test_twin_equals_the_export(setup, plugin, tmp_path, n, h, w):
-    compare(setup, plugin, tmp_path, n, h, w)
+    compare(setup, plugin, tmp_path, n, h, w, orders=True)
 
 
 @pytest.mark.parametrize("variant", [v for v in VARIANTS if v != "default"])
@@ -182,7 +246,9 @@ def test_a_d_init_window_that_is_not_a_whole_number_in_range_is_refused(bad):
         Config.from_dict({"d_init_window": bad})
 
 
-def compare(setup, plugin, tmp_path, n, h, w):
+def compare(setup, plugin, tmp_path, n, h, w, orders=False):
+    """Every runner against the twin; with `orders`, also the twin's own float32 evaluations in
+    other rounding (the error model's test)."""
     _, models, twin = setup
     left, right = stereo_pair(n, h, w, seed=h + n)
     reference = run_twin(twin, left, right, torch.float64)
@@ -195,27 +261,110 @@ def compare(setup, plugin, tmp_path, n, h, w):
         # ones (lite's coarse 1/4 map saturates near 10 px) by 5
         least = 20 if name == "disparity" else 5
         assert reference[name].std() >= least, f"{name}: std {reference[name].std():.1f} px, a flat map"
+    peak, gap = peaks_and_gaps(reference["probe.c2f.cvr1"])
+    ambiguous = gap <= 2 * bound(reference, float32, "probe.c2f.cvr1")
     runners = {
         "onnxruntime custom": run_ort(models["custom"], left, right, plugin),
         "onnxruntime standard": run_ort(models["standard"], left, right, None),
         "tract custom": run_tract(models["custom"], left, right, tmp_path),
         "openvino standard": run_openvino(models["standard"], left, right),
     }
-    worst = {}
+    if orders:
+        runners["twin float32, 1-ulp noise"] = run_twin_noisy(twin, left, right, seed=h + n)
+        runners["twin float32, channels-last"] = run_twin(twin, left, right, torch.float32, channels_last=True)
+    worst, flips = {}, {}
     for runner, got in runners.items():
         assert set(names) <= set(got), f"{runner}: missing {set(names) - set(got)}"
-        for name in names:
-            ref = reference[name]
-            assert got[name].shape == ref.shape, f"{runner} {name}: {got[name].shape} vs {ref.shape}"
-            scale = np.abs(ref).max()
-            own = np.abs(float32[name] - ref).max()
-            err = np.abs(got[name] - ref).max()
-            bound = 8 * own + scale * 2.0**-20
-            worst[(runner, name)] = err / bound
-            assert err <= bound, (
-                f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64, float32 twin {own:.3g}, scale {scale:.3g}"
+        volume = got["probe.c2f.cvr1"]
+        if twin.cfg.d_init_window > 0:
+            flipped = peaks_and_gaps(volume)[0] != peak
+            assert not (flipped & ~ambiguous).any(), (
+                f"{runner}: d_init's peak differs from float64's at {int((flipped & ~ambiguous).sum())} unambiguous positions"
             )
+            flips[runner] = int(flipped.sum())
+        fed = (run_twin(twin, left, right, torch.float64, volume), run_twin(twin, left, right, torch.float32, volume))
+        for name in names:
+            ref, f32 = fed if reads_the_volume(name) else (reference, float32)
+            assert got[name].shape == ref[name].shape, f"{runner} {name}: {got[name].shape} vs {ref[name].shape}"
+            err = np.abs(got[name] - ref[name]).max()
+            limit = bound(ref, f32, name)
+            worst[(runner, name)] = err / limit
+            given = " given its own volume" if reads_the_volume(name) else ""
+            assert err <= limit, f"{runner} {name} at {n}x3x{h}x{w}: {err:.3g} from float64{given}, bound {limit:.3g}"
     print("largest err/bound:", max(worst.items(), key=lambda kv: kv[1]))
+    print(f"ambiguous: {int(ambiguous.sum())} of {ambiguous.size} positions; peaks flipped: {flips}")
+
+
+def window_sensitivity(volume, window):
+    """Per position: sum_k p_k |k - d| over d_init's window (p its softmax, d its mean). If every
+    hypothesis moves by at most D and the peak stays, each p_k moves by at most (e^2D - 1) p_k,
+    so d_init by at most (e^2D - 1) times this."""
+    k = np.arange(volume.shape[1]).reshape(1, -1, 1, 1)
+    inside = np.abs(k - volume.argmax(1)[:, None]) <= window
+    x = np.where(inside, volume, -np.inf)
+    p = np.exp(x - x.max(1, keepdims=True))
+    p /= p.sum(1, keepdims=True)
+    d = (p * k).sum(1, keepdims=True)
+    return (p * np.abs(k - d)).sum(1, keepdims=True)
+
+
+def test_a_volume_within_its_bound_flips_only_ambiguous_peaks(setup):
+    # today's failure, reproduced on any host: the finest volume moved as another order's rounding
+    # moves it (one float32 ulp per entry; then the worst case within its bound B, the top two of
+    # the most ambiguous position pushed towards each other by B each) changes d_init at no
+    # unambiguous position beyond its error model, (e^2D - 1) sum_k p_k |k - d| for a move D.
+    # The old comparison (8x the float32 twin's largest error, no ambiguous set) fails on the
+    # worst case, as it failed on Host C.
+    _, _, twin = setup
+    left, right = stereo_pair(1, 67, 131, seed=68)
+    reference = run_twin(twin, left, right, torch.float64)
+    float32 = run_twin(twin, left, right, torch.float32)
+    volume = reference["probe.c2f.cvr1"]
+    peak, gap = peaks_and_gaps(volume)
+    volume_bound = bound(reference, float32, "probe.c2f.cvr1")
+    ambiguous = gap <= 2 * volume_bound
+    assert 0 < ambiguous.sum() < 0.01 * ambiguous.size, f"{int(ambiguous.sum())} ambiguous positions"
+    crop = (slice(None), slice(None), slice(0, 67), slice(0, 131))
+    sensitivity = window_sensitivity(volume, twin.cfg.d_init_window)[crop]
+
+    rng = np.random.default_rng(5)
+
+    def one_ulp(v):
+        a = v.astype(np.float32)
+        up = rng.random(a.shape) < 0.5
+        return np.where(up, np.nextafter(a, np.float32(np.inf)), np.nextafter(a, np.float32(-np.inf))).astype(np.float64)
+
+    # the ambiguous position whose second peak lies farthest from its first
+    second = np.argsort(volume, axis=1)[:, -2:-1]
+    distance = np.where(ambiguous[crop], np.abs(second - peak)[crop], -1)
+    at = np.unravel_index(distance.argmax(), distance.shape)
+    p1, p2 = peak[at], second[at]
+    assert abs(int(p1) - int(p2)) > twin.cfg.d_init_window, "no ambiguous position whose peaks lie a window apart"
+
+    def worst_case(v):
+        v = v.copy()
+        n, _, y, x = at
+        push = volume_bound * (1 - 2**-10)  # within B, and past half the gap (gap <= 2B)
+        v[n, p1, y, x] -= push
+        v[n, p2, y, x] += push
+        return v
+
+    old_bound = bound(reference, float32, "disparity_init")
+    for change in (one_ulp, worst_case):
+        moved_volume = change(volume)
+        move = np.abs(moved_volume - volume).max()
+        assert 0 < move <= volume_bound, change.__name__
+        moved = run_twin(twin, left, right, torch.float64, moved_volume)
+        flipped = (peaks_and_gaps(moved_volume)[0] != peak)[crop]
+        assert not (flipped & ~ambiguous[crop]).any(), change.__name__
+        steady = ~ambiguous[crop]
+        err = np.abs(moved["disparity_init"] - reference["disparity_init"])
+        # float64's own rounding of a 17-term softmax: 1e-12 px
+        allowed = np.expm1(2 * move) * sensitivity + 1e-12
+        assert (err[steady] <= allowed[steady]).all(), f"{change.__name__}: {(err - allowed)[steady].max():.3g} over"
+        if change is worst_case:
+            assert flipped.sum() == 1 and flipped[at], "the worst case flips its own position"
+            assert err.max() > max(1.0, old_bound), f"a flip a window away moves d_init by whole pixels, not {err.max():.3g}"
 
 
 def test_convex_upsampling_takes_the_taps_its_mask_names():

@@ -8,6 +8,7 @@ use phasor_eval::Disparity;
 use phasor_runtime::{Backend, Options, Session};
 
 pub mod bench;
+pub mod certificate;
 pub mod commands;
 pub mod host;
 pub mod limits;

@@ -201,6 +201,69 @@ pub fn generate(
     result
 }
 
+/// One scene drawn: the left and right views as interleaved RGB bytes, the left disparity and
+/// its non-occlusion mask (255 seen in both views, 128 occluded), row-major.
+pub struct Rendered {
+    pub left: Vec<u8>,
+    pub right: Vec<u8>,
+    pub disparity: Vec<f32>,
+    pub mask: Vec<u8>,
+}
+
+/// The first scene that [`generate`] writes for `seed` (its `scene_000`), in memory.
+pub fn scene(height: usize, width: usize, max_disp: f64, seed: u64) -> Rendered {
+    let scene = Scene::random(
+        &mut scene_stream(seed),
+        width as f64,
+        height as f64,
+        max_disp,
+    );
+    render(&scene, height, width)
+}
+
+fn scene_stream(seed: u64) -> Rng {
+    Rng(XorShift::new(
+        (seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    ))
+}
+
+fn render(scene: &Scene, height: usize, width: usize) -> Rendered {
+    let (mut im0, mut im1) = (vec![0u8; width * height * 3], vec![0u8; width * height * 3]);
+    let mut disp = vec![0f32; width * height];
+    let mut mask = vec![0u8; width * height];
+    for y in 0..height {
+        for x in 0..width {
+            let (fx, fy) = (x as f64, y as f64);
+            let o = scene.front_left(fx, fy);
+            let obj = &scene.objects[o];
+            let c = obj.texture.sample(fx, fy);
+            let i = y * width + x;
+            for k in 0..3 {
+                im0[3 * i + k] = c[k].round().clamp(0.0, 255.0) as u8;
+            }
+            disp[i] = obj.disparity as f32;
+            let xr = fx - obj.disparity;
+            mask[i] = if xr >= 0.0 && scene.front_right(xr, fy) == o {
+                255
+            } else {
+                128
+            };
+            let r = scene.front_right(fx, fy);
+            let ro = &scene.objects[r];
+            let c = ro.texture.sample(fx + ro.disparity, fy);
+            for k in 0..3 {
+                im1[3 * i + k] = c[k].round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    Rendered {
+        left: im0,
+        right: im1,
+        disparity: disp,
+        mask,
+    }
+}
+
 fn draw_scenes(
     out: &Path,
     count: usize,
@@ -209,41 +272,17 @@ fn draw_scenes(
     max_disp: f64,
     seed: u64,
 ) -> Result<(), FormatError> {
-    let mut rng = Rng(XorShift::new(
-        (seed ^ 0x5EED_CAFE).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-    ));
+    let mut rng = scene_stream(seed);
     for s in 0..count {
         let dir = out.join(format!("scene_{s:03}"));
         std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
         let scene = Scene::random(&mut rng, width as f64, height as f64, max_disp);
-        let (mut im0, mut im1) = (vec![0u8; width * height * 3], vec![0u8; width * height * 3]);
-        let mut disp = vec![0f32; width * height];
-        let mut mask = vec![0u8; width * height];
-        for y in 0..height {
-            for x in 0..width {
-                let (fx, fy) = (x as f64, y as f64);
-                let o = scene.front_left(fx, fy);
-                let obj = &scene.objects[o];
-                let c = obj.texture.sample(fx, fy);
-                let i = y * width + x;
-                for k in 0..3 {
-                    im0[3 * i + k] = c[k].round().clamp(0.0, 255.0) as u8;
-                }
-                disp[i] = obj.disparity as f32;
-                let xr = fx - obj.disparity;
-                mask[i] = if xr >= 0.0 && scene.front_right(xr, fy) == o {
-                    255
-                } else {
-                    128
-                };
-                let r = scene.front_right(fx, fy);
-                let ro = &scene.objects[r];
-                let c = ro.texture.sample(fx + ro.disparity, fy);
-                for k in 0..3 {
-                    im1[3 * i + k] = c[k].round().clamp(0.0, 255.0) as u8;
-                }
-            }
-        }
+        let Rendered {
+            left: im0,
+            right: im1,
+            disparity: disp,
+            mask,
+        } = render(&scene, height, width);
         let save_png = |name: &str,
                         data: Vec<u8>,
                         colour: image::ExtendedColorType|

@@ -202,6 +202,26 @@ impl Kernel for ChannelLayerNorm {
             })
         })
     }
+
+    fn summed_terms(&self, inputs: &[&[usize]]) -> usize {
+        inputs[0].get(1).copied().unwrap_or(1)
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(vec![channel_layer_norm(
+            g,
+            inputs[0],
+            inputs[1],
+            inputs[2],
+            self.epsilon,
+            form,
+        )?])
+    }
 }
 
 /// Emits the channel LayerNorm of `x` (`[N, C, ...]`) with `scale` and `bias` (`[C]`): the custom

@@ -186,6 +186,19 @@ impl Kernel for DynamicConv3x3 {
             )
         })?
     }
+
+    fn summed_terms(&self, inputs: &[&[usize]]) -> usize {
+        9 * inputs[0].get(1).copied().unwrap_or(1)
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(vec![dynamic_conv3x3(g, inputs[0], inputs[1], form)?])
+    }
 }
 
 /// Emits the per-sample 3x3 convolution of `x` (`[N, Cin, H, W]`) by `w` (`[N, Cout, Cin, 3,

@@ -58,6 +58,88 @@ pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
     registrar.add::<DynamicConv3x3>()
 }
 
+/// Emits the domain's op `op_type`, its attributes read from `attrs`, on `inputs` in `form`.
+/// `None`: the domain has no such op.
+pub fn emit_node(
+    op_type: &str,
+    attrs: &dyn Attrs,
+    g: &mut phasor_graph::Graph,
+    inputs: &[phasor_graph::Value],
+    form: OpForm,
+) -> Option<Result<Vec<phasor_graph::Value>, String>> {
+    struct Emitter<'a> {
+        op_type: &'a str,
+        attrs: &'a dyn Attrs,
+        g: &'a mut phasor_graph::Graph,
+        inputs: &'a [phasor_graph::Value],
+        form: OpForm,
+        done: Option<Result<Vec<phasor_graph::Value>, String>>,
+    }
+    impl Registrar for Emitter<'_> {
+        type Error = std::convert::Infallible;
+        fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
+            if self.done.is_none() && K::OP_TYPE == self.op_type {
+                self.done = Some(if self.inputs.len() != K::NUM_INPUTS {
+                    Err(format!(
+                        "{}: takes {} inputs, got {}",
+                        K::OP_TYPE,
+                        K::NUM_INPUTS,
+                        self.inputs.len()
+                    ))
+                } else {
+                    K::from_attrs(self.attrs)
+                        .map_err(|e| e.to_string())
+                        .and_then(|k| {
+                            k.emit(self.g, self.inputs, self.form)
+                                .map_err(|e| e.to_string())
+                        })
+                });
+            }
+            Ok(())
+        }
+    }
+    let mut e = Emitter {
+        op_type,
+        attrs,
+        g,
+        inputs,
+        form,
+        done: None,
+    };
+    let Ok(()) = register_all(&mut e);
+    e.done
+}
+
+/// [`Kernel::summed_terms`] of the domain's op `op_type` with its attributes from `attrs`, for
+/// these input shapes. `None`: the domain has no such op, or the attributes are refused.
+pub fn summed_terms(op_type: &str, attrs: &dyn Attrs, inputs: &[&[usize]]) -> Option<usize> {
+    struct Terms<'a> {
+        op_type: &'a str,
+        attrs: &'a dyn Attrs,
+        inputs: &'a [&'a [usize]],
+        found: Option<usize>,
+    }
+    impl Registrar for Terms<'_> {
+        type Error = std::convert::Infallible;
+        fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
+            if K::OP_TYPE == self.op_type && self.inputs.len() == K::NUM_INPUTS {
+                self.found = K::from_attrs(self.attrs)
+                    .ok()
+                    .map(|k| k.summed_terms(self.inputs));
+            }
+            Ok(())
+        }
+    }
+    let mut t = Terms {
+        op_type,
+        attrs,
+        inputs,
+        found: None,
+    };
+    let Ok(()) = register_all(&mut t);
+    t.found
+}
+
 /// The op types of the domain, in [`register_all`]'s order.
 pub fn op_types() -> Vec<&'static str> {
     struct Names(Vec<&'static str>);
@@ -231,6 +313,23 @@ pub trait Kernel:
 
     /// Fills `outputs`, whose lengths match [`Kernel::output_shapes`].
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError>;
+
+    /// At most how many float32 terms one output value sums, for these input shapes. Two
+    /// correct float32 evaluations that sum in other orders differ by about sqrt(terms) ulps of
+    /// the terms' size: the certificate's bound between a kernel and its standard form.
+    fn summed_terms(&self, _inputs: &[&[usize]]) -> usize {
+        1
+    }
+
+    /// Emits this op on `inputs` (NUM_INPUTS of them) in `form`: the custom node, or its
+    /// standard decomposition. [`emit_node`] takes a model's node this way, so that `phasor check`
+    /// can hold each custom node to its standard form on the activations the model gives it.
+    fn emit(
+        &self,
+        g: &mut phasor_graph::Graph,
+        inputs: &[phasor_graph::Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<phasor_graph::Value>>;
 
     /// Checks, allocates and computes: the whole op on owned buffers.
     fn evaluate(&self, inputs: &[TensorView]) -> Result<Vec<OwnedTensor>, OpError> {

@@ -253,6 +253,20 @@ impl Kernel for PhaseOnly {
                 )
         })?
     }
+
+    fn summed_terms(&self, inputs: &[&[usize]]) -> usize {
+        // a 2-D transform over the last two axes, each way
+        inputs[0].iter().rev().take(2).product()
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(vec![phase_only(g, inputs[0], self.epsilon, form)?])
+    }
 }
 
 /// Emits `PhaseOnly(x)` into `g`, as the custom node or as products with DFT matrices.

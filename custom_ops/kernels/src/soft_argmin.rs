@@ -289,6 +289,25 @@ impl Kernel for SoftArgmin {
             })
         })
     }
+
+    fn summed_terms(&self, inputs: &[&[usize]]) -> usize {
+        inputs[0].get(1).copied().unwrap_or(1)
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(vec![soft_argmin(
+            g,
+            inputs[0],
+            self.step,
+            self.window,
+            form,
+        )?])
+    }
 }
 
 /// Emits the soft-argmin of the volume `x` (`[N, D, ...]`) with hypotheses `step` apart, over

@@ -127,6 +127,15 @@ impl Kernel for UpsampleVolume {
             )
         })?
     }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(vec![upsample_volume(g, inputs[0], form)?])
+    }
 }
 
 /// Twice the hypotheses of a volume in the standard form: a fixed 1x1 conv, hypothesis 2i is i,

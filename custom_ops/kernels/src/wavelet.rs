@@ -333,6 +333,19 @@ impl Kernel for Dwt2 {
                 })
         })?
     }
+
+    fn summed_terms(&self, _inputs: &[&[usize]]) -> usize {
+        self.wavelet.rec_lo().len().pow(2)
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        Ok(dwt2(g, inputs[0], &self.wavelet, form)?.to_vec())
+    }
 }
 
 /// One plane of Dwt2, its input `x` of rows of `w` values. Output row k of a subband is
@@ -487,6 +500,21 @@ impl Kernel for Idwt2 {
                     idwt2_plane(&rec_lo, &rec_hi, bands, w, yp, wo)
                 })
         })?
+    }
+
+    fn summed_terms(&self, _inputs: &[&[usize]]) -> usize {
+        // four subbands, each a separable transposed conv
+        4 * self.wavelet.rec_lo().len().pow(2)
+    }
+
+    fn emit(
+        &self,
+        g: &mut Graph,
+        inputs: &[Value],
+        form: OpForm,
+    ) -> phasor_graph::Result<Vec<Value>> {
+        let bands = [inputs[0], inputs[1], inputs[2], inputs[3]];
+        Ok(vec![idwt2(g, bands, &self.wavelet, form)?])
     }
 }
 
