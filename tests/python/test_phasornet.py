@@ -1,8 +1,13 @@
 """The exported PhasorNet: onnx.checker's full check in both op forms, and Python onnxruntime with
 the plugin agreeing with the standard-op export.
 
-Tolerance 1e-5 of the disparity's scale: both files are float32 and differ only in how the FFT and
-wavelet ops are computed (measured about 5e-7 of the scale).
+Tolerance 1e-5 of each output's scale: both files are float32 and differ only in how the FFT,
+wavelet and fused ops are computed, that is in summation order (measured about 5e-7 of the scale;
+tests/python/test_twin.py holds both to 8x the float32 twin's own rounding). The exception is what
+reads the finest volume when d_init's window takes another peak at a position whose top two
+hypotheses are within 2 x 1e-5 of the volume's scale (docs/ops.md, the certificate): such a flip is
+allowed there and nowhere else, and the outputs downstream of it are then certified by `phasor
+check` on one volume (crates/cli/tests/phasor.rs), not here.
 """
 
 import subprocess
@@ -20,8 +25,33 @@ def exports(tmp_path_factory):
     for form in ["custom", "standard"]:
         paths[form] = d / f"{form}.onnx"
         # seeded: these tests are about the graph, whichever checkpoint ships (test_shipped.py)
-        subprocess.run([str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form, "--seed", "0"], check=True)
+        subprocess.run(
+            [str(RELEASE / "phasor-export"), str(paths[form]), "--ops", form, "--seed", "0", "--probes"], check=True
+        )
     return paths
+
+
+OUTPUTS = ["disparity", "disparity_init", "disparity_half", "disparity_quarter"]
+VOLUME = "probe.c2f.cvr1"
+
+
+def relative(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def assert_agree(a, b):
+    """Two runs' outputs (dicts) agree within 1e-5 of each one's scale; where d_init's peak
+    flipped at an ambiguous position, the outputs that read the volume are not compared."""
+    va, vb = a[VOLUME], b[VOLUME]
+    assert relative(va, vb) < 1e-5
+    top2 = np.partition(vb, -2, axis=1)[:, -2:]
+    ambiguous = top2[:, 1] - top2[:, 0] <= 2e-5 * np.abs(vb).max()
+    flipped = va.argmax(1) != vb.argmax(1)
+    assert not (flipped & ~ambiguous).any(), "a peak flipped where the volume's top two are well apart"
+    for name in OUTPUTS:
+        if flipped.any() and name in ("disparity", "disparity_init"):
+            continue
+        assert relative(a[name], b[name]) < 1e-5, name
 
 
 @pytest.mark.parametrize("form", ["custom", "standard"])
@@ -65,13 +95,16 @@ def test_odd_sizes_equal_the_crop_of_the_edge_padded_input(exports, plugin):
     right = np.roll(left, -3, axis=3)
     pad = ((0, 0), (0, 0), (0, 96 - 67), (0, 160 - 131))
     s = session(exports["custom"], plugin)
-    names = ["disparity", "disparity_init"]
-    odd = s.run(names, {"left": left, "right": right})
+    names = OUTPUTS + [VOLUME]
+    odd = dict(zip(names, s.run(names, {"left": left, "right": right}), strict=True))
     padded = s.run(names, {"left": np.pad(left, pad, mode="edge"), "right": np.pad(right, pad, mode="edge")})
-    for a, b in zip(odd, padded, strict=True):
-        b = b[..., :67, :131]
-        assert a.shape == b.shape == (1, 1, 67, 131)
-        assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
+    padded = dict(zip(names, padded, strict=True))
+    for name, scale in zip(OUTPUTS, [1, 1, 2, 4], strict=True):
+        h, w = -(-67 // scale), -(-131 // scale)
+        padded[name] = padded[name][..., :h, :w]
+        assert odd[name].shape == padded[name].shape == (1, 1, h, w)
+    # the volume is at the padded size in both runs: the same positions
+    assert_agree(odd, padded)
 
 
 @pytest.mark.parametrize("shape", [(1, 3, 64, 128), (1, 3, 67, 131)])
@@ -80,13 +113,14 @@ def test_plugin_and_standard_forms_agree(exports, plugin, shape):
     left = rng.uniform(0, 255, shape).astype(np.float32)
     right = np.roll(left, -4, axis=3)
     feeds = {"left": left, "right": right}
-    custom = session(exports["custom"], plugin).run(None, feeds)
-    standard = session(exports["standard"]).run(None, feeds)
+    runs = []
+    for s in (session(exports["custom"], plugin), session(exports["standard"])):
+        names = [o.name for o in s.get_outputs()]
+        runs.append(dict(zip(names, s.run(None, feeds), strict=True)))
     h, w = shape[2:]
-    for out, s in zip(custom, [1, 1, 2, 4], strict=True):
-        assert out.shape == (shape[0], 1, -(-h // s), -(-w // s))
-    for a, b in zip(custom, standard, strict=True):
-        assert np.abs(a - b).max() / np.abs(b).max() < 1e-5
+    for name, s in zip(OUTPUTS, [1, 1, 2, 4], strict=True):
+        assert runs[0][name].shape == (shape[0], 1, -(-h // s), -(-w // s))
+    assert_agree(runs[0], runs[1])
 
 
 def test_the_disparity_is_aligned_with_the_left_image(tmp_path, plugin):

@@ -178,3 +178,32 @@ def test_a_real_point_cloud(pairs, tmp_path):
     # the cloud holds the depth file's points, in the image's order
     zs = np.asarray(vertices["z"])
     np.testing.assert_allclose(zs, z.reshape(-1), rtol=1e-7)
+
+
+@pytest.mark.parametrize("name", sorted(CHECKPOINTS))
+def test_check_certifies_each_shipped_checkpoint_out_of_the_box(name, tmp_path):
+    # a new user's first command (docs/deploy.md): exit 0 on every host, with the ambiguous
+    # positions of the finest volume counted and every custom node held to its standard form
+    model = tmp_path / "model.onnx"
+    assert run([RELEASE / "phasor-export", model, *CHECKPOINTS[name]]).returncode == 0
+    o = run([RELEASE / "phasor", "check", "--model", model])
+    assert o.returncode == 0, o.stdout + o.stderr
+    assert "positions ambiguous" in o.stdout and "certified" in o.stdout, o.stdout
+    assert "every custom node agrees with its standard form" in o.stdout, o.stdout
+
+
+def test_check_on_motorcycle_holds_every_pixel_given_one_volume(pairs, tmp_path):
+    # tract against onnxruntime on Motorcycle as scikit-image ships it (741x500), the shipped
+    # default: every output within 1e-5 of its scale given one volume, the volume itself too, and
+    # a flipped peak only at an ambiguous position, reported with what it moves end to end
+    model = tmp_path / "model.onnx"
+    assert run([RELEASE / "phasor-export", model]).returncode == 0
+    pair = [pairs / "full" / "motorcycle" / f"im{i}.png" for i in (0, 1)]
+    o = run([RELEASE / "phasor", "check", "--model", model, "--images", *pair])
+    assert o.returncode == 0, o.stdout + o.stderr
+    rows = [line.split() for line in o.stdout.splitlines() if line.startswith("model (tract)")]
+    given = {r[2]: float(r[7]) for r in rows if r[3:5] == ["one", "volume"]}
+    assert set(given) == {"disparity", "disparity_init", "disparity_half", "disparity_quarter"}, o.stdout
+    assert max(given.values()) <= 1e-5, given
+    if "flipped at" in o.stdout:
+        assert "end to end differs beyond the tolerance" in o.stdout, o.stdout

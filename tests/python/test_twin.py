@@ -140,6 +140,12 @@ def reads_the_volume(name):
     return name in ("disparity", "disparity_init") or name.startswith("probe.refine.")
 
 
+def one_ulp(a, rng):
+    """Each value of the float32 array moved by one ulp, up or down at random."""
+    up, down = np.nextafter(a, np.float32(np.inf)), np.nextafter(a, np.float32(-np.inf))
+    return np.where(rng.random(a.shape) < 0.5, up, down)
+
+
 def run_twin_noisy(twin, left, right, seed):
     """The float32 twin with each weight and input value moved by one float32 ulp, up or down at
     random: the same maths rounded otherwise from the first op on."""
@@ -148,8 +154,7 @@ def run_twin_noisy(twin, left, right, seed):
     rng = np.random.default_rng(seed)
 
     def nudge(a):
-        a = np.asarray(a, dtype=np.float32)
-        return np.where(rng.random(a.shape) < 0.5, np.nextafter(a, np.float32(np.inf)), np.nextafter(a, np.float32(-np.inf)))
+        return one_ulp(np.asarray(a, dtype=np.float32), rng)
 
     noisy = copy.deepcopy(twin).float()
     with torch.no_grad():
@@ -278,9 +283,8 @@ def compare(setup, plugin, tmp_path, n, h, w, orders=False):
         volume = got["probe.c2f.cvr1"]
         if twin.cfg.d_init_window > 0:
             flipped = peaks_and_gaps(volume)[0] != peak
-            assert not (flipped & ~ambiguous).any(), (
-                f"{runner}: d_init's peak differs from float64's at {int((flipped & ~ambiguous).sum())} unambiguous positions"
-            )
+            wrong = int((flipped & ~ambiguous).sum())
+            assert wrong == 0, f"{runner}: d_init's peak differs from float64's at {wrong} unambiguous positions"
             flips[runner] = int(flipped.sum())
         fed = (run_twin(twin, left, right, torch.float64, volume), run_twin(twin, left, right, torch.float32, volume))
         for name in names:
@@ -329,10 +333,8 @@ def test_a_volume_within_its_bound_flips_only_ambiguous_peaks(setup):
 
     rng = np.random.default_rng(5)
 
-    def one_ulp(v):
-        a = v.astype(np.float32)
-        up = rng.random(a.shape) < 0.5
-        return np.where(up, np.nextafter(a, np.float32(np.inf)), np.nextafter(a, np.float32(-np.inf))).astype(np.float64)
+    def one_ulp_each(v):
+        return one_ulp(v.astype(np.float32), rng).astype(np.float64)
 
     # the ambiguous position whose second peak lies farthest from its first
     second = np.argsort(volume, axis=1)[:, -2:-1]
@@ -350,7 +352,7 @@ def test_a_volume_within_its_bound_flips_only_ambiguous_peaks(setup):
         return v
 
     old_bound = bound(reference, float32, "disparity_init")
-    for change in (one_ulp, worst_case):
+    for change in (one_ulp_each, worst_case):
         moved_volume = change(volume)
         move = np.abs(moved_volume - volume).max()
         assert 0 < move <= volume_bound, change.__name__
@@ -364,7 +366,8 @@ def test_a_volume_within_its_bound_flips_only_ambiguous_peaks(setup):
         assert (err[steady] <= allowed[steady]).all(), f"{change.__name__}: {(err - allowed)[steady].max():.3g} over"
         if change is worst_case:
             assert flipped.sum() == 1 and flipped[at], "the worst case flips its own position"
-            assert err.max() > max(1.0, old_bound), f"a flip a window away moves d_init by whole pixels, not {err.max():.3g}"
+            jump = err.max()
+            assert jump > max(1.0, old_bound), f"a flip a window away moves d_init by whole pixels, not {jump:.3g}"
 
 
 def test_convex_upsampling_takes_the_taps_its_mask_names():

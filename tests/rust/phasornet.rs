@@ -2,8 +2,11 @@
 //! onnxruntime, weights by name, and every weight-loading error.
 //!
 //! Tolerance: 1e-5 of the disparity's scale (max |d|, about 96 px with seeded weights, so about
-//! 1e-3 px). The graph is float32 throughout; the two forms and two runtimes differ only by
-//! float32 rounding (measured: 4.6e-5 px between the forms in onnxruntime, 5e-7 of the scale).
+//! 1e-3 px). The graph is float32 throughout; the two forms and two runtimes differ only in
+//! summation order, which tests/python/test_twin.py bounds by 8x the float32 twin's own rounding
+//! (measured here: 4.6e-5 px between the forms in onnxruntime, 5e-7 of the scale). These graphs
+//! are `Config::default()`, the paper's full soft-argmin: continuous, so the bound holds at every
+//! pixel. The windowed default's peak choice is certified apart (`phasor check`, docs/ops.md).
 
 use std::collections::BTreeMap;
 

@@ -708,7 +708,8 @@ mod tests {
     fn a_probed_model_adds_the_volume_after_its_own_outputs_once() {
         let m = model(OpForm::Custom, 1);
         let v = volume_of(&m);
-        let p = with_outputs(&with_outputs(&m, &[v.clone()]), &[v.clone()]);
+        let once = std::slice::from_ref(&v);
+        let p = with_outputs(&with_outputs(&m, once), once);
         let names: Vec<&str> = graph(&p)
             .output
             .iter()

@@ -463,6 +463,35 @@ fn check_certifies_agreement_and_fails_beyond_the_tolerance() {
             && out.contains("certified"),
         "{out}"
     );
+    // the default's d_init window: its volume, the model on one volume, and every custom node
+    assert!(
+        out.contains("peak choice `c2f/SoftArgmin")
+            && out.contains("positions ambiguous")
+            && out.contains("one volume")
+            && out.contains("end to end")
+            && out.contains("ChannelLayerNorm")
+            && out.contains("every custom node agrees with its standard form"),
+        "{out}"
+    );
+    // the paper's full soft-argmin makes no peak choice: nothing to split at
+    let paper = exported(
+        tmp.path(),
+        "paper.onnx",
+        &["--variant", "half-refine", "--max-disp", "32"],
+    );
+    let o = phasor(&[
+        "check",
+        "--model",
+        paper.to_str().unwrap(),
+        "--size",
+        "64x64",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}{err}");
+    assert!(
+        !out.contains("peak choice") && !out.contains("one volume") && out.contains("certified"),
+        "{out}"
+    );
     // tract and onnxruntime round differently, so a zero tolerance must fail
     let o = phasor(&["check", "--model", m, "--size", "64x64", "--tolerance", "0"]);
     assert_eq!(o.status.code(), Some(1));

@@ -343,7 +343,10 @@ pub fn run(a: CheckArgs) -> anyhow::Result<()> {
                 .iter()
                 .max_by(|x, y| share(x).total_cmp(&share(y)))
                 .expect("at least one");
-            let fail = of.iter().filter(|c| !(c.diff.max <= c.bound)).count();
+            let fail = of
+                .iter()
+                .filter(|c| c.diff.max > c.bound || c.diff.max.is_nan())
+                .count();
             failed |= fail > 0;
             println!(
                 "  {op:<18} {:>3} nodes, worst |diff| {:.3e} against its bound {:.3e} (relative {:.3e}) at `{}`{}",
