@@ -78,6 +78,13 @@ pub struct PeakChoice {
     pub volume: String,
 }
 
+/// Whether the node is `ai.phasornet.SoftArgmin` with a window, a peak choice of its own.
+fn windowed_soft_argmin(n: &pb::NodeProto) -> bool {
+    n.domain.as_deref() == Some(DOMAIN)
+        && n.op_type.as_deref() == Some("SoftArgmin")
+        && attr(n, "window").and_then(|a| a.i).unwrap_or(0) > 0
+}
+
 /// The model's peak choices, in graph order, one per volume.
 pub fn peak_choices(m: &pb::ModelProto) -> Result<Vec<PeakChoice>> {
     let mut found: Vec<PeakChoice> = Vec::new();
@@ -85,7 +92,7 @@ pub fn peak_choices(m: &pb::ModelProto) -> Result<Vec<PeakChoice>> {
         let domain = n.domain.as_deref().unwrap_or("");
         let op = n.op_type.as_deref().unwrap_or("");
         let chooses = match (domain, op) {
-            (DOMAIN, "SoftArgmin") => attr(n, "window").and_then(|a| a.i).unwrap_or(0) > 0,
+            (DOMAIN, "SoftArgmin") => windowed_soft_argmin(n),
             ("" | "ai.onnx", "ArgMax" | "ArgMin") => {
                 let axis = attr(n, "axis").and_then(|a| a.i).unwrap_or(0);
                 if axis != 1 {
@@ -553,9 +560,11 @@ fn check_group(
             diff(y, kernel).with_context(|| format!("node `{}` output `{name}`", node_name(n)))?;
         // a peak choice jumps under noise: it has no spread to measure, and on one input both
         // forms take the same first largest
-        let chooses = n.op_type.as_deref() == Some("SoftArgmin")
-            && attr(n, "window").and_then(|a| a.i).unwrap_or(0) > 0;
-        let spread = if chooses { 0.0 } else { diff(y2, y)?.max };
+        let spread = if windowed_soft_argmin(n) {
+            0.0
+        } else {
+            diff(y2, y)?.max
+        };
         let shapes: Vec<&[usize]> = n.input.iter().map(|t| values[t].shape()).collect();
         let terms =
             phasor_ops::summed_terms(n.op_type.as_deref().unwrap_or(""), &NodeAttrs(n), &shapes)
@@ -620,20 +629,11 @@ mod tests {
         assert!(peak_choices(&model(OpForm::Custom, 0)).unwrap().is_empty());
         let custom = model(OpForm::Custom, 1);
         let standard = model(OpForm::Standard, 1);
-        let v = volume_of(&custom);
-        let producer = graph(&custom)
-            .node
-            .iter()
-            .find(|n| n.output.contains(&v))
-            .unwrap();
-        assert_eq!(producer.op_type.as_deref(), Some("Add"));
-        let v = volume_of(&standard);
-        let producer = graph(&standard)
-            .node
-            .iter()
-            .find(|n| n.output.contains(&v))
-            .unwrap();
-        assert_eq!(producer.op_type.as_deref(), Some("Add"));
+        for m in [&custom, &standard] {
+            let v = volume_of(m);
+            let producer = graph(m).node.iter().find(|n| n.output.contains(&v));
+            assert_eq!(producer.unwrap().op_type.as_deref(), Some("Add"));
+        }
         // an ArgMax over another axis is not a choice among hypotheses
         let mut other = standard.clone();
         let argmax = graph_mut(&mut other)
