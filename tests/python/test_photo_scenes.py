@@ -327,3 +327,27 @@ def test_the_writer_makes_a_middlebury_folder_or_nothing(tmp_path):
     assert not bad.exists()
     r = subprocess.run([*cmd, str(bad), "--photos", str(root), "--count", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "--count 0" in r.stderr
+
+
+def test_the_writer_names_each_view_and_its_truth(tmp_path):
+    # im0 is the left view and disp0GT its disparity: im1 sampled at x - d gives im0 back on most
+    # pixels (the rest are occluded). A swapped pair, a right-view truth or a truth written with
+    # another scene's draws misses that by tens of grey levels.
+    from conftest import read_pfm
+
+    out = tmp_path / "val"
+    photo_scenes.write(out, fake_photos(tmp_path / "photos"), "train", 2, 64, 128, 30.0, seed=3, effects=False)
+    for scene in ("scene_000", "scene_001"):
+        im0 = np.asarray(Image.open(out / scene / "im0.png"), np.float64).mean(2)
+        im1 = np.asarray(Image.open(out / scene / "im1.png"), np.float64).mean(2)
+        d = read_pfm(out / scene / "disp0GT.pfm").astype(np.float64)
+        assert d.shape == im0.shape == (64, 128) and d.min() >= 0
+        xs = np.arange(128)[None, :] - d
+        inside = xs >= 0
+        x0 = np.clip(np.floor(xs).astype(int), 0, 126)
+        t = np.clip(xs - x0, 0, 1)
+        rows = np.arange(64)[:, None].repeat(128, 1)
+        back = (1 - t) * im1[rows, x0] + t * im1[rows, x0 + 1]
+        close = np.abs(back - im0)[inside] < 3  # the PNGs round each view to whole levels
+        assert close.mean() > 0.8, f"{scene}: {close.mean():.2f} of the pixels warp back"
+        assert np.abs(im0 - im1)[d > 2].mean() > 3  # the views differ where d moves the texture
