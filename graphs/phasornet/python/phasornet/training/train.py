@@ -38,7 +38,7 @@ import torch
 from ..config import VARIANTS, Config
 from ..cost_volume import cost_volume, soft_argmin
 from ..model import OUTPUTS, PhasorNet, normalise
-from . import augment, camera, datasets, distributed, losses, photo_scenes, photos, procedural
+from . import augment, camera, datasets, distributed, indoor, losses, photo_scenes, photos, procedural
 from .files import atomic_write_bytes
 
 CHECKPOINT = "checkpoint.pt"
@@ -129,7 +129,8 @@ def parser() -> argparse.ArgumentParser:
         "--data",
         default="procedural",
         help="procedural; photo-layered:PHOTOS or photo-warp:PHOTOS (scenes made from the training "
-        "photos of a scripts/fetch_data.sh folder); or NAME:ROOT with NAME one of "
+        "photos of a scripts/fetch_data.sh folder); indoor:PHOTOS (rooms with plain walls, indoor.py, "
+        "its posters and desks from those photos); or NAME:ROOT with NAME one of "
         + ", ".join(datasets.NAMES)
         + " (layouts as in docs/eval.md, their training parts); several comma-separated",
     )
@@ -152,7 +153,8 @@ def parser() -> argparse.ArgumentParser:
         default=0.0,
         metavar="P",
         help="probability that a photo scene's right view gets another camera's effects "
-        "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification; default 0)",
+        "(camera.py: gain, gamma, noise, blur, JPEG, a slight misrectification), and that an indoor "
+        "scene's two views get a stereo camera's (camera.pair: grey, exposure, vignetting, noise); default 0",
     )
     p.add_argument(
         "--bf16",
@@ -401,13 +403,20 @@ class Trainer:
         return left, right, disp
 
     def photo_scene(self, name, pool, h, w):
-        kind = name.removeprefix("photo-")
-        v = photo_scenes.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp, kind)
-        right = v.right
-        if self.scene_rng.random() < self.args.camera_effects:
-            right = camera.effects(self.scene_rng, right)
+        if name == "indoor":  # a room, seen by a stereo camera: its effects on both views
+            v = indoor.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp)
+            left, right = v.left, v.right
+            if self.scene_rng.random() < self.args.camera_effects:
+                left, right = camera.pair(self.scene_rng, left, right)
+            left, right = np.clip(left, 0, 255), np.clip(right, 0, 255)  # lamps and windows clip
+        else:
+            kind = name.removeprefix("photo-")
+            v = photo_scenes.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp, kind)
+            left, right = v.left, v.right
+            if self.scene_rng.random() < self.args.camera_effects:
+                right = camera.effects(self.scene_rng, right)
         to = lambda a: torch.from_numpy(np.ascontiguousarray(a)).permute(2, 0, 1)[None].float().to(self.device)  # noqa: E731
-        return to(v.left), to(right), torch.from_numpy(v.disparity)[None, None].to(self.device)
+        return to(left), to(right), torch.from_numpy(v.disparity)[None, None].to(self.device)
 
     def gathered(self, t):
         return distributed.gather(t) if self.world_size > 1 else t

@@ -1,0 +1,246 @@
+"""Indoor-camera scenes: what a consumer stereo camera sees in a room, rendered exactly by
+render.py.
+
+A room is a back wall, side walls meeting it at vertical creases, a floor and sometimes a ceiling,
+all planes in disparity (a 3-D plane's disparity is affine in the image), with every mask full: a
+ray from inside a convex room leaves it through the nearest plane, which is the one render.py
+shows, so the creases fall where two planes meet. In front of it stand 2 to 6 objects: boxes
+(with a side face across a crease), doors on the wall, a desk top, dark furniture (a black chair
+or monitor), a window with blinds (over-exposed behind its slats), bars (a banister), a poster
+(a training photo), and a hand with fingers near the camera.
+
+Surfaces have little or no texture (a flat albedo with a grain of 0 to 3 grey levels), lit with
+smooth shading from a light in the room and soft shadows under the objects: all of that is the
+surface's own appearance, the same in both views. Specular highlights are not: each sits where
+the light's mirror image lies, behind the surface, so it moves by less than the surface does.
+The ground truth stays the surface's.
+
+Disparities are a short-baseline camera's at VGA (f B of about 34 px m): a far wall at 5-10 px,
+a hand at 80-150 px, times `scale` for a crop of another width. Camera effects on both views (a
+grey sensor, gain, noise, vignetting, blur, JPEG, a rectification residual) are camera.py's
+`pair`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from PIL import Image, ImageFilter
+
+from . import photos
+from .photo_scenes import MAX_SLOPE, photo_crop
+from .render import Layer, Views, render
+
+VGA_WIDTH = 640
+FAR_WALL = (5.0, 10.0)  # px at VGA: 3.4 to 6.8 m
+HAND = (80.0, 150.0)  # px at VGA: 0.23 to 0.42 m
+OBJECTS = ("box", "door", "desk", "dark", "window", "bars", "poster", "hand")
+
+
+def plain(rng, h: int, cw: int, level=None, grain=None) -> np.ndarray:
+    """A flat albedo (a slightly tinted grey) with a fine grain of 0 to 3 grey levels: a painted
+    wall, a door, a box. [h, cw, 3] float32."""
+    level = rng.uniform(120, 240) if level is None else level
+    grain = rng.uniform(0, 3) if grain is None else grain
+    tint = rng.uniform(0.93, 1.05, 3)
+    tex = np.ones((h, cw, 3), np.float32) * (level * tint)
+    if grain > 0:
+        small = rng.normal(0, grain, (h // 2 + 1, cw // 2 + 1)).astype(np.float32)
+        noise = np.asarray(Image.fromarray(small).resize((cw, h), Image.Resampling.BILINEAR))
+        tex += noise[..., None]
+    return tex
+
+
+def shaded(rng, tex: np.ndarray, light: tuple[float, float, float]) -> np.ndarray:
+    """Smooth lighting from a light at (x, y) in the view with reach r: ambient plus a falloff,
+    and a per-surface brightness (walls facing the light differ): the surface's own look."""
+    h, cw = tex.shape[:2]
+    lx, ly, r = light
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float32)
+    falloff = 1.0 / (1.0 + ((xs - lx) ** 2 + (ys - ly) ** 2) / r**2)
+    k = rng.uniform(0.35, 0.6) + rng.uniform(0.4, 0.8) * falloff
+    return tex * (k * rng.uniform(0.8, 1.15))[..., None]
+
+
+def shadow(tex: np.ndarray, mask: np.ndarray, rng) -> np.ndarray:
+    """A soft shadow of `mask` on the texture: the mask moved down and aside, blurred, darkening
+    by up to 40%."""
+    h, cw = mask.shape
+    dy, dx = int(rng.integers(2, max(3, h // 10))), int(rng.integers(-cw // 40 - 1, cw // 40 + 2))
+    moved = np.zeros_like(mask)
+    ys, xs = slice(max(dy, 0), h), slice(max(dx, 0), cw + min(dx, 0))
+    src_y, src_x = slice(0, h - max(dy, 0)), slice(max(-dx, 0), cw - max(dx, 0))
+    moved[ys, xs] = mask[src_y, src_x]
+    soft = Image.fromarray((moved * 255).astype(np.uint8)).filter(ImageFilter.GaussianBlur(rng.uniform(3, 10)))
+    depth = rng.uniform(0.15, 0.4)
+    return tex * (1 - depth * np.asarray(soft, np.float32)[..., None] / 255)
+
+
+def _box(ys, xs, x0, y0, x1, y1):
+    return (xs >= x0) & (xs < x1) & (ys >= y0) & (ys < y1)
+
+
+def _hand(rng, ys, xs, w, h):
+    """A palm (an ellipse) and 4 or 5 fingers (capsules 0.02-0.035 w wide) spread above it."""
+    cx, cy = rng.uniform(0.15, 0.85) * w, rng.uniform(0.35, 0.9) * h
+    pw, ph = rng.uniform(0.08, 0.14) * w, rng.uniform(0.08, 0.16) * h
+    mask = ((xs - cx) / pw) ** 2 + ((ys - cy) / ph) ** 2 <= 1
+    up = rng.uniform(-0.4, 0.4)
+    for k in range(int(rng.integers(4, 6))):
+        angle = up + (k - 2) * rng.uniform(0.2, 0.35) - math.pi / 2
+        length = rng.uniform(1.2, 2.2) * ph
+        bx, by = cx + 0.7 * pw * math.cos(angle), cy + 0.7 * ph * math.sin(angle)
+        ex, ey = bx + length * math.cos(angle), by + length * math.sin(angle)
+        # the distance to the segment from (bx, by) to (ex, ey)
+        t = np.clip(((xs - bx) * (ex - bx) + (ys - by) * (ey - by)) / ((ex - bx) ** 2 + (ey - by) ** 2), 0, 1)
+        dist = np.hypot(xs - (bx + t * (ex - bx)), ys - (by + t * (ey - by)))
+        mask |= dist <= rng.uniform(0.01, 0.018) * w
+    return mask
+
+
+def room(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0) -> Views:
+    """One indoor scene, h x w, with VGA disparities times `scale`, none above `max_disp`: the
+    layout rendered, then 0 to 2 specular highlights (`views.highlights`)."""
+    layers, _ = layout(rng, pool, h, w, max_disp, scale)
+    views = render(layers, w)
+    assert not views.hole.any()  # the back wall covers every pixel
+    views.highlights = [highlight(rng, views) for _ in range(int(rng.integers(0, 3)))]
+    return views
+
+
+def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0):
+    """The room's layers, nearest last, and how many of them are the room's own planes (back
+    wall first, then side walls, floor, ceiling); the objects follow."""
+    far = rng.uniform(*FAR_WALL) * scale
+    top = min(max_disp, HAND[1] * scale, 0.75 * w)  # a match within the view for most pixels
+    cw = w + int(math.ceil(top)) + 4
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float32)
+    full = np.ones((h, cw), bool)
+    light = (rng.uniform(-0.2, 1.2) * w, rng.uniform(-0.3, 0.6) * h, rng.uniform(0.3, 1.2) * w)
+    layers: list[Layer] = []
+
+    def surface(mask, tex, a, b=0.0, c=0.0):
+        b = float(np.clip(b, -MAX_SLOPE, MAX_SLOPE))
+        layer = Layer(mask, shaded(rng, tex, light).astype(np.float32), float(a), b, float(c))
+        layers.append(layer)
+        return layer
+
+    # the room: back wall, side walls, floor, ceiling (full masks: the nearest plane shows)
+    walls = [surface(full, plain(rng, h, cw), far, rng.uniform(-0.004, 0.004), rng.uniform(-0.004, 0.004))]
+    # each other wall's mask ends 2 px past its crease: beyond it the plane lies behind the back
+    # wall (nearer planes show), and its disparity would fall below 0 at the canvas's far end
+    if rng.random() < 0.6:  # a left wall from a crease at x0, nearer towards the left edge
+        x0 = rng.uniform(0.0, 0.4) * w
+        slope = rng.uniform(0.03, 0.3)
+        walls.append(surface(xs < x0 + 2, plain(rng, h, cw), far + slope * x0, -slope))
+    if rng.random() < 0.6:
+        x1 = rng.uniform(0.6, 1.0) * w
+        slope = rng.uniform(0.03, 0.3)
+        walls.append(surface(xs > x1 - 2, plain(rng, h, cw), far - slope * x1, slope))
+    if rng.random() < 0.8:  # the floor from its horizon y0 down, at most 0.6 of the top at the bottom
+        y0 = rng.uniform(0.45, 0.85) * h
+        near = far + (0.6 * top - far) * rng.uniform(0.2, 1.0)
+        c = max(near - far, 0.5) / (h - y0)
+        tex = plain(rng, h, cw) if rng.random() < 0.5 else tiles(rng, h, cw)
+        walls.append(surface(ys > y0 - 2, tex, far - c * y0, 0.0, c))
+    if rng.random() < 0.4:
+        y1 = rng.uniform(0.0, 0.3) * h
+        c = rng.uniform(0.05, 0.3)
+        ceiling = plain(rng, h, cw, level=rng.uniform(180, 250))
+        walls.append(surface(ys < y1 + 2, ceiling, far + c * y1, 0.0, -c))
+
+    # objects, nearest last; their shadows darken the walls
+    depths = np.sort(rng.uniform(far + 1.5, max(far + 2, 0.6 * top), int(rng.integers(2, 7))))
+    kinds = [OBJECTS[int(rng.integers(len(OBJECTS)))] for _ in depths]
+    if kinds.count("hand") > 1:  # one hand, the nearest: the others become boxes
+        kinds = ["box" if k == "hand" else k for k in kinds[:-1]] + ["hand"]
+    for d, kind in zip(depths, kinds, strict=True):
+        x0, y0 = rng.uniform(-0.1, 0.8) * w, rng.uniform(0.0, 0.7) * h
+        x1, y1 = x0 + rng.uniform(0.1, 0.4) * w, y0 + rng.uniform(0.15, 0.5) * h
+        if kind == "hand":
+            mask, tex = _hand(rng, ys, xs, w, h), plain(rng, h, cw, level=rng.uniform(150, 220), grain=1.0)
+            tex *= np.array([1.0, 0.8, 0.7], np.float32)
+            surface(mask, tex, min(rng.uniform(*HAND) * scale, top))
+        elif kind == "door":  # on the back wall, a hair in front, with a frame
+            mask = _box(ys, xs, x0, y0 * 0.3, x0 + 0.2 * w, h)
+            tex = plain(rng, h, cw)
+            edge = mask & ~_box(ys, xs, x0 + 3, y0 * 0.3 + 3, x0 + 0.2 * w - 3, h)
+            tex[edge] *= 0.7
+            surface(mask, tex, walls[0].a + rng.uniform(0.1, 0.5), walls[0].b, walls[0].c)
+        elif kind == "desk":  # a horizontal top: disparity grows downwards
+            mask = _box(ys, xs, x0, y0 + 0.3 * h, x1 + 0.2 * w, y0 + 0.3 * h + rng.uniform(0.1, 0.3) * h)
+            c = rng.uniform(0.1, 0.6)
+            tex = photo_crop(rng, pool[int(rng.integers(len(pool)))], h, cw)[0] if pool else plain(rng, h, cw)
+            surface(mask, tex, d - c * (y0 + 0.3 * h), 0.0, c)
+        elif kind == "window":  # over-exposed light behind blinds: a repeated structure
+            pane = _box(ys, xs, x0, y0, x1, y1)
+            surface(pane, plain(rng, h, cw, level=rng.uniform(260, 400), grain=0.0), walls[0].a + 0.05)
+            period = rng.uniform(6, 14)
+            slats = pane & (np.mod(ys - y0, period) < period * rng.uniform(0.4, 0.7))
+            surface(slats, plain(rng, h, cw, level=rng.uniform(150, 230), grain=0.5), walls[0].a + 0.6)
+        elif kind == "bars":  # a banister or railing: thin vertical bars in front of a plain wall
+            period, width = rng.uniform(0.05, 0.15) * w, rng.uniform(2, 6)
+            mask = _box(ys, xs, x0, y0, x1 + 0.3 * w, h) & (np.mod(xs - x0, period) < width)
+            surface(mask, plain(rng, h, cw, level=rng.uniform(30, 200)), d)
+        elif kind == "poster" and pool:
+            mask = _box(ys, xs, x0, y0, x0 + 0.2 * w, y0 + 0.25 * h)
+            tex = photo_crop(rng, pool[int(rng.integers(len(pool)))], h, cw)[0]
+            surface(mask, tex, walls[0].a + 0.1, walls[0].b, walls[0].c)
+        else:  # a box with a side face across a crease, or dark furniture
+            level = rng.uniform(8, 35) if kind == "dark" else None
+            front = _box(ys, xs, x0, y0, x1, y1)
+            surface(front, plain(rng, h, cw, level=level), d, rng.uniform(-0.02, 0.02))
+            if rng.random() < 0.6:  # a side face left of the front, receding from the crease
+                side_w = rng.uniform(0.03, 0.12) * w
+                slope = rng.uniform(0.05, 0.3)
+                side = _box(ys, xs, x0 - side_w, y0, x0, y1)
+                surface(side, plain(rng, h, cw, level=level), d - slope * x0, slope)
+        for wall in walls:
+            wall.texture = shadow(wall.texture, layers[-1].mask, rng).astype(np.float32)
+    lift_to_zero(layers, h, cw)
+    return layers, len(walls)
+
+
+def tiles(rng, h: int, cw: int) -> np.ndarray:
+    """A tiled floor or wall: a grid of grout lines every 12-40 px on a plain albedo."""
+    tex = plain(rng, h, cw)
+    period = rng.uniform(12, 40)
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float32)
+    grout = (np.mod(xs, period) < 2) | (np.mod(ys, period * rng.uniform(0.5, 1.0)) < 2)
+    tex[grout] *= rng.uniform(0.6, 0.85)
+    return tex
+
+
+def lift_to_zero(layers: list[Layer], h: int, cw: int) -> None:
+    """Lifts every layer by one amount if any is below 1e-3 px where its mask is (a side face's
+    far end): the scene stays the same room, a little nearer."""
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float64)
+    low = min(float(layer.disparity(xs[layer.mask], ys[layer.mask]).min(initial=np.inf)) for layer in layers)
+    if low < 1e-3:
+        for layer in layers:
+            layer.a += 1e-3 - low
+
+
+def highlight(rng, views: Views) -> tuple[int, int, int, float]:
+    """A specular highlight on the surface a random left pixel shows: a bright blob where the
+    light's mirror image lies, at k d of the surface's disparity d (k from 0.2 to 0.8, behind the
+    surface), so it moves less than the surface between the views. Added in both views, on that
+    surface only; the truth stays the surface's. Returns (y, x, layer, k)."""
+    h, w = views.disparity.shape
+    y, x = int(rng.integers(h)), int(rng.integers(w))
+    i = int(views.left_layer[y, x])
+    d = float(views.disparity[y, x])
+    k = rng.uniform(0.2, 0.8)
+    radius, peak = rng.uniform(3, 12), rng.uniform(40, 140)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    for view, ids, cx in ((views.left, views.left_layer, x), (views.right, views.right_layer, x - k * d)):
+        blob = peak * np.exp(-((xs - cx) ** 2 + (ys - y) ** 2) / (2 * radius**2))
+        view += np.where(ids == i, blob, 0)[..., None].astype(np.float32)
+    return y, x, i, k
+
+
+def scene(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float) -> Views:
+    """A training scene: a room at a random scale (0.5 to 1.2 of VGA's disparities, less for crops
+    narrower than 256 px, whose hand would leave the view)."""
+    return room(rng, pool, h, w, max_disp, rng.uniform(0.5, 1.2) * min(1.0, w / 256))
