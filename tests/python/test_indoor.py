@@ -27,13 +27,6 @@ def rooms(pool, count=12, seed=0, scale=0.8):
         yield layers, walls, render(layers, W)
 
 
-def local_std(grey, r=2):
-    """The standard deviation of each pixel's (2r+1)^2 window, edges replicated."""
-    p = np.pad(grey, r, mode="edge")
-    win = np.lib.stride_tricks.sliding_window_view(p, (2 * r + 1, 2 * r + 1))
-    return win.std(axis=(-1, -2))
-
-
 def test_each_right_pixel_shows_the_nearest_surface_at_its_left_point(pool):
     # the right view at x' is the texture of the layer it names, sampled at the left point x with
     # x - d(x) = x', and no nearer layer covers that point: exact warps and z-order occlusions
@@ -87,11 +80,13 @@ def test_walls_meet_at_creases_without_a_step(pool):
 def test_most_of_a_room_is_low_texture(pool):
     # the figure #45 trains and selects by: the share of pixels whose 5x5 window varies by under
     # 2 grey levels, measured on the left view before any camera effect
-    shares = []
-    for _, _, v in rooms(pool, count=12, seed=3):
-        grey = np.clip(v.left, 0, 255) @ camera.GREY
-        shares.append((local_std(grey) < 2).mean())
+    shares = [indoor.low_texture(v.left).mean() for _, _, v in rooms(pool, count=12, seed=3)]
     assert np.mean(shares) > 0.4, shares
+    # the measure itself: a flat view is all low texture, a noisy one none of it
+    flat = np.full((20, 30, 3), 100.0)
+    assert indoor.low_texture(flat).all()
+    noisy = flat + np.random.default_rng(0).normal(0, 20, flat.shape)
+    assert not indoor.low_texture(noisy).any()
 
 
 def test_a_highlight_moves_by_less_than_its_surface(pool):
@@ -155,3 +150,43 @@ def test_vignetting_darkens_the_corners_by_its_strength():
     assert v[20, 40, 0] == pytest.approx(1.0) and v[0, 0, 0] == pytest.approx(0.7)
     # halfway along the half-diagonal: r^2 = 1/4
     assert v[10, 20, 0] == pytest.approx(1 - 0.3 * 0.25, abs=1e-6)
+
+
+def test_the_held_out_writer_makes_an_all_pixels_set_and_its_low_texture_twin(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from conftest import read_pfm
+    from PIL import Image
+
+    out = tmp_path / "indoor"
+    cmd = [sys.executable, "-m", "phasornet.training.indoor", "write", str(out), "--photos"]
+    r = subprocess.run([*cmd, str(fake_photos(tmp_path / "photos")), "--count", "2", "--size", "64x128"],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    low = out.with_name("indoor.lowtex")
+    assert json.loads((out / "scenes.json").read_text())["set"] == "all"
+    assert json.loads((low / "scenes.json").read_text())["set"] == "lowtex"
+    for scene in ("scene_000", "scene_001"):
+        seen = np.asarray(Image.open(out / scene / "mask0nocc.png")) == 255
+        flat = np.asarray(Image.open(low / scene / "mask0nocc.png")) == 255
+        assert (flat <= seen).all() and 0.05 < flat.mean() < seen.mean() <= 1.0
+        np.testing.assert_array_equal(read_pfm(out / scene / "disp0GT.pfm"), read_pfm(low / scene / "disp0GT.pfm"))
+        for view in ("im0.png", "im1.png"):
+            assert (out / scene / view).read_bytes() == (low / scene / view).read_bytes()
+    r = subprocess.run([*cmd, str(tmp_path / "none")], capture_output=True, text=True)
+    assert r.returncode == 1 and "no manifest.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_pixel_is_non_occluded_where_the_right_view_shows_its_surface(pool):
+    hidden_inside = 0
+    for _, _, v in rooms(pool, count=8, seed=6):
+        seen = indoor.non_occluded(v)
+        xr = np.arange(W)[None, :] - v.disparity
+        assert not seen[xr < -0.5].any()  # matches left of the right view are never seen
+        ys, xs = np.nonzero(seen)
+        cols = np.rint(xr[ys, xs]).astype(int)
+        assert (v.right_layer[ys, cols] == v.left_layer[ys, xs]).all()
+        hidden_inside += int((~seen & (xr >= 0.5)).sum())  # behind a nearer surface
+    assert hidden_inside > 0

@@ -23,19 +23,26 @@ grey sensor, gain, noise, vignetting, blur, JPEG, a rectification residual) are 
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageFilter
 
-from . import photos
-from .photo_scenes import MAX_SLOPE, photo_crop
+from . import camera, photos
+from .photo_scenes import MAX_SLOPE, photo_crop, write_sets
 from .render import Layer, Views, render
 
 VGA_WIDTH = 640
 FAR_WALL = (5.0, 10.0)  # px at VGA: 3.4 to 6.8 m
 HAND = (80.0, 150.0)  # px at VGA: 0.23 to 0.42 m
 OBJECTS = ("box", "door", "desk", "dark", "window", "bars", "poster", "hand")
+# low texture, measured: a 5x5 window of the left view's luma varying by under 2 grey levels (its
+# standard deviation), where block matching has nothing to hold on to
+LOW_TEXTURE_RADIUS = 2
+LOW_TEXTURE_STD = 2.0
 
 
 def plain(rng, h: int, cw: int, level=None, grain=None) -> np.ndarray:
@@ -244,3 +251,81 @@ def scene(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float) -> Vie
     """A training scene: a room at a random scale (0.5 to 1.2 of VGA's disparities, less for crops
     narrower than 256 px, whose hand would leave the view)."""
     return room(rng, pool, h, w, max_disp, rng.uniform(0.5, 1.2) * min(1.0, w / 256))
+
+
+def low_texture(left: np.ndarray) -> np.ndarray:
+    """Where a view [h, w, 3] is low texture (LOW_TEXTURE_STD over a window of radius
+    LOW_TEXTURE_RADIUS, edges replicated): bool [h, w]."""
+    r = LOW_TEXTURE_RADIUS
+    grey = np.clip(left, 0, 255) @ camera.GREY
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(grey, r, mode="edge"), (2 * r + 1, 2 * r + 1))
+    return win.std(axis=(-1, -2)) < LOW_TEXTURE_STD
+
+
+def non_occluded(v: Views) -> np.ndarray:
+    """Left pixels the right view sees: the right pixel at x - d shows the same layer (bool)."""
+    h, w = v.disparity.shape
+    xr = np.rint(np.arange(w)[None, :] - v.disparity).astype(np.int64)
+    inside = xr >= 0
+    rows = np.arange(h)[:, None].repeat(w, 1)
+    return inside & (v.right_layer[rows, np.clip(xr, 0, w - 1)] == v.left_layer)
+
+
+def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, seed: int, effects: bool) -> None:
+    """A held-out indoor set (the held-out photos and a seed no training run uses): `out` in
+    `phasor eval --dataset middlebury`'s layout, `mask0nocc.png` the non-occluded pixels, and
+    `out.lowtex` the same scenes whose mask keeps the non-occluded low-texture pixels alone
+    (measured on the left view before the camera), for `--split noc`."""
+    pool = photos.load(photo_root, split)
+    rng = np.random.default_rng(seed)
+
+    def scenes():
+        for _ in range(count):
+            v = scene(rng, pool, h, w, 0.75 * w)
+            seen = non_occluded(v)
+            masks = {"main": seen, "lowtex": seen & low_texture(v.left)}
+            left, right = camera.pair(rng, v.left, v.right) if effects else (v.left, v.right)
+            yield left, right, v.disparity, {k: (m * 255).astype(np.uint8) for k, m in masks.items()}
+
+    label = {
+        "made_by": "phasornet.training.indoor write",
+        "photos": split,
+        "size": [h, w],
+        "seed": seed,
+        "camera_effects": effects,
+        "low_texture": f"5x5 luma std < {LOW_TEXTURE_STD:g} grey levels, non-occluded",
+    }
+    write_sets(out, label, scenes(), extra_sets=("lowtex",))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m phasornet.training.indoor", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    wr = sub.add_parser("write", help="write a held-out indoor set, and its low-texture twin OUT.lowtex")
+    wr.add_argument("out", type=Path)
+    wr.add_argument("--photos", type=Path, required=True, help="a folder from scripts/fetch_data.sh")
+    wr.add_argument("--split", choices=photos.SPLITS, default="heldout")
+    wr.add_argument("--count", type=int, default=40)
+    wr.add_argument("--size", default="240x320", help="HxW")
+    wr.add_argument("--seed", type=int, default=2028)
+    wr.add_argument("--no-camera-effects", action="store_true")
+    a = p.parse_args(argv)
+    try:
+        h, w = (int(v) for v in a.size.lower().split("x"))
+    except ValueError:
+        p.error(f"--size {a.size!r}: HxW")
+    if not (32 <= h <= 4096 and 64 <= w <= 4096):
+        p.error(f"--size {a.size}: H 32 to 4096, W 64 to 4096")
+    if not 1 <= a.count <= 10000:
+        p.error(f"--count {a.count}: 1 to 10000")
+    try:
+        write(a.out, a.photos, a.split, a.count, h, w, a.seed, not a.no_camera_effects)
+    except (photos.PhotoError, OSError) as e:
+        print(f"indoor: {e}", file=sys.stderr)
+        return 1
+    print(f"indoor: wrote {a.count} scenes to {a.out} and {a.out}.lowtex")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

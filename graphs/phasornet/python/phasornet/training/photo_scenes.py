@@ -262,6 +262,44 @@ def scene(rng, pool, h, w, max_disp, kind=None) -> Views:
     return (layered if kind == "layered" else warp)(rng, pool, h, w, max_disp)
 
 
+def write_sets(out: Path, label: dict, scenes, extra_sets: tuple[str, ...] = ()) -> None:
+    """Scenes in `phasor eval --dataset middlebury`'s layout, all or nothing: each item of
+    `scenes` is (left, right, disparity, masks), masks a dict from a set's name to its uint8
+    `mask0nocc.png` (255 kept). The first set, `out`, holds every scene; each name in
+    `extra_sets` is a sibling folder `out.NAME` with the same views and truth and that set's mask.
+    The finished folders replace old ones of the same names, and a failed run leaves none."""
+    final = Path(out)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    names = ("",) + tuple(f".{n}" for n in extra_sets)
+    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
+    try:
+        folders = {n: staging / (n or "main") for n in names}
+        count = 0
+        for i, (left, right, disparity, masks) in enumerate(scenes):
+            for n, root in folders.items():
+                d = root / f"scene_{i:03d}"
+                d.mkdir(parents=True, exist_ok=True)
+                for name, img in (("im0.png", left), ("im1.png", right)):
+                    atomic_write_png(d / name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
+                write_pfm(d / "disp0GT.pfm", disparity)
+                mask = masks.get(n.lstrip(".") or "main")
+                if mask is not None:
+                    atomic_write_png(d / "mask0nocc.png", mask)
+            count += 1
+        for n, root in folders.items():
+            tagged = dict(label, count=count, set=n.lstrip(".") or "all")
+            atomic_write_bytes(root / "scenes.json", (json.dumps(tagged, indent=1) + "\n").encode())
+        for n, root in folders.items():
+            dest = final.with_name(final.name + n)
+            if dest.exists():
+                shutil.rmtree(dest)
+            root.rename(dest)
+    except BaseException:  # a failed or interrupted run leaves nothing behind
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
+
+
 def write(
     out: Path, photo_root: Path, split: str, count: int, h: int, w: int, max_disp: float, seed: int, effects: bool
 ) -> None:
@@ -269,35 +307,21 @@ def write(
     disp0GT.pfm, half of each kind, with camera effects on the right view when asked."""
     pool = photos.load(photo_root, split)
     rng = np.random.default_rng(seed)
-    final = Path(out)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=final.parent))
-    try:
-        out = staging
+
+    def scenes():
         for i in range(count):
             v = scene(rng, pool, h, w, max_disp, KINDS[i % len(KINDS)])
-            right = camera.effects(rng, v.right) if effects else v.right
-            d = out / f"scene_{i:03d}"
-            d.mkdir(exist_ok=True)
-            for name, img in (("im0.png", v.left), ("im1.png", right)):
-                atomic_write_png(d / name, np.clip(np.rint(img), 0, 255).astype(np.uint8))
-            write_pfm(d / "disp0GT.pfm", v.disparity)
-        label = {
-            "made_by": "phasornet.training.photo_scenes write",
-            "photos": split,
-            "count": count,
-            "size": [h, w],
-            "max_disp": max_disp,
-            "seed": seed,
-            "camera_effects": effects,
-        }
-        atomic_write_bytes(out / "scenes.json", (json.dumps(label, indent=1) + "\n").encode())
-        if final.exists():  # all or nothing: the finished set replaces the old one
-            shutil.rmtree(final)
-        staging.rename(final)
-    except BaseException:  # a failed or interrupted run leaves nothing behind
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+            yield v.left, camera.effects(rng, v.right) if effects else v.right, v.disparity, {}
+
+    label = {
+        "made_by": "phasornet.training.photo_scenes write",
+        "photos": split,
+        "size": [h, w],
+        "max_disp": max_disp,
+        "seed": seed,
+        "camera_effects": effects,
+    }
+    write_sets(out, label, scenes())
 
 
 def main(argv=None) -> int:
