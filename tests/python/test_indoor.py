@@ -130,19 +130,20 @@ def test_a_grey_camera_gives_one_value_a_pixel_and_both_views_one_exposure(pool)
     assert all(0.75 < r < 1.33 for r in ratios), ratios
 
 
-def test_a_dark_exposure_is_noisier_for_its_signal():
-    # flat radiance: the noise over the signal grows as the exposure falls (read noise grows as
-    # 1 / sqrt(exposure), on a signal that falls with it)
-    flat = np.full((64, 64, 3), 120.0, np.float32)
-    draws = []
-    for seed in range(40):
-        left, _ = camera.pair(np.random.default_rng(seed), flat, flat, grey_prob=1.0)
-        centre = left[24:40, 24:40, 0]  # away from the vignetting's slope
-        draws.append((centre.mean(), centre.std() / max(centre.mean(), 1e-6)))
-    draws.sort()
-    dark, bright = draws[:10], draws[-10:]
-    # at least 3x: the read noise alone gives (1.3 / 0.25)^1.5 = 12x between the extremes
-    assert np.mean([r for _, r in dark]) > 3 * np.mean([r for _, r in bright])
+def test_a_dim_room_is_noisy_not_dark():
+    # auto-exposure: a flat radiance comes out at 70-150 grey levels, dim or bright; the gain of a
+    # room at 0.1 of the light amplifies read noise 10x and shot noise about 3x
+    flat = np.full((64, 64, 3), 40.0, np.float32)
+    noise = {}
+    for light in (0.1, 1.0):
+        stds = []
+        for seed in range(12):
+            left, _ = camera.pair(np.random.default_rng(seed), flat, flat, grey_prob=1.0, light=light)
+            centre = left[24:40, 24:40, 0]  # away from the vignetting's slope
+            assert 60 < centre.mean() < 160, (light, centre.mean())
+            stds.append(centre.std())
+        noise[light] = np.mean(stds)
+    assert noise[0.1] > 3 * noise[1.0], noise
 
 
 def test_vignetting_darkens_the_corners_by_its_strength():

@@ -2,7 +2,7 @@
 first does not: another gain and gamma, sensor noise, defocus blur, JPEG compression, and a
 rectification that is slightly off (a vertical offset of up to 1 px, a rotation of up to 0.1
 degrees), applied to the right view only. `pair`: a consumer stereo camera's two views of a room
-(indoor.py), grey or colour, dark or bright, with vignetting and the noise of low light. The
+(indoor.py), grey or colour, auto-exposed, with vignetting and the noise of a dim room. The
 ground truth stays the left view's, so the network learns to tolerate these, as it must on real
 pairs. Each effect is drawn independently with its own probability."""
 
@@ -84,24 +84,28 @@ def vignetting(h: int, w: int, strength: float) -> np.ndarray:
     return (1 - strength * r2)[..., None]
 
 
-def pair(rng: np.random.Generator, left: np.ndarray, right: np.ndarray, grey_prob: float = 0.5):
+def pair(rng: np.random.Generator, left: np.ndarray, right: np.ndarray, grey_prob: float = 0.5, light=None):
     """A stereo camera's two views of a scene's radiance [h, w, 3] (0..255, brighter where a lamp
-    or a window is): one exposure for the scene, dark to bright, then per view a gain within 5%, a
-    white balance within 3% per channel, vignetting, clipping at the sensor's white, a grey sensor
-    (luma in all three channels) for both views with probability `grey_prob`, defocus, shot and
-    read noise that dominate a dark exposure, JPEG, and for the right view a rectification
-    residual of up to 0.5 px and 0.05 degrees. Returns both views in 0..255."""
+    or a window is). Auto-exposure brings the left view's mean to 70-150 grey levels, the same
+    exposure for both views; the room's light (log-uniform 0.1 to 1 unless `light` is given) sets
+    the sensor's gain 1 / light, which amplifies read noise (0.5-2 levels at gain 1) and shot noise:
+    a dim room is noisy, not dark. Then per view a gain within 5%, a white balance within 3% per
+    channel and vignetting up to 40% in the corners, clipping at white (lamps, windows), a grey
+    sensor (BT.601 luma in all three channels) for both views with probability `grey_prob`,
+    defocus, JPEG, and for the right view a rectification residual of up to 0.5 px and 0.05
+    degrees. Returns both views in 0..255."""
     h, w = left.shape[:2]
-    exposure = math.exp(rng.uniform(math.log(0.25), math.log(1.3)))
+    light = math.exp(rng.uniform(math.log(0.15), 0.0)) if light is None else light
+    gain = 1.0 / light
+    exposure = rng.uniform(70, 150) / max(float(np.mean(left)), 1.0)
     grey = rng.random() < grey_prob
     radius = rng.uniform(0.3, 1.0) if rng.random() < 0.3 else 0.0
-    # low light: the read noise stands out more, the darker the exposure
-    sigma_read = rng.uniform(0.002, 0.02) / math.sqrt(exposure)
-    k_shot = rng.uniform(0, 0.02)
+    sigma_read = rng.uniform(0.002, 0.008) * gain
+    k_shot = rng.uniform(0.0005, 0.0025) * gain
     quality = int(rng.integers(40, 96)) if rng.random() < 0.4 else 0
     out = []
     for k, view in enumerate((left, right)):
-        v = view.astype(np.float32) / 255.0 * exposure * rng.uniform(0.95, 1.05)
+        v = view.astype(np.float32) * (exposure / 255.0) * rng.uniform(0.95, 1.05)
         v = v * rng.uniform(0.97, 1.03, 3).astype(np.float32) * vignetting(h, w, rng.uniform(0, 0.4))
         v = np.clip(v, 0, 1)
         if grey:
