@@ -23,16 +23,14 @@ grey sensor, gain, noise, vignetting, blur, JPEG, a rectification residual) are 
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageFilter
 
 from . import camera, photos
-from .photo_scenes import MAX_SLOPE, photo_crop, write_sets
+from .photo_scenes import MAX_SLOPE, photo_crop, run_writer, write_sets, writer_parser, writer_size
 from .render import Layer, Views, render
 
 VGA_WIDTH = 640
@@ -299,32 +297,21 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, s
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m phasornet.training.indoor", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    wr = sub.add_parser("write", help="write a held-out indoor set, and its low-texture twin OUT.lowtex")
-    wr.add_argument("out", type=Path)
-    wr.add_argument("--photos", type=Path, required=True, help="a folder from scripts/fetch_data.sh")
-    wr.add_argument("--split", choices=photos.SPLITS, default="heldout")
-    wr.add_argument("--count", type=int, default=40)
-    wr.add_argument("--size", default="240x320", help="HxW")
-    wr.add_argument("--seed", type=int, default=2028)
-    wr.add_argument("--no-camera-effects", action="store_true")
+    p, _ = writer_parser(
+        "python -m phasornet.training.indoor",
+        __doc__,
+        "write a held-out indoor set, and its low-texture twin OUT.lowtex",
+        "240x320",
+        2028,
+    )
     a = p.parse_args(argv)
-    try:
-        h, w = (int(v) for v in a.size.lower().split("x"))
-    except ValueError:
-        p.error(f"--size {a.size!r}: HxW")
-    if not (32 <= h <= 4096 and 64 <= w <= 4096):
-        p.error(f"--size {a.size}: H 32 to 4096, W 64 to 4096")
-    if not 1 <= a.count <= 10000:
-        p.error(f"--count {a.count}: 1 to 10000")
-    try:
-        write(a.out, a.photos, a.split, a.count, h, w, a.seed, not a.no_camera_effects)
-    except (photos.PhotoError, OSError) as e:
-        print(f"indoor: {e}", file=sys.stderr)
-        return 1
-    print(f"indoor: wrote {a.count} scenes to {a.out} and {a.out}.lowtex")
-    return 0
+    h, w = writer_size(p, a, (32, 64))
+    effects = not a.no_camera_effects
+    return run_writer(
+        "indoor",
+        lambda: write(a.out, a.photos, a.split, a.count, h, w, a.seed, effects),
+        f"wrote {a.count} scenes to {a.out} and {a.out}.lowtex",
+    )
 
 
 if __name__ == "__main__":

@@ -324,36 +324,65 @@ def write(
     write_sets(out, label, scenes())
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m phasornet.training.photo_scenes", description=__doc__.split("\n\n")[0])
+def writer_parser(prog: str, doc: str, help: str, size: str, seed: int):
+    """The `write` command line that photo_scenes and indoor share: the parser and its subcommand."""
+    p = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
-    wr = sub.add_parser("write", help="write scenes in the middlebury layout (a validation set)")
+    wr = sub.add_parser("write", help=help)
     wr.add_argument("out", type=Path)
     wr.add_argument("--photos", type=Path, required=True, help="a folder from scripts/fetch_data.sh")
     wr.add_argument("--split", choices=photos.SPLITS, default="heldout")
     wr.add_argument("--count", type=int, default=40)
-    wr.add_argument("--size", default="256x512", help="HxW")
-    wr.add_argument("--max-disp", type=float, default=120.0)
-    wr.add_argument("--seed", type=int, default=2027)
+    wr.add_argument("--size", default=size, help="HxW")
+    wr.add_argument("--seed", type=int, default=seed)
     wr.add_argument("--no-camera-effects", action="store_true")
-    a = p.parse_args(argv)
+    return p, wr
+
+
+def writer_size(p, a, least: tuple[int, int]) -> tuple[int, int]:
+    """--size as (h, w), each side from `least` to 4096, and --count from 1 to 10000; else the
+    parser's usage error."""
     try:
         h, w = (int(v) for v in a.size.lower().split("x"))
     except ValueError:
         p.error(f"--size {a.size!r}: HxW")
-    if not (16 <= h <= 4096 and 16 <= w <= 4096):
-        p.error(f"--size {a.size}: each side 16 to 4096")
-    if not (MIN_SCENE_DISP < a.max_disp < w):
-        p.error(f"--max-disp {a.max_disp}: above {MIN_SCENE_DISP} and below the width {w}")
+    if not (least[0] <= h <= 4096 and least[1] <= w <= 4096):
+        p.error(f"--size {a.size}: H {least[0]} to 4096, W {least[1]} to 4096")
     if not 1 <= a.count <= 10000:
         p.error(f"--count {a.count}: 1 to 10000")
+    return h, w
+
+
+def run_writer(name: str, write_all, done: str) -> int:
+    """Runs a writer: a one-line error naming the file on failure (exit 1), else `done`."""
     try:
-        write(a.out, a.photos, a.split, a.count, h, w, a.max_disp, a.seed, not a.no_camera_effects)
+        write_all()
     except (photos.PhotoError, OSError) as e:
-        print(f"photo_scenes: {e}", file=sys.stderr)
+        print(f"{name}: {e}", file=sys.stderr)
         return 1
-    print(f"photo_scenes: wrote {a.count} scenes to {a.out}")
+    print(f"{name}: {done}")
     return 0
+
+
+def main(argv=None) -> int:
+    p, wr = writer_parser(
+        "python -m phasornet.training.photo_scenes",
+        __doc__,
+        "write scenes in the middlebury layout (a validation set)",
+        "256x512",
+        2027,
+    )
+    wr.add_argument("--max-disp", type=float, default=120.0)
+    a = p.parse_args(argv)
+    h, w = writer_size(p, a, (16, 16))
+    if not (MIN_SCENE_DISP < a.max_disp < w):
+        p.error(f"--max-disp {a.max_disp}: above {MIN_SCENE_DISP} and below the width {w}")
+    effects = not a.no_camera_effects
+    return run_writer(
+        "photo_scenes",
+        lambda: write(a.out, a.photos, a.split, a.count, h, w, a.max_disp, a.seed, effects),
+        f"wrote {a.count} scenes to {a.out}",
+    )
 
 
 if __name__ == "__main__":
