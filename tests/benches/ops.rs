@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use phasor_ops::OpForm;
+use phasor_ops_onnx::OpForm;
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::{
     channel_layer_norm_graph, phase_only_graph, save_temp, soft_argmin_graph,

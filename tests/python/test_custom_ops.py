@@ -248,7 +248,7 @@ def test_empty_input_is_an_error(zoo):
     expect_error(
         zoo / "phase_only_custom.onnx",
         '{"x": np.zeros((1, 1, 0, 8), np.float32)}',
-        "ai.phasornet.PhaseOnly: input of shape [1, 1, 0, 8] is empty",
+        "ai.phasornet.PhaseOnly: input X of shape [1, 1, 0, 8] is empty",
     )
 
 

@@ -20,7 +20,8 @@ use std::collections::HashMap;
 
 use ndarray::ArrayD;
 use phasor_graph::{DType, Dim, Graph, Tensor, Value};
-use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, OpForm, PhaseOnly};
+use phasor_ops::{wavelet::Wavelet, Dwt2, Idwt2, Kernel, PhaseOnly};
+use phasor_ops_onnx::OpForm;
 use phasor_tests::*;
 use phasornet::{config::WqaForm, Config, Net, Weights};
 

@@ -7,7 +7,7 @@
 
 use ndarray::ArrayD;
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor};
-use phasor_ops::OpForm;
+use phasor_ops_onnx::OpForm;
 use phasor_tests::*;
 use phasornet::{Config, Net, Weights};
 

@@ -113,7 +113,7 @@ fn padding_to_a_multiple_of_32_then_cropping_is_proved_exact() {
 
 #[test]
 fn the_model_proto_carries_opsets_metadata_and_symbolic_dims() {
-    let mut g = phasor_tests::phase_only_graph(phasor_ops::OpForm::Custom).unwrap();
+    let mut g = phasor_tests::phase_only_graph(phasor_ops_onnx::OpForm::Custom).unwrap();
     g.doc_string = "doc".into();
     g.metadata.push(("k".into(), "v".into()));
     let m = g.to_model().unwrap();

@@ -9,8 +9,9 @@
 
 use ndarray::ArrayD;
 use phasor_ops::{
-    wavelet::Wavelet, Dwt2, DynamicConv3x3, Idwt2, OpForm, PhaseOnly, SoftArgmin, UpsampleVolume,
+    wavelet::Wavelet, Dwt2, DynamicConv3x3, Idwt2, PhaseOnly, SoftArgmin, UpsampleVolume,
 };
+use phasor_ops_onnx::OpForm;
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::*;
 
@@ -91,7 +92,7 @@ fn phase_only_of_rank_2_and_rank_5_inputs_in_every_runtime_and_form() {
                 .map(|i| Dim::sym(&format!("D{i}")))
                 .collect();
             let xv = g.input("x", DType::F32, &dims).unwrap();
-            let y = phasor_ops::phase_only::phase_only(
+            let y = phasor_ops_onnx::phase_only(
                 &mut g,
                 xv,
                 phasor_ops::phase_only::DEFAULT_EPSILON,
@@ -319,7 +320,7 @@ fn soft_argmin_of_rank_2_3_and_5_volumes_runs_in_both_forms() {
         for form in [OpForm::Custom, OpForm::Standard] {
             let mut g = Graph::new("soft_argmin_ranks");
             let xv = g.input("x", DType::F32, &dims).unwrap();
-            let y = phasor_ops::soft_argmin::soft_argmin(&mut g, xv, 2.0, window, form).unwrap();
+            let y = phasor_ops_onnx::soft_argmin(&mut g, xv, 2.0, window, form).unwrap();
             g.output(y, "y").unwrap();
             let name = format!("sa_rank{}_w{window}_{}", shape.len(), form.name());
             let path = save_temp(&g, &name);

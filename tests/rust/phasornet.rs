@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 
 use ndarray::ArrayD;
-use phasor_ops::OpForm;
+use phasor_ops_onnx::OpForm;
 use phasor_runtime::{Backend, Options, Session};
 use phasor_tests::{relative_to_scale, save_temp, Rng};
 use phasornet::{Config, ExportOptions, Weights};

@@ -10,7 +10,8 @@ pub use reference::*;
 pub use zoo::*;
 
 use ndarray::{ArrayD, IxDyn};
-use phasor_graph::{Graph, Tensor, XorShift};
+use phasor_graph::{Graph, Tensor};
+use phasor_io::XorShift;
 use phasor_ops::{Kernel, TensorView};
 use phasor_runtime::{Backend, Options, Session};
 
@@ -84,7 +85,7 @@ pub fn save_temp(g: &Graph, name: &str) -> tempfile::TempPath {
         .tempfile()
         .unwrap()
         .into_temp_path();
-    g.save(&path).unwrap();
+    phasor_io::write_atomic(&path, &g.to_bytes().unwrap()).unwrap();
     path
 }
 

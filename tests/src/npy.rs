@@ -61,6 +61,6 @@ pub fn write(path: &Path, a: &ArrayD<f32>) -> Result<(), String> {
     bytes.extend((header.len() as u16).to_le_bytes());
     bytes.extend(header.as_bytes());
     bytes.extend(a.iter().flat_map(|v| v.to_le_bytes()));
-    phasor_graph::write_atomic(path, &bytes)
+    phasor_io::write_atomic(path, &bytes)
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

@@ -1,7 +1,8 @@
 //! Small graphs with seeded weights, for the cross-runtime tests and the Python tests' zoo.
 
 use phasor_graph::{ConvOpts, DType, Dim, Graph, Result, Tensor, Value};
-use phasor_ops::{wavelet::Wavelet, OpForm};
+use phasor_ops::wavelet::Wavelet;
+use phasor_ops_onnx::OpForm;
 
 use crate::Rng;
 
@@ -164,7 +165,7 @@ pub fn phase_only_with_epsilon(form: OpForm, epsilon: f32) -> Result<Graph> {
         DType::F32,
         &[Dim::sym("N"), Dim::sym("C"), Dim::sym("H"), Dim::sym("W")],
     )?;
-    let y = phasor_ops::phase_only::phase_only(&mut g, x, epsilon, form)?;
+    let y = phasor_ops_onnx::phase_only(&mut g, x, epsilon, form)?;
     g.output(y, "y")?;
     Ok(g)
 }
@@ -179,8 +180,8 @@ pub fn wavelet_graph(wavelet: &str, channels: usize, form: OpForm) -> Result<Gra
         &[Dim::sym("N"), channels.into(), Dim::sym("H"), Dim::sym("W")],
     )?;
     let w = Wavelet::new(wavelet, "zero", "Dwt2").map_err(|e| g.begin("Dwt2").err(e.message))?;
-    let bands = phasor_ops::wavelet::dwt2(&mut g, x, &w, form)?;
-    let y = phasor_ops::wavelet::idwt2(&mut g, bands, &w, form)?;
+    let bands = phasor_ops_onnx::dwt2(&mut g, x, &w, form)?;
+    let y = phasor_ops_onnx::idwt2(&mut g, bands, &w, form)?;
     for (b, name) in bands.iter().zip(["ll", "lh", "hl", "hh"]) {
         g.output(*b, name)?;
     }
@@ -196,7 +197,7 @@ pub fn idwt_only_graph() -> Result<Graph> {
         let s = |d: &str| Dim::sym(&format!("{d}_{name}"));
         bands.push(g.input(name, DType::F32, &[s("N"), s("C"), s("h"), s("w")])?);
     }
-    phasor_ops::import_domain(&mut g);
+    phasor_ops_onnx::import_domain(&mut g);
     let ctx = g.begin("Idwt2");
     let attrs = vec![
         phasor_graph::attr_string("wavelet", "db3"),
@@ -277,7 +278,7 @@ pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
     let bias = g.input("bias", DType::F32, &[cb])?;
     let y = match form {
         OpForm::Custom => {
-            phasor_ops::import_domain(&mut g);
+            phasor_ops_onnx::import_domain(&mut g);
             let ctx = g.begin("ChannelLayerNorm");
             let shape = g.shape(x).to_vec();
             g.emit(
@@ -288,9 +289,9 @@ pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
                 vec![(DType::F32, shape)],
             )?[0]
         }
-        OpForm::Standard => phasor_ops::channel_layer_norm::channel_layer_norm(
-            &mut g, x, scale, bias, epsilon, form,
-        )?,
+        OpForm::Standard => {
+            phasor_ops_onnx::channel_layer_norm(&mut g, x, scale, bias, epsilon, form)?
+        }
     };
     g.output(y, "y")?;
     Ok(g)
@@ -301,7 +302,7 @@ pub fn channel_layer_norm_graph(form: OpForm, epsilon: f32) -> Result<Graph> {
 pub fn soft_argmin_graph(form: OpForm, hypotheses: usize, step: f32, window: u32) -> Result<Graph> {
     let mut g = Graph::new(&format!("soft_argmin_{}", form.name()));
     let x = nchw(&mut g, "x", hypotheses)?;
-    let y = phasor_ops::soft_argmin::soft_argmin(&mut g, x, step, window, form)?;
+    let y = phasor_ops_onnx::soft_argmin(&mut g, x, step, window, form)?;
     g.output(y, "y")?;
     Ok(g)
 }
@@ -311,7 +312,7 @@ pub fn soft_argmin_graph(form: OpForm, hypotheses: usize, step: f32, window: u32
 pub fn upsample_volume_graph(form: OpForm, hypotheses: usize) -> Result<Graph> {
     let mut g = Graph::new(&format!("upsample_volume_{}", form.name()));
     let x = nchw(&mut g, "x", hypotheses)?;
-    let y = phasor_ops::upsample_volume::upsample_volume(&mut g, x, form)?;
+    let y = phasor_ops_onnx::upsample_volume(&mut g, x, form)?;
     g.output(y, "y")?;
     Ok(g)
 }
@@ -332,7 +333,7 @@ pub fn dynamic_conv_graph(form: OpForm, cin: usize, cout: usize) -> Result<Graph
             3i64.into(),
         ],
     )?;
-    let y = phasor_ops::dynamic_conv::dynamic_conv3x3(&mut g, x, w, form)?;
+    let y = phasor_ops_onnx::dynamic_conv3x3(&mut g, x, w, form)?;
     g.output(y, "y")?;
     Ok(g)
 }

@@ -138,8 +138,7 @@ pub fn time_stack(
         .tempfile()
         .context("cannot create a temporary model file")?
         .into_temp_path();
-    g.save(&file)
-        .with_context(|| format!("cannot write {}", file.display()))?;
+    crate::save_model(g, &file)?;
     let mut s = Session::load(&file, backend, opts)?;
     let x = ArrayD::from_shape_fn(&shape[..], |i| {
         ((i[1] * 7 + i[2] * 3 + i[3]) % 17) as f32 / 8.5 - 1.0

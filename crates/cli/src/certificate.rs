@@ -25,14 +25,15 @@ use anyhow::{bail, Context, Result};
 use ndarray::{ArrayD, ArrayViewD, IxDyn};
 use phasor_graph::{DType, Dim, Graph};
 use phasor_onnx_proto::{self as pb, prost::Message};
-use phasor_ops::{Attrs, OpForm, DOMAIN};
+use phasor_ops::{Attrs, DOMAIN};
+use phasor_ops_onnx::OpForm;
 use phasor_runtime::{Backend, Options, Session};
 
 /// The largest model file read (protobuf's own limit on a message).
 const MAX_MODEL_BYTES: u64 = 2 << 30;
 
 pub fn read_model(path: &Path) -> Result<pb::ModelProto> {
-    let bytes = phasor_graph::read_input(path, MAX_MODEL_BYTES)
+    let bytes = phasor_io::read_input(path, MAX_MODEL_BYTES)
         .with_context(|| format!("reading {}", path.display()))?;
     let model = pb::ModelProto::decode(bytes.as_slice())
         .with_context(|| format!("{}: not an ONNX model", path.display()))?;
@@ -414,7 +415,7 @@ pub fn node_bound(tol: f64, scale: f64, spread: f64, terms: usize) -> f64 {
 }
 
 /// The array with each value moved by one float32 ulp, up or down by a seeded stream.
-fn nudged(x: &ArrayD<f32>, rng: &mut phasor_graph::XorShift) -> ArrayD<f32> {
+fn nudged(x: &ArrayD<f32>, rng: &mut phasor_io::XorShift) -> ArrayD<f32> {
     x.mapv(|v| {
         if rng.unit_f64() < 0.5 {
             v.next_up()
@@ -495,7 +496,7 @@ fn check_group(
         }
     }
     let capture = dir.join("capture.onnx");
-    phasor_graph::write_atomic(&capture, &with_outputs(m, &wanted).encode_to_vec())?;
+    phasor_io::write_atomic(&capture, &with_outputs(m, &wanted).encode_to_vec())?;
     let mut run = Session::load(&capture, Backend::Ort, opts)?.run(inputs)?;
     let own = run.len() - wanted.len();
     let mut values: HashMap<String, ArrayD<f32>> = run.split_off(own).into_iter().collect();
@@ -525,7 +526,7 @@ fn check_group(
             feeds.push(t);
         }
         let op = n.op_type.as_deref().unwrap_or("");
-        let ys = phasor_ops::emit_node(op, &NodeAttrs(n), &mut sg, &args, OpForm::Standard)
+        let ys = phasor_ops_onnx::emit_node(op, &NodeAttrs(n), &mut sg, &args, OpForm::Standard)
             .with_context(|| {
                 format!(
                     "node `{}`: {DOMAIN}.{op} is not an op of these kernels",
@@ -539,11 +540,11 @@ fn check_group(
         }
     }
     let path = dir.join("standard_forms.onnx");
-    sg.save(&path)?;
+    crate::save_model(&sg, &path)?;
     let mut session = Session::load(&path, Backend::Ort, opts)?;
     let views: Vec<ArrayViewD<f32>> = feeds.iter().map(|t| values[*t].view()).collect();
     let got = session.run(&views)?;
-    let mut rng = phasor_graph::XorShift::new(0x5EED);
+    let mut rng = phasor_io::XorShift::new(0x5EED);
     let spread = {
         let noisy: Vec<ArrayD<f32>> = feeds
             .iter()
@@ -591,7 +592,7 @@ fn check_group(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use phasor_ops::soft_argmin::soft_argmin;
+    use phasor_ops_onnx::soft_argmin;
 
     /// x [1, 4, 2, 2] -> a = LeakyRelu(x) -> v = a + a -> SoftArgmin(v, window) as `disparity`;
     /// and x -> LeakyRelu -> `side`, which does not read v.

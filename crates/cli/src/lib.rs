@@ -17,7 +17,7 @@ pub mod limits;
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
 /// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
-    let bytes = match phasor_graph::read_input(path, phasor_eval::formats::MAX_FILE_BYTES) {
+    let bytes = match phasor_io::read_input(path, phasor_eval::formats::MAX_FILE_BYTES) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             bail!("{}: no such image file", path.display())
@@ -53,7 +53,7 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
 
 /// Writes every file atomically or none of them, with an error naming the file that failed.
 pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
-    phasor_graph::write_atomic_all(files).map_err(|(p, e)| {
+    phasor_io::write_atomic_all(files).map_err(|(p, e)| {
         let none = if files.len() > 1 {
             " (nothing was written)"
         } else {
@@ -61,6 +61,14 @@ pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
         };
         anyhow::anyhow!("cannot write {}: {e}{none}", p.display())
     })
+}
+
+/// Encodes `g` and writes it atomically to `path`, first removing what killed writers left there.
+pub fn save_model(g: &phasor_graph::Graph, path: &Path) -> anyhow::Result<()> {
+    let bytes = g.to_bytes()?;
+    phasor_io::remove_stale_temporaries(path);
+    phasor_io::write_atomic(path, &bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// A PhasorNet export loaded in one runtime, run on image pairs.

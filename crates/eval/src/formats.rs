@@ -91,7 +91,7 @@ pub fn write_disparity(path: &Path, d: &Disparity) -> Result<(), FormatError> {
 }
 
 /// The bytes of a disparity file in the format `path`'s extension names, for callers that write
-/// it together with other files ([`phasor_graph::write_atomic_all`]).
+/// it together with other files ([`phasor_io::write_atomic_all`]).
 pub fn encode_disparity(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> {
     match ext(path).as_str() {
         "pfm" => Ok(encode_pfm(d)),
@@ -200,14 +200,14 @@ pub const MAX_FILE_BYTES: u64 = (MAX_PIXELS as u64) * 8 + (1 << 20);
 /// A regular file of at most [`MAX_FILE_BYTES`]: a FIFO or a device named as a disparity or an
 /// image is refused, not waited on.
 fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
-    phasor_graph::read_input(path, MAX_FILE_BYTES).map_err(|error| FormatError::Io {
+    phasor_io::read_input(path, MAX_FILE_BYTES).map_err(|error| FormatError::Io {
         path: path.to_path_buf(),
         error,
     })
 }
 
 fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
-    phasor_graph::write_atomic(path, bytes).map_err(|error| FormatError::Write {
+    phasor_io::write_atomic(path, bytes).map_err(|error| FormatError::Write {
         path: path.to_path_buf(),
         error,
     })

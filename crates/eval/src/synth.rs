@@ -16,7 +16,7 @@
 
 use std::path::Path;
 
-use phasor_graph::XorShift;
+use phasor_io::XorShift;
 
 use crate::formats::{write_pfm, Disparity, FormatError};
 
@@ -295,7 +295,7 @@ fn draw_scenes(
                     path: p.clone(),
                     message: e.to_string(),
                 })?;
-            phasor_graph::write_atomic(&p, &bytes).map_err(|e| io(&p, e))
+            phasor_io::write_atomic(&p, &bytes).map_err(|e| io(&p, e))
         };
         use image::ImageEncoder;
         save_png("im0.png", im0, image::ExtendedColorType::Rgb8)?;
@@ -312,7 +312,7 @@ fn draw_scenes(
             cy = height as f64 / 2.0
         );
         let p = dir.join("calib.txt");
-        phasor_graph::write_atomic(&p, calib.as_bytes()).map_err(|e| io(&p, e))?;
+        phasor_io::write_atomic(&p, calib.as_bytes()).map_err(|e| io(&p, e))?;
     }
     Ok(())
 }

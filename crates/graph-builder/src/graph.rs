@@ -1,8 +1,6 @@
 //! The graph under construction: values, nodes, initializers, scopes, and the ModelProto it becomes.
 
-use crate::atomic::write_atomic;
 use std::collections::{BTreeMap, HashMap, HashSet};
-use std::path::Path;
 
 use pb::type_proto;
 use phasor_onnx_proto as pb;
@@ -665,28 +663,10 @@ impl Graph {
         })
     }
 
-    /// Encodes the model and writes it atomically to `path`.
-    pub fn save(&self, path: &Path) -> Result<(), SaveError> {
-        let model = self.to_model()?;
-        crate::atomic::remove_stale_temporaries(path);
-        write_atomic(path, &pb::prost::Message::encode_to_vec(&model)).map_err(|error| {
-            SaveError::Io {
-                path: path.to_path_buf(),
-                error,
-            }
-        })
+    /// The model's protobuf encoding: the bytes of a `.onnx` file.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        Ok(pb::prost::Message::encode_to_vec(&self.to_model()?))
     }
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum SaveError {
-    #[error(transparent)]
-    Graph(#[from] GraphError),
-    #[error("cannot write {}: {error}", path.display())]
-    Io {
-        path: std::path::PathBuf,
-        error: std::io::Error,
-    },
 }
 
 enum DimAtomOwned {

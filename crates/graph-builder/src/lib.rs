@@ -17,23 +17,15 @@
 //! assert_eq!(model.graph.unwrap().node.len(), 1);
 //! ```
 
-pub mod atomic;
 pub mod dim;
 pub mod graph;
-pub mod input;
 pub mod ops;
-pub mod seeded;
 pub mod tensor;
 
-pub use atomic::{write_atomic, write_atomic_all};
 pub use dim::Dim;
-pub use graph::{
-    format_shape, Graph, GraphError, NodeCtx, Result, SaveError, Value, DEFAULT_OPSET,
-};
-pub use input::{read_input, read_input_text};
+pub use graph::{format_shape, Graph, GraphError, NodeCtx, Result, Value, DEFAULT_OPSET};
 pub use ops::{
     attr_float, attr_int, attr_ints, attr_string, broadcast, ConvOpts, PadMode, ResizeMode,
 };
 pub use phasor_onnx_proto as proto;
-pub use seeded::XorShift;
 pub use tensor::{DType, Tensor, TensorData};

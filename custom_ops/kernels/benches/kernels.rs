@@ -26,7 +26,7 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
 
 /// Deterministic values in [-1, 1), from the project's seeded stream.
 fn values(n: usize) -> Vec<f32> {
-    let mut s = phasor_graph::XorShift::new(1);
+    let mut s = phasor_io::XorShift::new(1);
     (0..n).map(|_| s.signed_f32()).collect()
 }
 

@@ -18,9 +18,7 @@
 
 use rayon::prelude::*;
 
-use phasor_graph::{DType, Dim, Graph, Value};
-
-use crate::{check_f32, in_pool, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{in_pool, Attrs, DimLike, Kernel, OpError, TensorView};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChannelLayerNorm {
@@ -134,26 +132,8 @@ impl Kernel for ChannelLayerNorm {
         Ok(ChannelLayerNorm { epsilon })
     }
 
-    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
-        crate::check_arity::<Self>(inputs.len())?;
+    fn shape_rule<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
         Ok(vec![self.output_shape(inputs)?])
-    }
-
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
-        crate::check_arity::<Self>(inputs.len())?;
-        let x: Vec<Vec<i64>> = inputs
-            .iter()
-            .map(|s| s.iter().map(|&d| d as i64).collect())
-            .collect();
-        let refs: Vec<&[i64]> = x.iter().map(|s| s.as_slice()).collect();
-        self.output_shape(&refs)?;
-        if inputs[0].contains(&0) {
-            return Err(OpError::new(
-                Self::OP_TYPE,
-                format!("input X of shape {:?} is empty", inputs[0]),
-            ));
-        }
-        Ok(vec![inputs[0].to_vec()])
     }
 
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
@@ -205,70 +185,6 @@ impl Kernel for ChannelLayerNorm {
 
     fn summed_terms(&self, inputs: &[&[usize]]) -> usize {
         inputs[0].get(1).copied().unwrap_or(1)
-    }
-
-    fn emit(
-        &self,
-        g: &mut Graph,
-        inputs: &[Value],
-        form: OpForm,
-    ) -> phasor_graph::Result<Vec<Value>> {
-        Ok(vec![channel_layer_norm(
-            g,
-            inputs[0],
-            inputs[1],
-            inputs[2],
-            self.epsilon,
-            form,
-        )?])
-    }
-}
-
-/// Emits the channel LayerNorm of `x` (`[N, C, ...]`) with `scale` and `bias` (`[C]`): the custom
-/// node, or its standard decomposition.
-pub fn channel_layer_norm(
-    g: &mut Graph,
-    x: Value,
-    scale: Value,
-    bias: Value,
-    epsilon: f32,
-    form: OpForm,
-) -> phasor_graph::Result<Value> {
-    let op = ChannelLayerNorm { epsilon };
-    let ctx = g.begin(ChannelLayerNorm::OP_TYPE);
-    for v in [x, scale, bias] {
-        check_f32(g, &ctx, v)?;
-    }
-    let shapes: Vec<&[Dim]> = [x, scale, bias].iter().map(|v| g.shape(*v)).collect();
-    let shape = op.output_shape(&shapes).map_err(|e| ctx.err(e.message))?;
-    match form {
-        OpForm::Custom => {
-            crate::import_domain(g);
-            let attrs = vec![phasor_graph::attr_float("epsilon", epsilon)];
-            Ok(g.emit(
-                &ctx,
-                crate::DOMAIN,
-                &[Some(x), Some(scale), Some(bias)],
-                attrs,
-                vec![(DType::F32, shape)],
-            )?[0])
-        }
-        OpForm::Standard => {
-            // [1, C, 1, ...]: the parameters broadcast along axis 1
-            let mut dims = vec![Dim::from(1i64), shape[1].clone()];
-            dims.resize(shape.len(), Dim::from(1i64));
-            let mean = g.reduce_mean(x, &[1], true)?;
-            let d = g.sub(x, mean)?;
-            let sq = g.mul(d, d)?;
-            let var = g.reduce_mean(sq, &[1], true)?;
-            let var = g.add_scalar(var, epsilon)?;
-            let sd = g.sqrt(var)?;
-            let y = g.div(d, sd)?;
-            let w = g.reshape(scale, &dims)?;
-            let b = g.reshape(bias, &dims)?;
-            let y = g.mul(y, w)?;
-            g.add(y, b)
-        }
     }
 }
 

@@ -1,9 +1,9 @@
-//! The `ai.phasornet` custom operators: their contract, their kernels, and the graph forms that
-//! emit them (as the custom node, or lowered to standard ONNX ops).
+//! The `ai.phasornet` custom operators: their contract and their kernels, with no ONNX types.
 //!
 //! Domain `ai.phasornet`, version 1. This crate is the one place the contract is written; the
 //! tract, onnxruntime and plugin crates are thin adapters that parse attributes, check dtypes and
-//! call [`Kernel::output_shapes`] and [`Kernel::compute`].
+//! call [`Kernel::output_shapes`] and [`Kernel::compute`], and `phasor-ops-onnx` emits each op
+//! into a graph (as the custom node, or lowered to standard ONNX ops).
 //!
 //! | op | inputs -> outputs | attributes | semantics |
 //! |---|---|---|---|
@@ -56,58 +56,6 @@ pub fn register_all<R: Registrar>(registrar: &mut R) -> Result<(), R::Error> {
     registrar.add::<UpsampleVolume>()?;
     registrar.add::<SoftArgmin>()?;
     registrar.add::<DynamicConv3x3>()
-}
-
-/// Emits the domain's op `op_type`, its attributes read from `attrs`, on `inputs` in `form`.
-/// `None`: the domain has no such op.
-pub fn emit_node(
-    op_type: &str,
-    attrs: &dyn Attrs,
-    g: &mut phasor_graph::Graph,
-    inputs: &[phasor_graph::Value],
-    form: OpForm,
-) -> Option<Result<Vec<phasor_graph::Value>, String>> {
-    struct Emitter<'a> {
-        op_type: &'a str,
-        attrs: &'a dyn Attrs,
-        g: &'a mut phasor_graph::Graph,
-        inputs: &'a [phasor_graph::Value],
-        form: OpForm,
-        done: Option<Result<Vec<phasor_graph::Value>, String>>,
-    }
-    impl Registrar for Emitter<'_> {
-        type Error = std::convert::Infallible;
-        fn add<K: Kernel>(&mut self) -> Result<(), Self::Error> {
-            if self.done.is_none() && K::OP_TYPE == self.op_type {
-                self.done = Some(if self.inputs.len() != K::NUM_INPUTS {
-                    Err(format!(
-                        "{}: takes {} inputs, got {}",
-                        K::OP_TYPE,
-                        K::NUM_INPUTS,
-                        self.inputs.len()
-                    ))
-                } else {
-                    K::from_attrs(self.attrs)
-                        .map_err(|e| e.to_string())
-                        .and_then(|k| {
-                            k.emit(self.g, self.inputs, self.form)
-                                .map_err(|e| e.to_string())
-                        })
-                });
-            }
-            Ok(())
-        }
-    }
-    let mut e = Emitter {
-        op_type,
-        attrs,
-        g,
-        inputs,
-        form,
-        done: None,
-    };
-    let Ok(()) = register_all(&mut e);
-    e.done
 }
 
 /// [`Kernel::summed_terms`] of the domain's op `op_type` with its attributes from `attrs`, for
@@ -211,7 +159,7 @@ impl Attrs for EveryFloat {
 /// For the kernels' tests: `n` values in [-1, 1) from the project's seeded stream.
 #[cfg(test)]
 pub(crate) fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = phasor_graph::XorShift::new(seed);
+    let mut s = phasor_io::XorShift::new(seed);
     (0..n).map(|_| s.signed_f32()).collect()
 }
 
@@ -258,22 +206,6 @@ pub(crate) fn epsilon_attr(
     Ok(epsilon)
 }
 
-/// The concrete output shape of a one-input op from its shape rule over `i64` dims (`rule`),
-/// then the check that X is not empty: [`Kernel::output_shapes`] for SoftArgmin and
-/// UpsampleVolume.
-pub(crate) fn concrete_shape(
-    op: &'static str,
-    x: &[usize],
-    rule: impl FnOnce(&[i64]) -> Result<Vec<i64>, OpError>,
-) -> Result<Vec<Vec<usize>>, OpError> {
-    let dims: Vec<i64> = x.iter().map(|&d| d as i64).collect();
-    let y = rule(&dims)?;
-    if x.contains(&0) {
-        return Err(OpError::new(op, format!("input X of shape {x:?} is empty")));
-    }
-    Ok(vec![y.into_iter().map(|d| d as usize).collect()])
-}
-
 /// The one output's shape for `inputs`, once X's data fills its shape and the one output buffer
 /// has that shape's size: the checks of a one-input, one-output [`Kernel::compute`], which the
 /// onnxruntime adapters call directly (SoftArgmin, UpsampleVolume and DynamicConv3x3).
@@ -304,12 +236,37 @@ pub trait Kernel:
 
     fn from_attrs(attrs: &dyn Attrs) -> Result<Self, OpError>;
 
-    /// The shape rule over any dimension type (symbolic in tract and in the builder). It checks
-    /// ranks and subband agreement; emptiness and sizes need concrete dims ([`Kernel::output_shapes`]).
-    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError>;
+    /// The shape rule over any dimension type (symbolic in tract and in the builder), given
+    /// NUM_INPUTS shapes. It checks ranks and subband agreement; emptiness and sizes need
+    /// concrete dims ([`Kernel::output_shapes`]).
+    fn shape_rule<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError>;
 
-    /// Checks the concrete input shapes and returns the output shapes.
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError>;
+    /// [`Kernel::shape_rule`] after the check of the number of inputs.
+    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
+        check_arity::<Self>(inputs.len())?;
+        self.shape_rule(inputs)
+    }
+
+    /// Checks the concrete input shapes and returns the output shapes: the shape rule, then the
+    /// check that X (the first input) is not empty. Ops with size limits of their own add them.
+    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
+        let dims: Vec<Vec<i64>> = inputs
+            .iter()
+            .map(|s| s.iter().map(|&d| d as i64).collect())
+            .collect();
+        let refs: Vec<&[i64]> = dims.iter().map(Vec::as_slice).collect();
+        let out = self.shapes(&refs)?;
+        if inputs[0].contains(&0) {
+            return Err(OpError::new(
+                Self::OP_TYPE,
+                format!("input X of shape {:?} is empty", inputs[0]),
+            ));
+        }
+        Ok(out
+            .into_iter()
+            .map(|s| s.into_iter().map(|d| d as usize).collect())
+            .collect())
+    }
 
     /// Fills `outputs`, whose lengths match [`Kernel::output_shapes`].
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError>;
@@ -320,16 +277,6 @@ pub trait Kernel:
     fn summed_terms(&self, _inputs: &[&[usize]]) -> usize {
         1
     }
-
-    /// Emits this op on `inputs` (NUM_INPUTS of them) in `form`: the custom node, or its
-    /// standard decomposition. [`emit_node`] takes a model's node this way, so that `phasor check`
-    /// can hold each custom node to its standard form on the activations the model gives it.
-    fn emit(
-        &self,
-        g: &mut phasor_graph::Graph,
-        inputs: &[phasor_graph::Value],
-        form: OpForm,
-    ) -> phasor_graph::Result<Vec<phasor_graph::Value>>;
 
     /// Checks, allocates and computes: the whole op on owned buffers.
     fn evaluate(&self, inputs: &[TensorView]) -> Result<Vec<OwnedTensor>, OpError> {
@@ -388,35 +335,6 @@ pub fn dtype_error(op: &'static str, index: usize, found: &str) -> OpError {
         op,
         format!("input {index} is {found}; only float32 is supported"),
     )
-}
-
-/// The builder's error for a non-float32 input, worded as [`dtype_error`].
-pub(crate) fn check_f32(
-    g: &phasor_graph::Graph,
-    ctx: &phasor_graph::NodeCtx,
-    v: phasor_graph::Value,
-) -> phasor_graph::Result<()> {
-    if g.dtype(v) != phasor_graph::DType::F32 {
-        return Err(ctx.err(format!(
-            "input `{}` is {}; only float32 is supported",
-            g.name_of(v),
-            g.dtype(v)
-        )));
-    }
-    Ok(())
-}
-
-/// The channel count (axis 1) of `v`, which a standard-op form's fixed weights need known.
-pub(crate) fn channels_of(
-    g: &phasor_graph::Graph,
-    ctx: &phasor_graph::NodeCtx,
-    v: phasor_graph::Value,
-) -> phasor_graph::Result<usize> {
-    g.shape(v)
-        .get(1)
-        .and_then(|d| d.as_const())
-        .map(|c| c as usize)
-        .ok_or_else(|| ctx.err("the standard-op form needs a constant channel count (axis 1)"))
 }
 
 /// An output buffer shared by a kernel's tasks on the pool. Each kernel that shares one gives
@@ -540,46 +458,10 @@ impl DimLike for i64 {
     }
 }
 
-impl DimLike for phasor_graph::Dim {
-    fn add_i(&self, c: i64) -> Self {
-        self + c
-    }
-    fn mul_i(&self, c: i64) -> Self {
-        self * c
-    }
-    fn div_floor_i(&self, d: i64) -> Self {
-        self.div_floor(d)
-    }
-    fn as_known(&self) -> Option<i64> {
-        self.as_const()
-    }
-}
-
 /// `[a, b, c]`, for error messages.
 pub fn format_dims<D: std::fmt::Display>(dims: &[D]) -> String {
     let parts: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
     format!("[{}]", parts.join(", "))
-}
-
-/// How a graph carries the domain's ops: as custom nodes, or lowered to standard ONNX.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum OpForm {
-    Custom,
-    Standard,
-}
-
-impl OpForm {
-    pub fn name(self) -> &'static str {
-        match self {
-            OpForm::Custom => "custom",
-            OpForm::Standard => "standard",
-        }
-    }
-}
-
-/// Declares the domain's opset in `g` (idempotent).
-pub fn import_domain(g: &mut phasor_graph::Graph) {
-    g.set_opset(DOMAIN, DOMAIN_VERSION);
 }
 
 #[cfg(test)]
@@ -691,31 +573,6 @@ mod tests {
     }
 
     #[test]
-    fn symbolic_and_concrete_shape_rules_agree() {
-        use phasor_graph::Dim;
-        let h = Dim::sym("H");
-        for name in ["haar", "db3", "db4"] {
-            let w = Wavelet::new(name, "zero", "Dwt2").unwrap();
-            for n in [4i64, 7, 8, 61] {
-                let at_n = |d: Dim| d.eval(&|s| (s == "H").then_some(n));
-                assert_eq!(
-                    at_n(w.analysis_len(&h)),
-                    Some(w.analysis_len(&n)),
-                    "{name} {n}"
-                );
-                assert_eq!(
-                    at_n(w.synthesis_len(&h)),
-                    Some(w.synthesis_len(&n)),
-                    "{name} {n}"
-                );
-            }
-        }
-        // db3 keeps (n + 5) / 2 coefficients and rebuilds 2n - 4 samples
-        let db3 = Wavelet::db3();
-        assert_eq!((db3.analysis_len(&9i64), db3.synthesis_len(&9i64)), (7, 14));
-    }
-
-    #[test]
     fn a_refused_allocation_names_the_op_the_buffer_and_its_bytes() {
         let n = usize::MAX / 2;
         let e = try_zeroed::<f32>("Dwt2", "an output", n).unwrap_err();
@@ -726,18 +583,6 @@ mod tests {
                 n as u128 * 4
             )
         );
-    }
-
-    #[test]
-    fn forms_and_the_domain_are_named_as_exports_write_them() {
-        assert_eq!(
-            (OpForm::Custom.name(), OpForm::Standard.name()),
-            ("custom", "standard")
-        );
-        let mut g = phasor_graph::Graph::new("g");
-        assert_eq!(g.opset(DOMAIN), None);
-        import_domain(&mut g);
-        assert_eq!(g.opset("ai.phasornet"), Some(1));
     }
 
     #[test]

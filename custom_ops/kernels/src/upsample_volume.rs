@@ -20,9 +20,7 @@
 
 use rayon::prelude::*;
 
-use phasor_graph::{ConvOpts, DType, Graph, ResizeMode, Tensor, Value};
-
-use crate::{check_f32, in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, OpForm, TensorView};
+use crate::{in_pool, try_zeroed, Attrs, DimLike, Kernel, OpError, TensorView};
 
 #[derive(Clone, Debug, Default, PartialEq, Eq, Hash)]
 pub struct UpsampleVolume;
@@ -68,14 +66,8 @@ impl Kernel for UpsampleVolume {
         Ok(UpsampleVolume)
     }
 
-    fn shapes<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
-        crate::check_arity::<Self>(inputs.len())?;
+    fn shape_rule<D: DimLike>(&self, inputs: &[&[D]]) -> Result<Vec<Vec<D>>, OpError> {
         Ok(vec![self.output_shape(inputs[0])?])
-    }
-
-    fn output_shapes(&self, inputs: &[&[usize]]) -> Result<Vec<Vec<usize>>, OpError> {
-        crate::check_arity::<Self>(inputs.len())?;
-        crate::concrete_shape(Self::OP_TYPE, inputs[0], |x| self.output_shape(x))
     }
 
     fn compute(&self, inputs: &[TensorView], outputs: &mut [&mut [f32]]) -> Result<(), OpError> {
@@ -126,56 +118,6 @@ impl Kernel for UpsampleVolume {
                 },
             )
         })?
-    }
-
-    fn emit(
-        &self,
-        g: &mut Graph,
-        inputs: &[Value],
-        form: OpForm,
-    ) -> phasor_graph::Result<Vec<Value>> {
-        Ok(vec![upsample_volume(g, inputs[0], form)?])
-    }
-}
-
-/// Twice the hypotheses of a volume in the standard form: a fixed 1x1 conv, hypothesis 2i is i,
-/// 2i+1 the mean of i and i+1, the last repeated. D must be known.
-pub fn deepen_volume(g: &mut Graph, x: Value) -> phasor_graph::Result<Value> {
-    let ctx = g.begin("DeepenVolume");
-    let d = crate::channels_of(g, &ctx, x)?;
-    let mut m = vec![0f32; 2 * d * d];
-    for i in 0..d {
-        m[(2 * i) * d + i] = 1.0;
-        m[(2 * i + 1) * d + i] += 0.5;
-        m[(2 * i + 1) * d + (i + 1).min(d - 1)] += 0.5;
-    }
-    let wv = g.constant(Tensor::f32(&[2 * d, d, 1, 1], m))?;
-    g.conv(x, wv, None, &ConvOpts::valid())
-}
-
-/// Emits the upsampling of the volume `x` (`[N, D, H, W]`) to the next scale: the custom node,
-/// or its standard form ([`deepen_volume`], then `Resize`).
-pub fn upsample_volume(g: &mut Graph, x: Value, form: OpForm) -> phasor_graph::Result<Value> {
-    let ctx = g.begin(UpsampleVolume::OP_TYPE);
-    check_f32(g, &ctx, x)?;
-    let shape = UpsampleVolume
-        .output_shape(g.shape(x))
-        .map_err(|e| ctx.err(e.message))?;
-    match form {
-        OpForm::Custom => {
-            crate::import_domain(g);
-            Ok(g.emit(
-                &ctx,
-                crate::DOMAIN,
-                &[Some(x)],
-                vec![],
-                vec![(DType::F32, shape)],
-            )?[0])
-        }
-        OpForm::Standard => {
-            let deeper = deepen_volume(g, x)?;
-            g.resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")
-        }
     }
 }
 
@@ -230,7 +172,7 @@ mod tests {
             [1, 48, 9, 13],
         ] {
             let len: usize = shape.iter().product();
-            let mut s = phasor_graph::XorShift::new(21);
+            let mut s = phasor_io::XorShift::new(21);
             let x: Vec<f32> = (0..len).map(|_| s.signed_f32() * 3.0).collect();
             let out = UpsampleVolume
                 .evaluate(&[TensorView {

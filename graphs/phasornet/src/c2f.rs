@@ -9,14 +9,14 @@ impl Net<'_> {
     /// Twice the hypotheses of a volume (a fixed 1x1 conv: hypothesis 2i is i, 2i+1 the mean
     /// of i and i+1, the last repeated).
     pub fn deepen_volume(&mut self, cv: Value) -> Result<Value> {
-        phasor_ops::upsample_volume::deepen_volume(&mut self.g, cv)
+        phasor_ops_onnx::deepen_volume(&mut self.g, cv)
     }
 
     /// Twice the hypotheses and twice the size (bilinear): `ai.phasornet.UpsampleVolume`, or in
     /// the standard form [`Net::deepen_volume`] then `Resize` (the two maps commute; that order
     /// runs the conv at a quarter of the pixels).
     pub fn upsample_volume(&mut self, cv: Value) -> Result<Value> {
-        phasor_ops::upsample_volume::upsample_volume(&mut self.g, cv, self.form)
+        phasor_ops_onnx::upsample_volume(&mut self.g, cv, self.form)
     }
 
     /// CVR: fuse a volume with the left features, refine with light convs and LeakyReLU, as a

@@ -86,7 +86,7 @@ impl Net<'_> {
             let fatt = n.g.reshape(filter, &fatt)?;
             let w = n.g.mul(w, catt)?;
             let w = n.g.mul(w, fatt)?;
-            phasor_ops::dynamic_conv::dynamic_conv3x3(&mut n.g, x, w, n.form)
+            phasor_ops_onnx::dynamic_conv3x3(&mut n.g, x, w, n.form)
         })
     }
 

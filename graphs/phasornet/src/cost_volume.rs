@@ -31,6 +31,6 @@ impl Net<'_> {
     /// over the hypotheses within `window` of the largest (0: all) (`ai.phasornet.SoftArgmin`,
     /// or its decomposition in the standard form).
     pub fn soft_argmin(&mut self, cv: Value, step: f32, window: u32) -> Result<Value> {
-        phasor_ops::soft_argmin::soft_argmin(&mut self.g, cv, step, window, self.form)
+        phasor_ops_onnx::soft_argmin(&mut self.g, cv, step, window, self.form)
     }
 }

@@ -26,7 +26,7 @@ impl Net<'_> {
             let (ql, kr) = if n.cfg.phase {
                 let mut phase = Vec::new();
                 for t in [xl, xr] {
-                    let phi = phasor_ops::phase_only::phase_only(&mut n.g, t, 1e-5, n.form)?;
+                    let phi = phasor_ops_onnx::phase_only(&mut n.g, t, 1e-5, n.form)?;
                     phase.push(n.conv("phase_proj", phi, c, 1, 1, 1, false)?);
                 }
                 (n.g.add(q_l, phase[0])?, n.g.add(k_r, phase[1])?)

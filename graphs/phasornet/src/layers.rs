@@ -122,7 +122,7 @@ impl Net<'_> {
             let w = n.param("weight", &[c], Init::Const(1.0))?;
             let b = n.param("bias", &[c], Init::Const(0.0))?;
             let eps = phasor_ops::channel_layer_norm::DEFAULT_EPSILON;
-            phasor_ops::channel_layer_norm::channel_layer_norm(&mut n.g, x, w, b, eps, n.form)
+            phasor_ops_onnx::channel_layer_norm(&mut n.g, x, w, b, eps, n.form)
         })
     }
 

@@ -19,7 +19,8 @@ pub mod weights;
 mod wqa;
 
 use phasor_graph::{DType, Dim, Graph, PadMode, Result, Tensor, Value};
-use phasor_ops::{OpForm, Wavelet};
+use phasor_ops::Wavelet;
+use phasor_ops_onnx::OpForm;
 
 pub use config::{Config, WqaForm, VARIANTS};
 pub use error::Error;

@@ -5,7 +5,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use phasor_graph::{Tensor, XorShift};
+use phasor_graph::Tensor;
+use phasor_io::XorShift;
 
 use crate::error::Error;
 use crate::mismatch::{WeightProblems, WeightsMismatch};
@@ -130,7 +131,7 @@ impl Weights {
     /// PyTorch pickles are refused: reading one runs whatever code it holds.
     pub fn from_file(path: &Path) -> Result<Weights, Error> {
         let bytes =
-            phasor_graph::read_input(path, MAX_WEIGHTS_BYTES).map_err(|e| Error::WeightsRead {
+            phasor_io::read_input(path, MAX_WEIGHTS_BYTES).map_err(|e| Error::WeightsRead {
                 path: path.to_path_buf(),
                 message: e.to_string(),
             })?;
@@ -380,7 +381,7 @@ pub fn save_safetensors(
     };
     let data =
         safetensors::tensor::serialize(views, metadata).map_err(|e| failed(e.to_string()))?;
-    phasor_graph::write_atomic(path, &data).map_err(|e| failed(e.to_string()))
+    phasor_io::write_atomic(path, &data).map_err(|e| failed(e.to_string()))
 }
 
 #[cfg(test)]

@@ -25,7 +25,7 @@ impl Net<'_> {
         }
         let bands = [processed[0], processed[1], processed[2], processed[3]];
         let wavelet = self.wavelet.clone();
-        let y = phasor_ops::wavelet::idwt2(&mut self.g, bands, &wavelet, self.form)?;
+        let y = phasor_ops_onnx::idwt2(&mut self.g, bands, &wavelet, self.form)?;
         // the inverse of an odd length is one longer; the crop also gives tract x's dims
         self.g.crop_like(y, x, &[2, 3])
     }
@@ -41,7 +41,7 @@ impl Net<'_> {
         self.scoped("attn", |n| {
             let (q, k, v) = match form {
                 WqaForm::Asymmetric | WqaForm::Symmetric => {
-                    let bands = phasor_ops::wavelet::dwt2(&mut n.g, x, &wavelet, n.form)?;
+                    let bands = phasor_ops_onnx::dwt2(&mut n.g, x, &wavelet, n.form)?;
                     let q = n.wavelet_branch("q", x, &bands)?;
                     if form == WqaForm::Symmetric {
                         let k = n.wavelet_branch("k", x, &bands)?;

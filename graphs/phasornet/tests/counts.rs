@@ -6,10 +6,10 @@
 use phasornet::{build, Config, ExportOptions, Weights};
 
 fn flops_by_scope(h: i64, w: i64) -> Vec<(String, String, f64)> {
-    flops_in_form(h, w, phasor_ops::OpForm::Custom)
+    flops_in_form(h, w, phasor_ops_onnx::OpForm::Custom)
 }
 
-fn flops_in_form(h: i64, w: i64, ops: phasor_ops::OpForm) -> Vec<(String, String, f64)> {
+fn flops_in_form(h: i64, w: i64, ops: phasor_ops_onnx::OpForm) -> Vec<(String, String, f64)> {
     let opts = ExportOptions {
         config: Config::default(),
         ops,
@@ -56,7 +56,10 @@ fn odconv_flops_match_a_hand_derivation_in_both_forms() {
     // each decoder level's ODConv is a 3x3 conv c -> c (c = 32 << level) at 1 / 2^level of the
     // padded size; the custom DynamicConv3x3 counts as its standard form's MatMul
     let (hp, wp) = (96.0, 160.0);
-    for ops in [phasor_ops::OpForm::Custom, phasor_ops::OpForm::Standard] {
+    for ops in [
+        phasor_ops_onnx::OpForm::Custom,
+        phasor_ops_onnx::OpForm::Standard,
+    ] {
         let nodes = flops_in_form(67, 131, ops);
         for level in 0..3 {
             let c = (32 << level) as f64;

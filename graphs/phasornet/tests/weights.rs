@@ -9,7 +9,7 @@ use phasornet::{build, Config, Error, ExportOptions, Weights};
 fn options() -> ExportOptions {
     ExportOptions {
         config: Config::default(),
-        ops: phasor_ops::OpForm::Custom,
+        ops: phasor_ops_onnx::OpForm::Custom,
         size: None,
         probes: false,
     }

@@ -13,7 +13,7 @@ fn run(args: &[String]) -> Result<(), String> {
             let bytes = std::fs::read(input).map_err(|e| format!("cannot read {input}: {e}"))?;
             let model = phasor_onnx_proto::ModelProto::decode(bytes.as_slice())
                 .map_err(|e| format!("{input}: not an ONNX model: {e}"))?;
-            phasor_graph::write_atomic(output.as_ref(), &model.encode_to_vec())
+            phasor_io::write_atomic(output.as_ref(), &model.encode_to_vec())
                 .map_err(|e| format!("cannot write {output}: {e}"))
         }
         [flag, backend, model, input_dir, output_dir] if flag == "--run" => {
@@ -43,7 +43,9 @@ fn run(args: &[String]) -> Result<(), String> {
             std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {dir}: {e}"))?;
             for (name, g) in phasor_tests::zoo().map_err(|e| e.to_string())? {
                 let path = std::path::Path::new(dir).join(format!("{name}.onnx"));
-                g.save(&path).map_err(|e| e.to_string())?;
+                let bytes = g.to_bytes().map_err(|e| e.to_string())?;
+                phasor_io::write_atomic(&path, &bytes)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
             }
             Ok(())
         }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{Parser, ValueEnum};
-use phasor_ops::OpForm;
+use phasor_ops_onnx::OpForm;
 use phasornet::{Config, ExportOptions, Weights};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -160,7 +160,7 @@ fn choose_config(args: &Args, file: Option<&Weights>) -> anyhow::Result<Config> 
     let mut config = match (&args.config, &args.variant, &trained) {
         (Some(p), _, _) => {
             // a configuration is a few hundred bytes; 1 MiB leaves room for any formatting
-            let text = phasor_graph::read_input_text(p, 1 << 20)
+            let text = phasor_io::read_input_text(p, 1 << 20)
                 .with_context(|| format!("cannot read configuration {}", p.display()))?;
             Config::from_json(&text, args.variant.as_deref())
                 .map_err(|e| anyhow::anyhow!("configuration {}: {e}", p.display()))?
@@ -304,7 +304,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         phasornet::weights::save_safetensors(p, &used, Some(&config))
             .map_err(anyhow::Error::msg)?;
     }
-    g.save(&args.out)?;
+    phasor_cli::save_model(&g, &args.out)?;
     if args.summary {
         print_summary(&g, &used, size.unwrap_or((384, 1248)));
     }

@@ -147,7 +147,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         println!("{line}");
     }
     if let Some(p) = &a.json {
-        phasor_graph::write_atomic(p, serde_json::to_string_pretty(&reports)?.as_bytes())
+        phasor_io::write_atomic(p, serde_json::to_string_pretty(&reports)?.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())

@@ -115,7 +115,7 @@ pub fn run(a: CheckArgs) -> anyhow::Result<()> {
             .collect();
         let downstream = cert::downstream_outputs(&proto, &volumes);
         let probed = cert::with_outputs(&proto, &volumes);
-        phasor_graph::write_atomic(
+        phasor_io::write_atomic(
             &dir.path().join(format!("{label}.probed.onnx")),
             &probed.encode_to_vec(),
         )?;
@@ -196,7 +196,7 @@ pub fn run(a: CheckArgs) -> anyhow::Result<()> {
             let cut = cert::cut_at(&f.proto, &volumes, &shapes)
                 .with_context(|| format!("cutting {} at its volumes", f.path.display()))?;
             let path = dir.path().join(format!("{}.cut.onnx", f.label));
-            phasor_graph::write_atomic(&path, &cut.encode_to_vec())?;
+            phasor_io::write_atomic(&path, &cut.encode_to_vec())?;
             for run in runs.iter().filter(|run| run.form == k) {
                 let mut feeds: Vec<ArrayViewD<f32>> = vec![l.view(), r.view()];
                 feeds.extend(reference.volumes.iter().map(|v| v.view()));

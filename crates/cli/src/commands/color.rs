@@ -30,7 +30,7 @@ pub fn run(a: ColorArgs) -> anyhow::Result<()> {
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
     let (png, lo, hi) = crate::encode_colour(&d, a.range)
         .with_context(|| format!("colouring {}", a.disparity.display()))?;
-    phasor_graph::write_atomic(&a.out, &png)
+    phasor_io::write_atomic(&a.out, &png)
         .with_context(|| format!("cannot write {}", a.out.display()))?;
     say_colour_range(&a.out, lo, hi);
     Ok(())

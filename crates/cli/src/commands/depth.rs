@@ -257,7 +257,7 @@ impl CalibrationFiles {
         let texts = paths
             .iter()
             .map(|p| {
-                phasor_graph::read_input_text(p, MAX_CALIB_BYTES)
+                phasor_io::read_input_text(p, MAX_CALIB_BYTES)
                     .with_context(|| format!("cannot read calibration {}", p.display()))
             })
             .collect::<anyhow::Result<Vec<String>>>()?;

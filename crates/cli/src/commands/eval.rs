@@ -190,7 +190,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             "dataset": ds, "root": root, "split": a.split.clone().unwrap_or_else(|| dataset.splits()[0].to_string()),
             "model": a.model, "predictions": a.pred_dir, "images": results.iter().map(|(n, m)| json_of(n, m)).collect::<Vec<_>>(), "total": json_of("total", &total),
         });
-        phasor_graph::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())
+        phasor_io::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if let Some(p) = &a.csv {
@@ -198,7 +198,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         for r in &rows {
             text += &(r.join(",") + "\n");
         }
-        phasor_graph::write_atomic(p, text.as_bytes())
+        phasor_io::write_atomic(p, text.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())

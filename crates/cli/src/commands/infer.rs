@@ -134,7 +134,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         }
     } else if let Some(list) = &a.list {
         // 64 MiB: a list of a few hundred thousand pairs
-        let text = phasor_graph::read_input_text(list, 64 << 20)
+        let text = phasor_io::read_input_text(list, 64 << 20)
             .with_context(|| format!("cannot read {}", list.display()))?;
         for (i, line) in text
             .lines()

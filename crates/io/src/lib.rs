@@ -1,0 +1,11 @@
+//! The file and randomness plumbing every crate shares, with no ONNX in it: bounded reads of the
+//! files a user names ([`read_input`]), all-or-nothing atomic writes ([`write_atomic_all`]), and
+//! the project's one seeded stream ([`XorShift`]).
+
+pub mod atomic;
+pub mod input;
+pub mod seeded;
+
+pub use atomic::{remove_stale_temporaries, write_atomic, write_atomic_all};
+pub use input::{read_input, read_input_text};
+pub use seeded::XorShift;
