@@ -18,9 +18,10 @@ case "$crate" in
   phasor-ops) dependents=phasor-ops,phasor-tests,phasornet ;;
   phasornet) dependents=phasornet,phasor-tests,phasor-cli ;;
   phasor-eval) dependents=phasor-eval,phasor-cli ;;
-  phasor-graph) dependents=phasor-graph,phasor-tests,phasornet,phasor-eval ;;
+  phasor-graph) dependents=phasor-graph,phasor-tests,phasornet ;;
+  phasor-io) dependents=phasor-io,phasor-tests,phasornet,phasor-eval ;;
   *)
-    echo "usage: scripts/mutants.sh phasor-ops|phasornet|phasor-eval|phasor-graph [cargo-mutants arguments]" >&2
+    echo "usage: scripts/mutants.sh phasor-ops|phasornet|phasor-eval|phasor-graph|phasor-io [cargo-mutants arguments]" >&2
     exit 2
     ;;
 esac

@@ -364,7 +364,7 @@ def test_arguments_are_checked_before_any_work(scene, tmp_path):
         (["--calib", scene / "calib.txt", "--ply", tmp_path / "p.ply"], "--ply needs --left"),
         (["--calib", scene / "calib.txt", "--depth", scene / "truth.pfm"], "truth.pfm"),
         (["--calib", scene / "calib.txt", "--depth", scene / "calib.txt"], "calib.txt"),
-        (["--calib", scene / "calib.txt", "--calib-size", "12", "--depth", tmp_path / "z.pfm"], "WIDTHxHEIGHT"),
+        (["--calib", scene / "calib.txt", "--calib-size", "12", "--depth", tmp_path / "z.pfm"], "is not WxH"),
     ]
     before = sorted(p.name for p in scene.iterdir())
     truth = (scene / "truth.pfm").read_bytes()

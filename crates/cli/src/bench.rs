@@ -35,7 +35,7 @@ pub struct Report {
     pub peak_rss_bytes: Option<u64>,
     /// The model's counted GFLOPs at this size (from its `phasornet.flops_per_pixel`).
     pub gflops: Option<f64>,
-    /// Time per op kind (see [`op_kind`]) and per paper module (see [`module`]) in one profiled
+    /// Time per op kind (see [`phasornet::naming::op_kind`]) and per paper module (see [`module`]) in one profiled
     /// run, in milliseconds, largest first.
     pub by_kind: Vec<(String, f64)>,
     pub by_module: Vec<(String, f64)>,
@@ -170,36 +170,6 @@ impl Report {
     }
 }
 
-/// The op kinds of the paper's breakdown (docs/performance.md), from a node's name and op type.
-/// Custom and standard-op exports sort alike: their lowerings keep the `phase_only`, `dwt2` and
-/// `idwt2` scopes.
-pub fn op_kind(node: &str, op: &str) -> &'static str {
-    let scope = node.rsplit_once('/').map_or("", |(s, _)| s);
-    let leaf = node.rsplit('/').next().unwrap_or(node);
-    if op == "PhaseOnly" || scope.ends_with(".phase_only") || leaf.starts_with("PhaseOnly") {
-        "PhaseOnly (FFT)"
-    } else if matches!(op, "Dwt2" | "Idwt2")
-        || scope.ends_with(".dwt2")
-        || scope.ends_with(".idwt2")
-        || leaf.starts_with("Dwt2")
-        || leaf.starts_with("Idwt2")
-    {
-        "Dwt2/Idwt2 (wavelets)"
-    } else if scope.contains(".odconv") {
-        "ODConv"
-    } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose" | "PointwiseConv")
-        || leaf.starts_with("Conv")
-    {
-        "convs"
-    } else if scope.contains(".attn") && !scope.contains(".attn.norm") {
-        "attention maps"
-    } else if matches!(op, "ReorderInput" | "ReorderOutput") {
-        "layout (NCHWc reorders)"
-    } else {
-        "other (norms, activations, copies)"
-    }
-}
-
 fn totals<'a>(times: &'a [NodeTime], key: impl Fn(&'a NodeTime) -> &'a str) -> Vec<(String, f64)> {
     let mut m: std::collections::HashMap<&str, f64> = Default::default();
     for t in times {
@@ -329,7 +299,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         run(&mut prof)?;
         run(&mut prof)?;
         let times = prof.take_profile()?;
-        by_kind = totals(&times, |t| op_kind(&t.node, &t.op));
+        by_kind = totals(&times, |t| phasornet::naming::op_kind(&t.node, &t.op));
         by_module = totals(&times, |t| phasornet::naming::module(&t.node));
         by_component = totals(&times, |t| phasornet::naming::paper_component(&t.node));
         by_op = totals(&times, |t| t.op.as_str());
@@ -452,63 +422,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn nodes_sort_into_the_papers_kinds() {
-        let cases = [
-            (
-                "feature.stages.0.0.attn/PhaseOnly",
-                "PhaseOnly",
-                "PhaseOnly (FFT)",
-            ),
-            (
-                "feature.stages.0.0.attn.phase_only/MatMul_2",
-                "MatMul",
-                "PhaseOnly (FFT)",
-            ),
-            (
-                "refine.encoder.0.block.attn/Idwt2",
-                "Idwt2",
-                "Dwt2/Idwt2 (wavelets)",
-            ),
-            (
-                "refine.encoder.0.block.attn.dwt2/Conv_3",
-                "Conv",
-                "Dwt2/Idwt2 (wavelets)",
-            ),
-            ("refine.decoder.0.cdga.odconv/MatMul", "MatMul", "ODConv"),
-            (
-                "refine.decoder.0.cdga.odconv.kernel_fc/Conv",
-                "Conv",
-                "ODConv",
-            ),
-            ("c2f.cvr2/LeakyRelu_nchwc", "Conv", "convs"),
-            ("refine.input/Add", "PointwiseConv", "convs"),
-            (
-                "feature.stages.1.0.attn/Conv_2.matmul",
-                "OptMatMul",
-                "convs",
-            ),
-            (
-                "feature.stages.1.0.attn/Softmax",
-                "Softmax",
-                "attention maps",
-            ),
-            (
-                "feature.stages.1.0.attn.norm/Div",
-                "Div",
-                "other (norms, activations, copies)",
-            ),
-            (
-                "ReorderOutput_token_12",
-                "ReorderOutput",
-                "layout (NCHWc reorders)",
-            ),
-        ];
-        for (node, op, kind) in cases {
-            assert_eq!(op_kind(node, op), kind, "{node}");
-        }
-    }
-
-    #[test]
     fn the_reference_is_the_notes_conv_stack_at_a_quarter_of_the_padded_size() {
         let (g, shape) = reference_stack(384, 1248).unwrap();
         assert_eq!(shape, [1, 64, 96, 312]);
@@ -533,7 +446,7 @@ mod tests {
             t("b/Conv", "Conv", 3000.0),
             t("c/Conv_2", "Conv", 500.0),
         ];
-        let v = totals(&times, |t| op_kind(&t.node, &t.op));
+        let v = totals(&times, |t| phasornet::naming::op_kind(&t.node, &t.op));
         assert_eq!(
             v,
             [

@@ -8,10 +8,12 @@ use phasor_eval::Disparity;
 use phasor_runtime::{Backend, Options, Session};
 
 pub mod bench;
+pub mod camera;
 pub mod certificate;
 pub mod commands;
 pub mod host;
 pub mod limits;
+pub mod version;
 
 /// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against

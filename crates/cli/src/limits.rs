@@ -126,20 +126,34 @@ pub fn parse_tolerance(s: &str) -> Result<f64, String> {
 }
 
 /// A clap parser for `HxW` sizes, within 1..=[`MAX_SIDE`] per side (the model's own bounds are
-/// checked where the size is used).
+/// checked where the size is used). Returns (H, W).
 pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (h, w) = s
-        .split_once('x')
-        .ok_or_else(|| format!("`{s}` is not HxW"))?;
-    let parse = |v: &str| v.parse::<usize>().map_err(|_| format!("`{s}` is not HxW"));
-    let (h, w) = (parse(h)?, parse(w)?);
-    if h == 0 || w == 0 {
+    parse_sides(s, "HxW")
+}
+
+/// A clap parser for `WxH` sizes, as calibration files record them, with [`parse_size`]'s
+/// bounds. Returns (W, H).
+pub fn parse_size_wh(s: &str) -> Result<(usize, usize), String> {
+    parse_sides(s, "WxH")
+}
+
+/// Two sides `AxB` (or `AXB`), each a whole number from 1 to [`MAX_SIDE`], in the order written.
+fn parse_sides(s: &str, form: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}` is not {form}"))?;
+    let parse = |v: &str| {
+        v.parse::<usize>()
+            .map_err(|_| format!("`{s}` is not {form}"))
+    };
+    let (a, b) = (parse(a)?, parse(b)?);
+    if a == 0 || b == 0 {
         return Err(format!("`{s}`: sizes must be positive"));
     }
-    if h > MAX_SIDE || w > MAX_SIDE {
+    if a > MAX_SIDE || b > MAX_SIDE {
         return Err(format!("`{s}`: each side must be at most {MAX_SIDE}"));
     }
-    Ok((h, w))
+    Ok((a, b))
 }
 
 #[cfg(test)]
@@ -154,6 +168,13 @@ mod tests {
             .contains("at most 16384"));
         assert!(parse_size("0x5").is_err());
         assert!(parse_size("18446744073709551616x5").is_err());
+        // the calibration size is written as calibration files write it, width first
+        assert_eq!(parse_size_wh("640X480"), Ok((640, 480)));
+        assert_eq!(parse_size("16384x1"), Ok((16384, 1)));
+        assert!(parse_size_wh("16385x1")
+            .unwrap_err()
+            .contains("at most 16384"));
+        assert!(parse_size_wh("640x").unwrap_err().contains("is not WxH"));
         assert_eq!(parse_tolerance("1e-5"), Ok(1e-5));
         for bad in ["nan", "inf", "-1", "x"] {
             assert!(parse_tolerance(bad).is_err(), "{bad}");

@@ -531,3 +531,53 @@ fn help_explains_every_flag() {
         assert!(text.contains(flag), "--help does not mention {flag}");
     }
 }
+
+#[test]
+fn phasor_export_and_the_alias_write_the_same_bytes_and_say_their_version() {
+    let tmp = scratch();
+    let (a, b) = (tmp.path().join("sub.onnx"), tmp.path().join("alias.onnx"));
+    let args = [
+        "--variant",
+        "lite",
+        "--ops",
+        "standard",
+        "--height",
+        "64",
+        "--width",
+        "96",
+    ];
+    let sub = Command::new(env!("CARGO_BIN_EXE_phasor"))
+        .arg("export")
+        .arg(&a)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(sub.status.success(), "{}", stderr(&sub));
+    let o = export(&[&[b.to_str().unwrap()], &args[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (x, y) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(
+        x.len() > 100_000 && x == y,
+        "{} vs {} bytes",
+        x.len(),
+        y.len()
+    );
+
+    for bin in [
+        env!("CARGO_BIN_EXE_phasor"),
+        env!("CARGO_BIN_EXE_phasor-export"),
+    ] {
+        let v = Command::new(bin).arg("--version").output().unwrap();
+        let text = String::from_utf8_lossy(&v.stdout).into_owned();
+        let name = Path::new(bin).file_name().unwrap().to_str().unwrap();
+        let first = format!("{name} {} (commit ", env!("CARGO_PKG_VERSION"));
+        assert!(v.status.success() && text.starts_with(&first), "{text}");
+        for part in [
+            "ONNX opset 20",
+            "ai.phasornet version 1",
+            "phasornet-real-v5 (the `default`",
+        ] {
+            assert!(text.contains(part), "{name}: {part:?} in {text}");
+        }
+    }
+}

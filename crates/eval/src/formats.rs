@@ -153,8 +153,8 @@ pub fn encode_depth(
     }
 }
 
-/// The longest side of a disparity file, mask or image any tool reads.
-pub const MAX_SIDE: usize = 16384;
+/// The longest side of a disparity file, mask or image any tool reads: the project's one limit.
+pub const MAX_SIDE: usize = phasor_io::MAX_SIDE;
 
 /// The most pixels a disparity or mask file may declare: 2^28 (16384 x 16384), far beyond any
 /// benchmark's images, so that a forged header cannot make a reader allocate without bound.

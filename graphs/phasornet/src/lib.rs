@@ -6,6 +6,7 @@
 
 mod c2f;
 mod cdga;
+pub mod choose;
 pub mod config;
 mod cost_volume;
 mod error;

@@ -1,6 +1,14 @@
-//! The graph's node names read as the paper's parts: which module of the figure, and which
-//! component of the paper's efficiency table, a node of the export belongs to (by its scope).
-//! `phasor bench` sums its per-node profile by these.
+//! The graph's node and parameter names read as the paper's parts: the one table from a name to
+//! its scope, its module of the figure, its component of the paper's efficiency table, and its
+//! kind of op. `phasor bench` sums its per-node profile by these, and `phasor export --summary`
+//! its parameters and FLOPs by [`scope`].
+
+/// A parameter's or node's scope two levels deep (`feature.stages`, `refine.stream1`): the rows
+/// of `phasor export --summary`.
+pub fn scope(name: &str) -> String {
+    let scope = name.split('/').next().unwrap_or(name);
+    scope.split('.').take(2).collect::<Vec<_>>().join(".")
+}
 
 /// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest).
 pub fn module(node: &str) -> &'static str {
@@ -48,6 +56,36 @@ pub fn paper_component(node: &str) -> &'static str {
         "WQA (DWT/IDWT)"
     } else {
         "backbone"
+    }
+}
+
+/// The op kinds of the paper's breakdown (docs/performance.md), from a node's name and op type.
+/// Custom and standard-op exports sort alike: their lowerings keep the `phase_only`, `dwt2` and
+/// `idwt2` scopes.
+pub fn op_kind(node: &str, op: &str) -> &'static str {
+    let scope = node.rsplit_once('/').map_or("", |(s, _)| s);
+    let leaf = node.rsplit('/').next().unwrap_or(node);
+    if op == "PhaseOnly" || scope.ends_with(".phase_only") || leaf.starts_with("PhaseOnly") {
+        "PhaseOnly (FFT)"
+    } else if matches!(op, "Dwt2" | "Idwt2")
+        || scope.ends_with(".dwt2")
+        || scope.ends_with(".idwt2")
+        || leaf.starts_with("Dwt2")
+        || leaf.starts_with("Idwt2")
+    {
+        "Dwt2/Idwt2 (wavelets)"
+    } else if scope.contains(".odconv") {
+        "ODConv"
+    } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose" | "PointwiseConv")
+        || leaf.starts_with("Conv")
+    {
+        "convs"
+    } else if scope.contains(".attn") && !scope.contains(".attn.norm") {
+        "attention maps"
+    } else if matches!(op, "ReorderInput" | "ReorderOutput") {
+        "layout (NCHWc reorders)"
+    } else {
+        "other (norms, activations, copies)"
     }
 }
 
@@ -112,5 +150,69 @@ mod tests {
             "CDGA"
         );
         assert_eq!(paper_component("c2f/ReduceMax_3"), "backbone");
+    }
+
+    #[test]
+    fn nodes_sort_into_the_papers_kinds() {
+        let cases = [
+            (
+                "feature.stages.0.0.attn/PhaseOnly",
+                "PhaseOnly",
+                "PhaseOnly (FFT)",
+            ),
+            (
+                "feature.stages.0.0.attn.phase_only/MatMul_2",
+                "MatMul",
+                "PhaseOnly (FFT)",
+            ),
+            (
+                "refine.encoder.0.block.attn/Idwt2",
+                "Idwt2",
+                "Dwt2/Idwt2 (wavelets)",
+            ),
+            (
+                "refine.encoder.0.block.attn.dwt2/Conv_3",
+                "Conv",
+                "Dwt2/Idwt2 (wavelets)",
+            ),
+            ("refine.decoder.0.cdga.odconv/MatMul", "MatMul", "ODConv"),
+            (
+                "refine.decoder.0.cdga.odconv.kernel_fc/Conv",
+                "Conv",
+                "ODConv",
+            ),
+            ("c2f.cvr2/LeakyRelu_nchwc", "Conv", "convs"),
+            ("refine.input/Add", "PointwiseConv", "convs"),
+            (
+                "feature.stages.1.0.attn/Conv_2.matmul",
+                "OptMatMul",
+                "convs",
+            ),
+            (
+                "feature.stages.1.0.attn/Softmax",
+                "Softmax",
+                "attention maps",
+            ),
+            (
+                "feature.stages.1.0.attn.norm/Div",
+                "Div",
+                "other (norms, activations, copies)",
+            ),
+            (
+                "ReorderOutput_token_12",
+                "ReorderOutput",
+                "layout (NCHWc reorders)",
+            ),
+        ];
+        for (node, op, kind) in cases {
+            assert_eq!(op_kind(node, op), kind, "{node}");
+        }
+    }
+
+    #[test]
+    fn scopes_are_two_levels_of_the_name() {
+        assert_eq!(scope("feature.stages.2.3.ffn/Gelu"), "feature.stages");
+        assert_eq!(scope("refine.stream1.stages.3.0.weight"), "refine.stream1");
+        assert_eq!(scope("c2f/ReduceMax_3"), "c2f");
     }
 }

@@ -1,16 +1,18 @@
-//! `phasor`: inference on image pairs, cross-runtime checks, benchmarks, evaluation, synthetic pairs
+//! `phasor`: export, inference on image pairs, cross-runtime checks, benchmarks, evaluation, synthetic pairs
 //! and colour views; one file per subcommand in `phasor_cli::commands`.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use phasor_cli::commands::{bench, check, color, depth, eval, infer, rectify, synth};
+use phasor_cli::commands::{bench, check, color, depth, eval, export, infer, rectify, synth};
 use phasor_cli::limits;
 
 #[derive(Parser)]
 #[command(
-    version,
-    about = "PhasorNet tools: inference on image pairs, depth and point clouds, rectification, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
+    name = "phasor",
+    version = phasor_cli::version::short(),
+    long_version = phasor_cli::version::long(),
+    about = "PhasorNet tools: export to ONNX, inference on image pairs, depth and point clouds, rectification, cross-runtime checks, benchmarks of speed and memory, evaluation, synthetic stereo data",
     after_help = limits::help()
 )]
 struct Cli {
@@ -20,6 +22,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    #[command(about = export::ABOUT, long_about = export::LONG_ABOUT)]
+    Export(export::ExportArgs),
     /// Run an exported model on an image pair (or many) and write the disparity.
     ///
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
@@ -60,6 +64,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Export(a) => export::run(a, "phasor export"),
         Command::Eval(a) => eval::run(a),
         Command::Infer(a) => infer::run(a),
         Command::Check(a) => check::run(a),

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use super::depth::{self, Camera, CameraArgs};
 use super::{say_colour_range, BackendArg, ThreadArgs};
+use crate::camera::{self, Camera, CameraArgs};
 
 #[derive(clap::Args)]
 pub struct InferArgs {
@@ -53,7 +53,7 @@ struct Extras<'a> {
     colour_range: Option<(f32, f32)>,
     /// The camera, where depth or a cloud is asked for.
     camera: Option<&'a Camera<'a>>,
-    targets: &'a depth::Targets,
+    targets: &'a camera::Targets,
     /// Whether to say the camera used (once a sequence is enough).
     say: bool,
 }
@@ -78,7 +78,7 @@ fn write_output(
         .map(|camera| {
             let rgb = camera
                 .wants_colours()
-                .then(|| depth::rgb_bytes(&left_image));
+                .then(|| camera::rgb_bytes(&left_image));
             camera.encode(&d, rgb.as_deref(), targets)
         })
         .transpose()?;
@@ -172,7 +172,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         outputs.push(c);
     }
     // each pair's depth and cloud, named as its disparity in batch mode
-    let targets: Vec<depth::Targets> = jobs
+    let targets: Vec<camera::Targets> = jobs
         .iter()
         .map(|(_, _, o)| {
             let stem = o.file_stem().map(|s| s.to_string_lossy().to_string());
@@ -180,7 +180,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         })
         .collect();
     inputs.extend(a.camera.inputs());
-    outputs.extend(targets.iter().flat_map(depth::Targets::paths));
+    outputs.extend(targets.iter().flat_map(camera::Targets::paths));
     crate::refuse_overwriting(&inputs, &outputs)?;
     let camera = a.camera.wanted().then(|| a.camera.load()).transpose()?;
     let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;

@@ -12,6 +12,7 @@ pub mod check;
 pub mod color;
 pub mod depth;
 pub mod eval;
+pub mod export;
 pub mod infer;
 pub mod rectify;
 pub mod synth;

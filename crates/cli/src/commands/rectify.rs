@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use phasor_geometry::calib;
 
-use super::depth::CalibrationFiles;
+use crate::camera::CalibrationFiles;
 use phasor_geometry::rectify::{self, Rectification};
 
 #[derive(clap::Args)]

@@ -284,13 +284,14 @@ pub(crate) fn numbers(
     Ok(values)
 }
 
-/// An image side stored as a number: a positive whole number below 2^20.
+/// An image side stored as a number: a whole number of pixels from 1 to [`phasor_io::MAX_SIDE`].
 pub(crate) fn side(source: &str, field: &str, v: f64) -> Result<usize, GeometryError> {
-    if v.fract() != 0.0 || !(1.0..=1_048_576.0).contains(&v) {
+    let max = phasor_io::MAX_SIDE;
+    if v.fract() != 0.0 || !(1.0..=max as f64).contains(&v) {
         return Err(GeometryError::field(
             source,
             field,
-            format!("an image side must be a whole number of pixels from 1 to 2^20, got {v}"),
+            format!("an image side must be a whole number of pixels from 1 to {max}, got {v}"),
         ));
     }
     Ok(v as usize)
