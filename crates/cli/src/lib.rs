@@ -10,10 +10,13 @@ use phasor_runtime::{Backend, Options, Session};
 pub mod bench;
 pub mod camera;
 pub mod certificate;
+pub mod colour;
 pub mod commands;
 pub mod host;
 pub mod limits;
 pub mod version;
+
+pub use colour::turbo;
 
 /// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
@@ -196,55 +199,6 @@ impl Stereo {
     }
 }
 
-/// The turbo colour map (a published polynomial approximation), t in 0..1.
-pub fn turbo(t: f32) -> [u8; 3] {
-    let t = t.clamp(0.0, 1.0) as f64;
-    let poly = |c: [f64; 6]| c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
-    let r = poly([
-        0.13572138,
-        4.61539260,
-        -42.66032258,
-        132.13108234,
-        -152.94239396,
-        59.28637943,
-    ]);
-    let g = poly([
-        0.09140261,
-        2.19418839,
-        4.84296658,
-        -14.18503333,
-        4.27729857,
-        2.82956604,
-    ]);
-    let b = poly([
-        0.10667330,
-        12.64194608,
-        -60.58204836,
-        110.36276771,
-        -89.90310912,
-        27.34824973,
-    ]);
-    [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-}
-
-/// `LO:HI` for `--color-range`: finite, LO below HI.
-pub fn parse_colour_range(text: &str) -> Result<(f32, f32), String> {
-    let parts: Vec<&str> = text.split(':').collect();
-    let values: Vec<f32> = match parts.as_slice() {
-        [lo, hi] => [lo, hi]
-            .iter()
-            .map(|p| p.trim().parse::<f32>())
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("{text}: {e}"))?,
-        _ => return Err(format!("{text}: expected LO:HI in pixels, e.g. 0:48")),
-    };
-    let (lo, hi) = (values[0], values[1]);
-    if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-        return Err(format!("{text}: LO and HI must be finite, LO below HI"));
-    }
-    Ok((lo, hi))
-}
-
 /// Refuses a run whose outputs would replace one of its inputs, or name one file twice, before
 /// anything is read or written: the tools never destroy a user's file. Existing files are
 /// compared by device and inode, so `a.png`, `./a.png`, an absolute path and a symlink to it are
@@ -284,41 +238,6 @@ pub fn refuse_overwriting(inputs: &[&Path], outputs: &[&Path]) -> anyhow::Result
         seen.push((key, out));
     }
     Ok(())
-}
-
-/// A turbo-coloured PNG of `d`, and the range its colours span: `range`, or else `d`'s finite
-/// range. Values outside the range take the end colours; unknown (non-finite) pixels are black.
-pub fn encode_colour(
-    d: &Disparity,
-    range: Option<(f32, f32)>,
-) -> anyhow::Result<(Vec<u8>, f32, f32)> {
-    let finite = d.data.iter().copied().filter(|v| v.is_finite());
-    let (lo, hi) = range.unwrap_or_else(|| {
-        finite.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        })
-    });
-    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 0.0) };
-    let span = (hi - lo).max(1e-6);
-    let mut rgb = Vec::with_capacity(d.data.len() * 3);
-    for &v in &d.data {
-        rgb.extend_from_slice(&if v.is_finite() {
-            turbo((v - lo) / span)
-        } else {
-            [0, 0, 0]
-        });
-    }
-    let mut bytes = Vec::new();
-    use image::ImageEncoder;
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(
-            &rgb,
-            d.width as u32,
-            d.height as u32,
-            image::ExtendedColorType::Rgb8,
-        )
-        .context("encoding the colour view")?;
-    Ok((bytes, lo, hi))
 }
 
 #[cfg(test)]

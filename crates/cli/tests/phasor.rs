@@ -297,7 +297,9 @@ fn infer_writes_every_format_for_any_image_kind() {
         assert!(err.contains("turbo colours span"), "{err}");
         let d = phasor_eval::read_disparity(&out).unwrap();
         assert_eq!((d.width, d.height), (w as usize, h as usize));
-        assert_eq!(image::open(&colour).unwrap().to_rgb8().dimensions(), (w, h));
+        // the map, then its colour bar below it
+        let (cw, ch) = image::open(&colour).unwrap().to_rgb8().dimensions();
+        assert!(cw == w && ch > h + 10, "{cw}x{ch} for a {w}x{h} map");
     }
     // batch: folders and a list
     let (ld, rd, od) = (dir.join("left"), dir.join("right"), dir.join("out"));
@@ -720,12 +722,39 @@ fn color_maps_a_disparity_file_over_a_given_range() {
     );
     assert_eq!(at(16, 3), phasor_cli::turbo(16.0 / 31.0));
     assert_eq!(at(5, 10), [0, 0, 0], "unknown pixels are black");
-    // without a range, the file's own finite range
+    // the colour bar: the map's own rows, then the bar, from blue to red across the width
+    assert_eq!(img.width(), 64);
+    assert!(img.height() > 64 + 10, "{}", img.height());
+    let bar_row = 64 + 4;
+    assert_eq!(at(6, bar_row), phasor_cli::turbo(0.0));
+    assert_eq!(at(57, bar_row), phasor_cli::turbo(1.0));
+    let o = phasor(&[
+        "color",
+        gt.to_str().unwrap(),
+        png.to_str().unwrap(),
+        "--no-legend",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let bare = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(bare.dimensions(), (64, 64));
+    // without a range, the file's own 0.5% to 99.5% quantiles: a ramp keeps its ends, and one
+    // speck far above it does not stretch the colours
     let o = phasor(&["color", gt.to_str().unwrap(), png.to_str().unwrap()]);
     assert!(
         text(&o).1.contains("0.00 px (blue) to 63.00 px (red)"),
         "{}",
         text(&o).1
+    );
+    let mut specked: Vec<f32> = (0..64 * 64).map(|i| (i % 64) as f32).collect();
+    specked[100] = 900.0;
+    let sp = dir.join("speck.pfm");
+    phasor_eval::formats::write_pfm(&sp, &phasor_eval::formats::Disparity::new(64, 64, specked))
+        .unwrap();
+    let o = phasor(&["color", sp.to_str().unwrap(), png.to_str().unwrap()]);
+    let err = text(&o).1;
+    assert!(
+        err.contains("0.00 px (blue) to 63.00 px (red)") && err.contains("1 pixels beyond"),
+        "{err}"
     );
 
     for (range, message) in [

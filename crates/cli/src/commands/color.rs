@@ -1,10 +1,8 @@
-//! `phasor color`: a disparity file as a turbo-coloured PNG.
+//! `phasor color`: a disparity file as a turbo-coloured PNG with a colour bar.
 
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-
-use super::say_colour_range;
 
 #[derive(clap::Args)]
 pub struct ColorArgs {
@@ -12,10 +10,14 @@ pub struct ColorArgs {
     disparity: PathBuf,
     /// The PNG to write (atomically); its name must end in .png
     out: PathBuf,
-    /// The disparities the colours span, blue to red (default: the file's finite range)
+    /// The disparities the colours span, blue to red (default: the file's 0.5% to 99.5%
+    /// quantiles, so that a few wrong pixels do not squeeze the rest into a few colours)
     #[arg(long, value_name = "LO:HI", allow_hyphen_values = true,
-          value_parser = crate::parse_colour_range)]
+          value_parser = crate::colour::parse_colour_range)]
     range: Option<(f32, f32)>,
+    /// No colour bar under the map: the PNG is then exactly the disparity's size
+    #[arg(long)]
+    no_legend: bool,
 }
 
 pub fn run(a: ColorArgs) -> anyhow::Result<()> {
@@ -28,10 +30,10 @@ pub fn run(a: ColorArgs) -> anyhow::Result<()> {
     }
     crate::refuse_overwriting(&[&a.disparity], &[&a.out])?;
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
-    let (png, lo, hi) = crate::encode_colour(&d, a.range)
+    let view = crate::colour::encode_colour(&d, a.range, !a.no_legend)
         .with_context(|| format!("colouring {}", a.disparity.display()))?;
-    phasor_io::write_atomic(&a.out, &png)
+    phasor_io::write_atomic(&a.out, &view.png)
         .with_context(|| format!("cannot write {}", a.out.display()))?;
-    say_colour_range(&a.out, lo, hi);
+    eprintln!("{}", view.describe(&a.out));
     Ok(())
 }

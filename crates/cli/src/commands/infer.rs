@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use super::{say_colour_range, BackendArg, ThreadArgs};
+use super::{BackendArg, ThreadArgs};
 use crate::camera::{self, Camera, CameraArgs};
 
 #[derive(clap::Args)]
@@ -22,14 +22,18 @@ pub struct InferArgs {
     /// Output file, or the output folder in batch mode
     #[arg(short = 'o', long = "output")]
     output: Option<PathBuf>,
-    /// Also write a turbo-coloured PNG of the disparity (its range is printed); one pair only
+    /// Also write a turbo-coloured PNG of the disparity with a colour bar below it (its range is
+    /// printed); one pair only
     #[arg(long, value_name = "FILE.png", conflicts_with_all = ["left_dir", "list"])]
     color: Option<PathBuf>,
-    /// The disparities --color spans, blue to red, instead of the map's own range (to compare
-    /// maps, or a map with its ground truth through `phasor color`)
+    /// The disparities --color spans, blue to red, instead of the map's own 0.5% to 99.5%
+    /// quantiles (to compare maps, or a map with its ground truth through `phasor color`)
     #[arg(long, value_name = "LO:HI", requires = "color", allow_hyphen_values = true,
-          value_parser = crate::parse_colour_range)]
+          value_parser = crate::colour::parse_colour_range)]
     color_range: Option<(f32, f32)>,
+    /// No colour bar under the --color view: the PNG is then exactly the disparity's size
+    #[arg(long, requires = "color")]
+    no_color_legend: bool,
     /// Batch or a video's frames: the left images, in name order (a numbered sequence); the right
     /// image of the same name is read from --right-dir. One session runs them all and the frames
     /// per second are reported
@@ -51,6 +55,8 @@ pub struct InferArgs {
 struct Extras<'a> {
     colour: Option<&'a Path>,
     colour_range: Option<(f32, f32)>,
+    /// Whether the colour view gets its colour bar.
+    legend: bool,
     /// The camera, where depth or a cloud is asked for.
     camera: Option<&'a Camera<'a>>,
     targets: &'a camera::Targets,
@@ -67,6 +73,7 @@ fn write_output(
     let Extras {
         colour,
         colour_range,
+        legend,
         camera,
         targets,
         say,
@@ -86,14 +93,14 @@ fn write_output(
         files.push((p, b));
     }
     let view = colour
-        .map(|_| crate::encode_colour(&d, colour_range))
+        .map(|_| crate::colour::encode_colour(&d, colour_range, legend))
         .transpose()?;
-    if let (Some(c), Some((png, _, _))) = (colour, &view) {
-        files.push((c, png));
+    if let (Some(c), Some(v)) = (colour, &view) {
+        files.push((c, &v.png));
     }
     crate::write_all_or_nothing(&files)?;
-    if let (Some(c), Some((_, lo, hi))) = (colour, view) {
-        say_colour_range(c, lo, hi);
+    if let (Some(c), Some(v)) = (colour, view) {
+        eprintln!("{}", v.describe(c));
     }
     for n in geometry.iter().filter(|_| say).flat_map(|g| &g.notes) {
         eprintln!("{n}");
@@ -192,6 +199,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         let extras = Extras {
             colour: a.color.as_deref(),
             colour_range: a.color_range,
+            legend: !a.no_color_legend,
             camera: camera.as_ref(),
             targets: &targets[0],
             say: true,
@@ -206,6 +214,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         let extras = Extras {
             colour: None,
             colour_range: None,
+            legend: false,
             camera: camera.as_ref(),
             targets: t,
             say: i == 0,

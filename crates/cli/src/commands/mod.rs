@@ -1,7 +1,5 @@
 //! The `phasor` subcommands, one file each, and the arguments they share.
 
-use std::path::Path;
-
 use clap::ValueEnum;
 use phasor_runtime::Backend;
 
@@ -55,11 +53,4 @@ impl ThreadArgs {
         limits::check_threads(self.count, self.force_threads)?;
         Ok(self.count)
     }
-}
-
-pub(crate) fn say_colour_range(png: &Path, lo: f32, hi: f32) {
-    eprintln!(
-        "{}: turbo colours span {lo:.2} px (blue) to {hi:.2} px (red)",
-        png.display()
-    );
 }
