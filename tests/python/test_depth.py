@@ -375,3 +375,20 @@ def test_arguments_are_checked_before_any_work(scene, tmp_path):
     assert sorted(p.name for p in scene.iterdir()) == before
     assert (scene / "truth.pfm").read_bytes() == truth
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kind", ["pfm", "npy"])
+def test_an_empty_disparity_is_refused_without_a_panic(scene, tmp_path, kind):
+    """A zero-width PFM (`Pf 0 64`) or an npy of shape (64, 0), with --max-jump (whose neighbour
+    scan divides by the width), is a clean refusal that writes nothing."""
+    d = tmp_path / f"empty.{kind}"
+    if kind == "pfm":
+        d.write_bytes(b"Pf\n0 64\n-1\n")
+    else:
+        np.save(d, np.zeros((64, 0), np.float32))
+    depth = tmp_path / "z.pfm"
+    o = run([RELEASE / "phasor", "depth", d, "--calib", scene / "calib.txt", "--depth", depth, "--max-jump", "1"])
+    assert o.returncode == 1, o.stderr
+    assert "panicked" not in o.stderr and str(d) in o.stderr, o.stderr
+    assert "empty" in o.stderr, o.stderr
+    assert not depth.exists()

@@ -314,6 +314,13 @@ impl Camera<'_> {
         targets: &Targets,
     ) -> anyhow::Result<Encoded> {
         let a = self.args;
+        if disparity.width == 0 || disparity.height == 0 {
+            bail!(
+                "the disparity is {}x{}: an empty map has no depth",
+                disparity.width,
+                disparity.height
+            );
+        }
         let (rig, from) = self.rig(disparity.width, disparity.height)?;
         let range = DepthRange {
             min_disparity: a.min_disparity,

@@ -44,6 +44,9 @@ pub fn drop_jumps(
     width: usize,
     max_jump: f32,
 ) -> usize {
+    if width == 0 || disparity.is_empty() {
+        return 0;
+    }
     let height = disparity.len() / width;
     let mut drop = vec![false; disparity.len()];
     for y in 0..height {
@@ -180,6 +183,8 @@ mod tests {
         ];
         let mut z: Vec<Option<f64>> = d.iter().map(|v| v.is_finite().then_some(1.0)).collect();
         let dropped = drop_jumps(&mut z, &d, 4, 1.0);
+        // an empty map (a zero-width file) drops nothing and does not divide by its width
+        assert_eq!(drop_jumps(&mut [], &[], 0, 1.0), 0);
         let kept: Vec<bool> = z.iter().map(Option::is_some).collect();
         assert_eq!(
             kept,

@@ -230,6 +230,28 @@ pub fn stereo_rectify(
     let half = rotation_vector(&rig.r).map(|v| v * -0.5);
     let r_r = rotation_matrix(half);
     let t = apply(&r_r, rig.t);
+    let norm_t = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+    if !(norm_t.is_finite() && norm_t > 0.0) {
+        return Err(GeometryError::field(
+            "--calib",
+            "T",
+            format!(
+                "{:?}: the cameras are at one place (or T is not finite); a stereo rig needs a baseline",
+                rig.t
+            ),
+        ));
+    }
+    if t[0].abs().max(t[1].abs()) < 1e-3 * norm_t {
+        return Err(GeometryError::field(
+            "--calib",
+            "T",
+            format!(
+                "{:?} lies along the optical axis: the cameras are one behind the other, which no \
+                 rectification makes a side-by-side pair of",
+                rig.t
+            ),
+        ));
+    }
     let idx = if t[0].abs() > t[1].abs() { 0 } else { 1 };
     if idx != 0 {
         return Err(GeometryError::field(
@@ -319,6 +341,25 @@ pub fn stereo_rectify(
         [0.0, 0.0, 0.0, fc_new],
         [0.0, 0.0, -1.0 / t[idx], (cc[0][0] - cc[1][0]) / t[idx]],
     ];
+    let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+    for (name, values) in [
+        ("R1", r1.concat()),
+        ("R2", r2.concat()),
+        ("P1", p1.concat()),
+        ("P2", p2.concat()),
+        ("Q", q.concat()),
+    ] {
+        if !finite(&values) || !(fc_new > 0.0) {
+            return Err(GeometryError::field(
+                "--calib",
+                name,
+                format!(
+                    "the rectified camera is not finite (focal length {fc_new} px): the \
+                     intrinsics or the distortion coefficients are out of any camera's range"
+                ),
+            ));
+        }
+    }
     Ok(Rectification { r1, r2, p1, p2, q })
 }
 
@@ -372,14 +413,27 @@ fn rectangles(
 
 /// For each pixel of the rectified image, the source pixel it samples (`initUndistortRectifyMap`
 /// with CV_32FC1 maps): row-major x and y maps.
+/// A camera whose rectified matrix cannot be inverted (a focal length near 0) is an error.
 pub fn rectify_map(
     cam: &Camera,
     r: &Mat3,
     p: &[[f64; 4]; 3],
     size: (usize, usize),
-) -> (Vec<f32>, Vec<f32>) {
+) -> Result<(Vec<f32>, Vec<f32>), GeometryError> {
     let pr = mul(&camera_part(p), r);
-    let ir = inverse(&pr).expect("a rectified camera with a rotation is invertible");
+    let ir = inverse(&pr)
+        .filter(|m| m.iter().flatten().all(|v| v.is_finite()))
+        .ok_or_else(|| {
+            GeometryError::field(
+                "--calib",
+                "P1, P2",
+                format!(
+                "the rectified camera (focal length {} px) cannot be inverted: a focal length in \
+                 the calibration is near 0",
+                p[0][0]
+            ),
+            )
+        })?;
     let (w, h) = size;
     let mut map_x = Vec::with_capacity(w * h);
     let mut map_y = Vec::with_capacity(w * h);
@@ -392,7 +446,7 @@ pub fn rectify_map(
             map_y.push(sv as f32);
         }
     }
-    (map_x, map_y)
+    Ok((map_x, map_y))
 }
 
 /// Samples an interleaved 8-bit image (`channels` per pixel) at the maps' points, bilinearly;
@@ -465,6 +519,43 @@ mod tests {
             "{u} {v}"
         );
         assert!(Camera::new(cam.k, &[0.1; 6], "t", "D1").is_err());
+    }
+
+    #[test]
+    fn impossible_rigs_are_errors_that_name_the_field() {
+        let k = [[100.0, 0.0, 47.5], [0.0, 100.0, 31.5], [0.0, 0.0, 1.0]];
+        let cam = Camera::new(k, &[], "t", "D").unwrap();
+        let rig = |t: [f64; 3], cam: &Camera| StereoRig {
+            left: cam.clone(),
+            right: cam.clone(),
+            r: rotation_matrix([0.0, 0.0, 0.0]),
+            t,
+        };
+        let e = |r: Result<Rectification, GeometryError>| match r {
+            Ok(_) => "accepted".to_string(),
+            Err(e) => e.to_string(),
+        };
+        assert!(e(stereo_rectify(&rig([0.0; 3], &cam), (96, 64), 0.0))
+            .contains("T: [0.0, 0.0, 0.0]: the cameras are at one place"));
+        assert!(
+            e(stereo_rectify(&rig([0.0, 0.0, 0.2], &cam), (96, 64), 0.0))
+                .contains("along the optical axis")
+        );
+        assert!(
+            e(stereo_rectify(&rig([0.0, -0.1, 0.0], &cam), (96, 64), 0.0)).contains("vertical rig")
+        );
+        // a focal length of 5e-151 px: an error, not a panic, whichever step finds it
+        let tiny = [[100.0, 0.0, 47.5], [0.0, 5e-151, 31.5], [0.0, 0.0, 1.0]];
+        let tiny = Camera::new(tiny, &[], "t", "D").unwrap();
+        let r = rig([-0.1, 0.0, 0.0], &tiny);
+        let outcome = stereo_rectify(&r, (96, 64), 0.0)
+            .and_then(|rect| rectify_map(&r.left, &rect.r1, &rect.p1, (96, 64)).map(|_| rect));
+        let message = e(outcome);
+        assert!(message.starts_with("--calib: P"), "{message}");
+        // distortion far beyond any lens: never an inf or NaN in P1
+        let wild = Camera::new(k, &[1e300, 0.0, 0.0, 0.0, 0.0], "t", "D").unwrap();
+        let message = e(stereo_rectify(&rig([-0.1, 0.0, 0.0], &wild), (96, 64), 0.0));
+        assert!(message.contains("not finite"), "{message}");
     }
 
     #[test]

@@ -18,6 +18,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// target) leaves every output as it was. On error, the path it concerns comes with it.
 pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<(), (PathBuf, Error)> {
     let mut staged: Vec<(PathBuf, PathBuf)> = Vec::with_capacity(files.len());
+    let mut targets: Vec<(PathBuf, &Path)> = Vec::with_capacity(files.len());
+    for (path, _) in files {
+        let target = target_of(path).map_err(|e| (path.to_path_buf(), e))?;
+        let key = same_file_key(&target);
+        if let Some((_, first)) = targets.iter().find(|(k, _)| *k == key) {
+            // both would stage beside one target, and one would silently replace the other
+            let message = format!(
+                "is the same file as the output {} (through a symbolic link); give each output its own file",
+                first.display()
+            );
+            return Err((
+                path.to_path_buf(),
+                Error::new(ErrorKind::InvalidInput, message),
+            ));
+        }
+        targets.push((key, path));
+    }
     let result = (|| {
         for (path, bytes) in files {
             let target = target_of(path).map_err(|e| (path.to_path_buf(), e))?;
@@ -37,6 +54,20 @@ pub fn write_atomic_all(files: &[(&Path, &[u8])]) -> Result<(), (PathBuf, Error)
         }
     }
     result
+}
+
+/// A target's identity for comparing outputs: its folder resolved (the target itself need not
+/// exist yet), then its name.
+fn same_file_key(target: &Path) -> PathBuf {
+    let name = target
+        .file_name()
+        .map(|n| n.to_os_string())
+        .unwrap_or_default();
+    let dir = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::canonicalize(&dir).unwrap_or(dir).join(name)
 }
 
 fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -175,6 +206,43 @@ mod tests {
             .filter(|n| n.contains(".tmp"))
             .collect();
         assert!(left.is_empty(), "temporary files left: {left:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn two_outputs_that_are_one_file_through_a_link_are_refused_and_nothing_is_written() {
+        let dir = std::env::temp_dir().join(format!("phasor-same-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let depth = dir.join("sub/depth.pfm");
+        let ply = dir.join("cloud.ply");
+        // a dangling link to the other output's (not yet written) path
+        std::os::unix::fs::symlink("sub/depth.pfm", &ply).unwrap();
+        let (failed, e) = write_atomic_all(&[
+            (depth.as_path(), b"depth".as_slice()),
+            (ply.as_path(), b"ply".as_slice()),
+        ])
+        .unwrap_err();
+        assert_eq!(failed, ply);
+        assert!(
+            e.to_string().contains("is the same file as the output"),
+            "{e}"
+        );
+        assert!(!depth.exists(), "nothing was written");
+        // ./ and a second spelling of one folder are one file too
+        let e = write_atomic_all(&[
+            (dir.join("sub/a.bin").as_path(), b"1".as_slice()),
+            (dir.join("sub/../sub/a.bin").as_path(), b"2".as_slice()),
+        ])
+        .unwrap_err();
+        assert!(e.1.to_string().contains("same file"), "{}", e.1);
+        // distinct outputs still go through
+        write_atomic_all(&[
+            (depth.as_path(), b"d".as_slice()),
+            (dir.join("other.ply").as_path(), b"p".as_slice()),
+        ])
+        .unwrap();
+        assert_eq!(std::fs::read(&depth).unwrap(), b"d");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -124,7 +124,7 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
         (&left, &rig.left, &rect.r1, &rect.p1),
         (&right, &rig.right, &rect.r2, &rect.p2),
     ] {
-        let (mx, my) = rectify::rectify_map(cam, r, p, size);
+        let (mx, my) = rectify::rectify_map(cam, r, p, size)?;
         let pixels = rectify::remap(image.as_raw(), size, 3, (&mx, &my));
         let out = image::RgbImage::from_raw(size.0 as u32, size.1 as u32, pixels)
             .expect("the map covers the image");

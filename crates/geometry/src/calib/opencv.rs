@@ -26,6 +26,34 @@ enum Value {
 /// Where each top-level key came from, and its value.
 type Nodes = HashMap<String, (String, Value)>;
 
+/// Refuses YAML aliases before anything is built: the loader copies an aliased node at each
+/// use, so a kilobyte of nested aliases makes gigabytes ("billion laughs"). OpenCV never writes
+/// them. One pass of the parser's events, which sees an alias as one event.
+fn refuse_aliases(source: &str, body: &str) -> Result<(), GeometryError> {
+    use yaml_rust2::parser::{Event, MarkedEventReceiver, Parser};
+    use yaml_rust2::scanner::Marker;
+    struct Aliases(Option<usize>);
+    impl MarkedEventReceiver for Aliases {
+        fn on_event(&mut self, ev: Event, mark: Marker) {
+            if matches!(ev, Event::Alias(_)) && self.0.is_none() {
+                self.0 = Some(mark.line());
+            }
+        }
+    }
+    let mut found = Aliases(None);
+    Parser::new_from_str(body)
+        .load(&mut found, true)
+        .map_err(|e| GeometryError::format(source, format!("not valid YAML: {e}")))?;
+    match found.0 {
+        Some(_) => Err(GeometryError::format(
+            source,
+            "a YAML alias (`*name`): calibrations are read without anchors and aliases, which \
+             OpenCV never writes",
+        )),
+        None => Ok(()),
+    }
+}
+
 fn yaml_number(y: &Yaml) -> Option<f64> {
     match y {
         Yaml::Real(_) => y.as_f64(),
@@ -71,6 +99,7 @@ fn read_yaml(source: &str, text: &str, nodes: &mut Nodes) -> Result<(), Geometry
         .filter(|l| !l.starts_with("%YAML"))
         .collect::<Vec<_>>()
         .join("\n");
+    refuse_aliases(source, &body)?;
     let docs = YamlLoader::load_from_str(&body)
         .map_err(|e| GeometryError::format(source, format!("not valid YAML: {e}")))?;
     for doc in docs {
@@ -432,6 +461,24 @@ P2: !!opencv-matrix
             y
         );
         assert_eq!(x.size, Some((640, 480)));
+    }
+
+    #[test]
+    fn yaml_aliases_are_refused_before_they_are_expanded() {
+        // nested aliases, each level nine uses of the one before: the shape of a "billion
+        // laughs" file, small enough here that a loader without the guard finishes (and the
+        // message below then fails) instead of filling the memory
+        let mut text = String::from("%YAML:1.0\na: &a [1, 1, 1, 1, 1, 1, 1, 1, 1]\n");
+        for w in ["a", "b", "c", "d"].windows(2) {
+            let refs = vec![format!("*{}", w[0]); 9].join(", ");
+            text.push_str(&format!("{}: &{} [{refs}]\n", w[1], w[1]));
+        }
+        text.push_str(&EXTRINSICS_YAML["%YAML:1.0\n".len()..]);
+        let e = one("laughs.yml", &text).unwrap_err().to_string();
+        assert!(e.starts_with("laughs.yml: a YAML alias"), "{e}");
+        // an anchor that nothing refers to is harmless, and read
+        let anchored = EXTRINSICS_YAML.replace("T: !!opencv-matrix", "T: &t !!opencv-matrix");
+        assert!(one("anchored.yml", &anchored).is_ok());
     }
 
     #[test]
