@@ -349,7 +349,7 @@ pub fn stereo_rectify(
         ("P2", p2.concat()),
         ("Q", q.concat()),
     ] {
-        if !finite(&values) || !(fc_new > 0.0) {
+        if !finite(&values) || !fc_new.is_finite() || fc_new <= 0.0 {
             return Err(GeometryError::field(
                 "--calib",
                 name,
