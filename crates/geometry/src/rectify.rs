@@ -341,7 +341,19 @@ pub fn stereo_rectify(
         [0.0, 0.0, 0.0, fc_new],
         [0.0, 0.0, -1.0 / t[idx], (cc[0][0] - cc[1][0]) / t[idx]],
     ];
-    let finite = |m: &[f64]| m.iter().all(|v| v.is_finite());
+    let out_of_range = |name: &str| {
+        GeometryError::field(
+            "--calib",
+            name,
+            format!(
+                "the rectified camera is not finite (focal length {fc_new} px): the intrinsics or \
+                 the distortion coefficients are out of any camera's range"
+            ),
+        )
+    };
+    if !fc_new.is_finite() || fc_new <= 0.0 {
+        return Err(out_of_range("P1, P2"));
+    }
     for (name, values) in [
         ("R1", r1.concat()),
         ("R2", r2.concat()),
@@ -349,15 +361,8 @@ pub fn stereo_rectify(
         ("P2", p2.concat()),
         ("Q", q.concat()),
     ] {
-        if !finite(&values) || !fc_new.is_finite() || fc_new <= 0.0 {
-            return Err(GeometryError::field(
-                "--calib",
-                name,
-                format!(
-                    "the rectified camera is not finite (focal length {fc_new} px): the \
-                     intrinsics or the distortion coefficients are out of any camera's range"
-                ),
-            ));
+        if !values.iter().all(|v| v.is_finite()) {
+            return Err(out_of_range(name));
         }
     }
     Ok(Rectification { r1, r2, p1, p2, q })
