@@ -6,8 +6,10 @@ the command did not finish."""
 import os
 import resource
 import stat
+import struct
 import subprocess
 import time
+import zlib
 
 import numpy as np
 import onnx
@@ -70,10 +72,21 @@ def files(tmp_path_factory):
         "tall.png": (100000, 1),
         "wide.png": (1, 100000),
         "dot.png": (1, 1),
-        "huge.png": (12000, 12000),
     }.items():
         Image.new("RGB", (w, h)).save(d / name)
+    # the size is refused from the header, before any decoding: a PNG that is its header alone
+    # (encoding 144M real pixels took most of this fixture's time)
+    (d / "huge.png").write_bytes(png_header(12000, 12000))
     return d
+
+
+def png_header(w, h):
+    """A PNG's signature, an IHDR for an 8-bit RGB w x h image, and IEND: no pixel data."""
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + chunk(b"IEND", b"")
 
 
 def test_huge_or_tiny_images_are_refused_before_decoding(files):
@@ -538,3 +551,21 @@ def test_an_export_killed_mid_write_leaves_nothing_behind_the_next(tmp_path):
     rc, _, err, _ = run([EXPORT, out, "--variant", "lite"])
     assert rc == 0, err
     assert out.exists() and not stale.exists()
+
+
+def test_output_names_are_refused_before_the_model_loads_and_a_refused_batch_leaves_no_folder(files, tmp_path):
+    """`-o x.jpg` and `--color x.jpg` are refused before any inference (a broken model proves it:
+    loading it would be the first error), and a batch run that fails at the model leaves no
+    empty output folder behind."""
+    broken = tmp_path / "broken.onnx"
+    broken.write_bytes(b"not a model")
+    infer = [PHASOR, "infer", "--model", broken, files / "left.png", files / "right.png"]
+    refused([*infer, "-o", tmp_path / "d.jpg"], "d.jpg: a disparity is written as .pfm (float), .png")
+    refused([*infer, "-o", tmp_path / "d.pfm", "--color", tmp_path / "c.jpg"], "--color " + str(tmp_path / "c.jpg"))
+    assert not (tmp_path / "d.pfm").exists()
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    Image.open(files / "left.png").save(frames / "0001.png")
+    out = tmp_path / "out"
+    refused([PHASOR, "infer", "--model", broken, "--left-dir", frames, "--right-dir", frames, "-o", out], "broken.onnx")
+    assert not out.exists(), "the refused batch left its output folder"

@@ -7,7 +7,7 @@ tests/python/test_twin.py holds both to 8x the float32 twin's own rounding). The
 reads the finest volume when d_init's window takes another peak at a position whose top two
 hypotheses are within 2 x 1e-5 of the volume's scale (docs/ops.md, the certificate): such a flip is
 allowed there and nowhere else, and the outputs downstream of it are then certified by `phasor
-check` on one volume (crates/cli/tests/phasor.rs), not here.
+check` on one volume (crates/cli/tests/cli/phasor.rs), not here.
 """
 
 import subprocess

@@ -4,6 +4,8 @@ weights load into phasor-export as they are, --init reads the architecture a fil
 tools/validate.py scores a run's latest checkpoint and keeps its weights, and bad arguments are
 clear errors."""
 
+import contextlib
+import io
 import json
 import subprocess
 
@@ -13,6 +15,7 @@ import torch
 from conftest import RELEASE, ROOT
 from phasornet import Config, PhasorNet
 from phasornet.training import datasets, losses, procedural
+from phasornet.training.train import main as train_main
 from safetensors import safe_open
 from safetensors.torch import load_file
 
@@ -39,8 +42,10 @@ def tiny(tmp_path_factory):
 
 
 def train(out, config, *extra):
+    """phasor-train in this process (its `main`, as the console script calls it), which spares
+    each case torch's start-up; the tests that need a process of their own (a file-size limit,
+    the installed script) run TRAIN."""
     args = [
-        str(TRAIN),
         str(out),
         "--config",
         str(config),
@@ -57,7 +62,17 @@ def train(out, config, *extra):
         "2",
         *extra,
     ]
-    return subprocess.run(args, capture_output=True, text=True)
+    threads = torch.get_num_threads()
+    out_text, err_text = io.StringIO(), io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out_text), contextlib.redirect_stderr(err_text):
+            try:
+                code = train_main(args)
+            except SystemExit as e:
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        torch.set_num_threads(threads)  # --threads sets the whole process's
+    return subprocess.CompletedProcess(args, code or 0, out_text.getvalue(), err_text.getvalue())
 
 
 def held_back_loss(weights, config):

@@ -129,7 +129,6 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         if lefts.is_empty() {
             bail!("{}: no PNG or JPEG images", ld.display());
         }
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         for l in lefts {
             let name = l.file_name().unwrap();
             let stem = l.file_stem().unwrap().to_string_lossy().to_string();
@@ -189,8 +188,45 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     inputs.extend(a.camera.inputs());
     outputs.extend(targets.iter().flat_map(camera::Targets::paths));
     crate::refuse_overwriting(&inputs, &outputs)?;
+    // names the writers would refuse only after the model ran are refused now
+    for (_, _, o) in &jobs {
+        let ext = o.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("pfm" | "png" | "npy")) {
+            bail!(
+                "{}: a disparity is written as .pfm (float), .png (KITTI 16-bit) or .npy; give \
+                 one of those names",
+                o.display()
+            );
+        }
+    }
+    if let Some(c) = &a.color {
+        let ext = c.extension().and_then(|e| e.to_str());
+        if !ext.is_some_and(|e| e.eq_ignore_ascii_case("png")) {
+            bail!(
+                "--color {}: the colour view is a PNG; give a name ending in .png",
+                c.display()
+            );
+        }
+    }
     let camera = a.camera.wanted().then(|| a.camera.load()).transpose()?;
-    let mut stereo = crate::Stereo::load(&a.model, a.backend.into(), threads)?;
+    // the batch folder is made once every check has passed, and removed again if the model
+    // cannot load, so that a refused run leaves nothing behind
+    let new_folder = match (&a.left_dir, &a.output) {
+        (Some(_), Some(out)) if !out.exists() => Some(out.as_path()),
+        _ => None,
+    };
+    if let (Some(_), Some(out)) = (&a.left_dir, &a.output) {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    }
+    let mut stereo = match crate::Stereo::load(&a.model, a.backend.into(), threads) {
+        Ok(s) => s,
+        Err(e) => {
+            if let Some(d) = new_folder {
+                let _ = std::fs::remove_dir(d);
+            }
+            return Err(e);
+        }
+    };
     if batch {
         a.camera.create_folders()?;
     }

@@ -1,0 +1,4 @@
+//! The two binaries as a user runs them, as one test binary.
+
+mod export;
+mod phasor;
