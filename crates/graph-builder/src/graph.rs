@@ -2,10 +2,9 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use pb::type_proto;
 use phasor_onnx_proto as pb;
 
-use crate::dim::{Dim, DimAtom};
+use crate::dim::Dim;
 use crate::tensor::{DType, Tensor};
 
 /// The default-domain opset written by the builder. Opset 20 is the first with `Gelu` and the
@@ -76,18 +75,18 @@ pub struct Graph {
     pub(crate) name: String,
     pub(crate) values: Vec<ValueData>,
     pub(crate) nodes: Vec<Node>,
-    initializers: Vec<Value>,
-    inputs: Vec<Value>,
-    outputs: Vec<Value>,
-    scope: Vec<String>,
-    node_names: HashSet<String>,
-    value_names: HashSet<String>,
-    opsets: BTreeMap<String, i64>,
+    pub(crate) initializers: Vec<Value>,
+    pub(crate) inputs: Vec<Value>,
+    pub(crate) outputs: Vec<Value>,
+    pub(crate) scope: Vec<String>,
+    pub(crate) node_names: HashSet<String>,
+    pub(crate) value_names: HashSet<String>,
+    pub(crate) opsets: BTreeMap<String, i64>,
     /// Where each symbol of the graph inputs can be read at run time: (input, axis).
-    dim_sources: HashMap<String, (Value, usize)>,
-    shape_cache: HashMap<Value, Value>,
-    dim_cache: HashMap<Dim, Value>,
-    const_i64_cache: HashMap<Vec<i64>, Value>,
+    pub(crate) dim_sources: HashMap<String, (Value, usize)>,
+    pub(crate) shape_cache: HashMap<Value, Value>,
+    pub(crate) dim_cache: HashMap<Dim, Value>,
+    pub(crate) const_i64_cache: HashMap<Vec<i64>, Value>,
     pub producer_name: String,
     pub producer_version: String,
     pub doc_string: String,
@@ -381,295 +380,4 @@ impl Graph {
         self.values[v.0].constant = Some(t);
         Ok(v)
     }
-
-    /// The run-time `Shape` of `v` (one node per value).
-    pub fn shape_of(&mut self, v: Value) -> Result<Value> {
-        if let Some(s) = self.shape_cache.get(&v) {
-            return Ok(*s);
-        }
-        let ctx = self.begin("Shape");
-        let rank = self.rank(v);
-        let s = self.emit(
-            &ctx,
-            "",
-            &[Some(v)],
-            vec![],
-            vec![(DType::I64, vec![Dim::from(rank)])],
-        )?[0];
-        let known = self.shape(v).to_vec();
-        self.set_known(s, known);
-        self.shape_cache.insert(v, s);
-        Ok(s)
-    }
-
-    /// A 1-element int64 tensor holding `d` at run time, computed from the graph inputs' shapes.
-    pub fn dim_value(&mut self, d: &Dim) -> Result<Value> {
-        if let Some(c) = d.as_const() {
-            return self.const_i64(&[c]);
-        }
-        if let Some(v) = self.dim_cache.get(d) {
-            return Ok(*v);
-        }
-        let terms: Vec<(Vec<DimAtomOwned>, i64)> = d
-            .terms()
-            .map(|(atoms, c)| {
-                (
-                    atoms
-                        .into_iter()
-                        .map(|a| match a {
-                            DimAtom::Sym(s) => DimAtomOwned::Sym(s.to_string()),
-                            DimAtom::FloorDiv(inner, k) => DimAtomOwned::FloorDiv(inner.clone(), k),
-                        })
-                        .collect(),
-                    c,
-                )
-            })
-            .collect();
-        let mut total: Option<Value> = None;
-        for (atoms, coef) in terms {
-            let mut term: Option<Value> = None;
-            for a in atoms {
-                let f = match a {
-                    DimAtomOwned::Sym(s) => {
-                        let Some(&(src, axis)) = self.dim_sources.get(&s) else {
-                            let ctx = self.begin("Shape");
-                            return Err(ctx.err(format!(
-                                "symbol `{s}` is not a dimension of any graph input"
-                            )));
-                        };
-                        let shape = self.shape_of(src)?;
-                        let idx = self.const_i64(&[axis as i64])?;
-                        self.gather(shape, idx, 0)?
-                    }
-                    DimAtomOwned::FloorDiv(inner, k) => {
-                        let x = self.dim_value(&inner)?;
-                        let kv = self.const_i64(&[k])?;
-                        self.div(x, kv)?
-                    }
-                };
-                term = Some(match term {
-                    None => f,
-                    Some(t) => self.mul(t, f)?,
-                });
-            }
-            let term = match term {
-                None => self.const_i64(&[coef])?,
-                Some(t) if coef == 1 => t,
-                Some(t) => {
-                    let c = self.const_i64(&[coef])?;
-                    self.mul(t, c)?
-                }
-            };
-            total = Some(match total {
-                None => term,
-                Some(acc) => self.add(acc, term)?,
-            });
-        }
-        let v = total.expect("non-constant dim has terms");
-        self.set_known(v, vec![d.clone()]);
-        self.dim_cache.insert(d.clone(), v);
-        Ok(v)
-    }
-
-    /// A 1-D int64 tensor holding `dims`, constant when they all are.
-    pub fn dims_value(&mut self, dims: &[Dim]) -> Result<Value> {
-        if let Some(c) = dims
-            .iter()
-            .map(|d| d.as_const())
-            .collect::<Option<Vec<i64>>>()
-        {
-            return self.const_i64(&c);
-        }
-        let parts = dims
-            .iter()
-            .map(|d| self.dim_value(d))
-            .collect::<Result<Vec<_>>>()?;
-        self.concat(&parts, 0)
-    }
-
-    // ---- output ----
-
-    fn value_info(&self, v: Value) -> pb::ValueInfoProto {
-        let d = self.data(v);
-        let dims = d
-            .shape
-            .iter()
-            .map(|dim| pb::tensor_shape_proto::Dimension {
-                value: Some(match dim.as_const() {
-                    Some(c) => pb::tensor_shape_proto::dimension::Value::DimValue(c),
-                    None => pb::tensor_shape_proto::dimension::Value::DimParam(dim.to_string()),
-                }),
-                denotation: None,
-            })
-            .collect();
-        pb::ValueInfoProto {
-            name: Some(d.name.clone()),
-            r#type: Some(pb::TypeProto {
-                value: Some(type_proto::Value::TensorType(type_proto::Tensor {
-                    elem_type: Some(d.dtype.onnx() as i32),
-                    shape: Some(pb::TensorShapeProto { dim: dims }),
-                })),
-                denotation: None,
-            }),
-            ..Default::default()
-        }
-    }
-
-    /// Floating-point operations (2 per multiply-add) of each Conv, ConvTranspose and MatMul node,
-    /// and of `ai.phasornet.DynamicConv3x3` (a Conv whose weight is per sample, the same count
-    /// as the standard form's MatMul), with the symbols given values: `(node name, op type,
-    /// flops)`. Other ops are not counted.
-    pub fn node_flops(&self, symbols: &dyn Fn(&str) -> Option<i64>) -> Vec<(String, String, f64)> {
-        let dims = |v: Value| -> Option<Vec<f64>> {
-            self.shape(v)
-                .iter()
-                .map(|d| d.eval(symbols).map(|x| x as f64))
-                .collect()
-        };
-        self.nodes
-            .iter()
-            .filter_map(|n| {
-                let flops = match n.op_type.as_str() {
-                    "Conv" => {
-                        let (w, y) = (dims(n.inputs[1]?)?, dims(n.outputs[0])?);
-                        // per output element: Cin/group * k*k multiply-adds
-                        2.0 * y.iter().product::<f64>() * w[1..].iter().product::<f64>()
-                    }
-                    "ConvTranspose" => {
-                        // each input element scatters Cout/group * k*k multiply-adds
-                        let (x, w) = (dims(n.inputs[0]?)?, dims(n.inputs[1]?)?);
-                        2.0 * x.iter().product::<f64>() * w[1..].iter().product::<f64>()
-                    }
-                    "MatMul" => {
-                        let (a, y) = (dims(n.inputs[0]?)?, dims(n.outputs[0])?);
-                        2.0 * y.iter().product::<f64>() * a[a.len() - 1]
-                    }
-                    "DynamicConv3x3" if n.domain == "ai.phasornet" => {
-                        // W [N, Cout, Cin, 3, 3]: Cin * 9 multiply-adds per output element
-                        let (w, y) = (dims(n.inputs[1]?)?, dims(n.outputs[0])?);
-                        2.0 * y.iter().product::<f64>() * w[2..].iter().product::<f64>()
-                    }
-                    _ => return None,
-                };
-                Some((n.name.clone(), n.op_type.clone(), flops))
-            })
-            .collect()
-    }
-
-    pub fn num_nodes(&self) -> usize {
-        self.nodes.len()
-    }
-
-    /// Number of float parameters held in initializers.
-    pub fn num_parameters(&self) -> usize {
-        self.initializers
-            .iter()
-            .map(|v| self.data(*v).constant.as_ref().map_or(0, |t| t.len()))
-            .sum()
-    }
-
-    /// The initializers in creation order, with their names.
-    pub fn initializers(&self) -> impl Iterator<Item = (&str, &Tensor)> + '_ {
-        self.initializers.iter().map(|v| {
-            let d = self.data(*v);
-            (
-                d.name.as_str(),
-                d.constant.as_ref().expect("initializer holds a constant"),
-            )
-        })
-    }
-
-    pub fn to_model(&self) -> Result<pb::ModelProto> {
-        if self.outputs.is_empty() {
-            return Err(GraphError {
-                node: self.name.clone(),
-                op: "graph".into(),
-                message: "the graph has no outputs".into(),
-            });
-        }
-        let name = |v: &Option<Value>| v.map(|v| self.data(v).name.clone()).unwrap_or_default();
-        let nodes = self
-            .nodes
-            .iter()
-            .map(|n| pb::NodeProto {
-                // trailing absent optional inputs are left out, not written as ""
-                input: {
-                    let used = n
-                        .inputs
-                        .iter()
-                        .rposition(|i| i.is_some())
-                        .map_or(0, |p| p + 1);
-                    n.inputs[..used].iter().map(name).collect()
-                },
-                output: n
-                    .outputs
-                    .iter()
-                    .map(|v| self.data(*v).name.clone())
-                    .collect(),
-                name: Some(n.name.clone()),
-                op_type: Some(n.op_type.clone()),
-                attribute: n.attrs.clone(),
-                domain: if n.domain.is_empty() {
-                    None
-                } else {
-                    Some(n.domain.clone())
-                },
-                ..Default::default()
-            })
-            .collect();
-        let initializer = self
-            .initializers
-            .iter()
-            .map(|v| {
-                let d = self.data(*v);
-                d.constant
-                    .as_ref()
-                    .expect("initializer holds a constant")
-                    .to_proto(&d.name)
-            })
-            .collect();
-        let graph = pb::GraphProto {
-            node: nodes,
-            name: Some(self.name.clone()),
-            initializer,
-            input: self.inputs.iter().map(|v| self.value_info(*v)).collect(),
-            output: self.outputs.iter().map(|v| self.value_info(*v)).collect(),
-            ..Default::default()
-        };
-        Ok(pb::ModelProto {
-            ir_version: Some(pb::IR_VERSION),
-            producer_name: Some(self.producer_name.clone()),
-            producer_version: Some(self.producer_version.clone()),
-            doc_string: if self.doc_string.is_empty() {
-                None
-            } else {
-                Some(self.doc_string.clone())
-            },
-            graph: Some(graph),
-            opset_import: self
-                .opsets
-                .iter()
-                .map(|(d, v)| pb::OperatorSetIdProto {
-                    domain: Some(d.clone()),
-                    version: Some(*v),
-                })
-                .collect(),
-            metadata_props: self
-                .metadata
-                .iter()
-                .map(|(k, v)| pb::StringStringEntryProto::new(k, v))
-                .collect(),
-            ..Default::default()
-        })
-    }
-
-    /// The model's protobuf encoding: the bytes of a `.onnx` file.
-    pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        Ok(pb::prost::Message::encode_to_vec(&self.to_model()?))
-    }
-}
-
-enum DimAtomOwned {
-    Sym(String),
-    FloorDiv(Dim, i64),
 }

@@ -17,9 +17,12 @@
 //! assert_eq!(model.graph.unwrap().node.len(), 1);
 //! ```
 
+mod counts;
 pub mod dim;
 pub mod graph;
+mod model;
 pub mod ops;
+mod run_dims;
 pub mod tensor;
 
 pub use dim::Dim;

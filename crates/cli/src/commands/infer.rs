@@ -190,7 +190,10 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     crate::refuse_overwriting(&inputs, &outputs)?;
     // names the writers would refuse only after the model ran are refused now
     for (_, _, o) in &jobs {
-        let ext = o.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let ext = o
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
         if !matches!(ext.as_deref(), Some("pfm" | "png" | "npy")) {
             bail!(
                 "{}: a disparity is written as .pfm (float), .png (KITTI 16-bit) or .npy; give \
