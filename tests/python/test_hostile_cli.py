@@ -81,12 +81,18 @@ def files(tmp_path_factory):
 
 
 def png_header(w, h):
-    """A PNG's signature, an IHDR for an 8-bit RGB w x h image, and IEND: no pixel data."""
+    """A PNG's signature, an IHDR for an 8-bit RGB w x h image, one IDAT of a single row's
+    filter byte (readers look for the first IDAT before they answer the size), and IEND."""
 
     def chunk(kind, data):
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(b"\x00"))
+        + chunk(b"IEND", b"")
+    )
 
 
 def test_huge_or_tiny_images_are_refused_before_decoding(files):
