@@ -1,7 +1,7 @@
 //! `ai.phasornet.ChannelLayerNorm` in a graph: the custom node, or LayerNorm over axis 1 in
 //! standard ops (ReduceMean, Sub, Mul, Sqrt, Div).
 
-use phasor_graph::{DType, Dim, Graph, Value};
+use phasor_graph::{Dim, Graph, Value};
 use phasor_ops::{ChannelLayerNorm, Kernel};
 
 use crate::{check_f32, symbolic, Emit, OpForm};
@@ -43,15 +43,8 @@ pub fn channel_layer_norm(
         symbolic(g, &[x, scale, bias], |s| op.output_shape(s)).map_err(|e| ctx.err(e.message))?;
     match form {
         OpForm::Custom => {
-            crate::import_domain(g);
             let attrs = vec![phasor_graph::attr_float("epsilon", epsilon)];
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x), Some(scale), Some(bias)],
-                attrs,
-                vec![(DType::F32, shape)],
-            )?[0])
+            Ok(crate::custom_node(g, &ctx, &[x, scale, bias], attrs, vec![shape])?[0])
         }
         OpForm::Standard => {
             // [1, C, 1, ...]: the parameters broadcast along axis 1

@@ -1,7 +1,7 @@
 //! `ai.phasornet.DynamicConv3x3` in a graph: the custom node, or the unfold (pad, nine slices,
 //! concat) and a batched MatMul.
 
-use phasor_graph::{DType, Dim, Graph, PadMode, Value};
+use phasor_graph::{Dim, Graph, PadMode, Value};
 use phasor_ops::{DynamicConv3x3, Kernel};
 
 use crate::{check_f32, symbolic, Emit, OpForm};
@@ -32,16 +32,7 @@ pub fn dynamic_conv3x3(
     let shape = symbolic(g, &[x, w], |s| DynamicConv3x3.output_shape(s[0], s[1]))
         .map_err(|e| ctx.err(e.message))?;
     match form {
-        OpForm::Custom => {
-            crate::import_domain(g);
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x), Some(w)],
-                vec![],
-                vec![(DType::F32, shape)],
-            )?[0])
-        }
+        OpForm::Custom => Ok(crate::custom_node(g, &ctx, &[x, w], vec![], vec![shape])?[0]),
         OpForm::Standard => {
             let cin = crate::channels_of(g, &ctx, x)?;
             let cout = shape[1].as_const().ok_or_else(|| {

@@ -99,6 +99,21 @@ pub fn emit_node(
     Some(emit(attrs, g, inputs, form))
 }
 
+/// The domain's custom node that `ctx` began, on `inputs`, with `attrs`, its float32 outputs of
+/// `shapes`; the domain's opset is declared.
+pub(crate) fn custom_node(
+    g: &mut Graph,
+    ctx: &NodeCtx,
+    inputs: &[Value],
+    attrs: Vec<phasor_graph::proto::AttributeProto>,
+    shapes: Vec<Vec<Dim>>,
+) -> phasor_graph::Result<Vec<Value>> {
+    import_domain(g);
+    let inputs: Vec<Option<Value>> = inputs.iter().map(|v| Some(*v)).collect();
+    let outputs = shapes.into_iter().map(|s| (DType::F32, s)).collect();
+    g.emit(ctx, phasor_ops::DOMAIN, &inputs, attrs, outputs)
+}
+
 /// Declares the domain's opset in `g` (idempotent).
 pub fn import_domain(g: &mut Graph) {
     g.set_opset(phasor_ops::DOMAIN, phasor_ops::DOMAIN_VERSION);

@@ -30,19 +30,12 @@ pub fn phase_only(
     }
     match form {
         OpForm::Custom => {
-            crate::import_domain(g);
             let ctx = g.begin(PhaseOnly::OP_TYPE);
             let shape = PhaseOnly { epsilon }
                 .output_shape(g.shape(x))
                 .map_err(|e| ctx.err(e.message))?;
             let attrs = vec![phasor_graph::attr_float("epsilon", epsilon)];
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x)],
-                attrs,
-                vec![(DType::F32, shape)],
-            )?[0])
+            Ok(crate::custom_node(g, &ctx, &[x], attrs, vec![shape])?[0])
         }
         OpForm::Standard => phase_only_standard(g, x, epsilon),
     }

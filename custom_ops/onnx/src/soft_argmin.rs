@@ -39,19 +39,12 @@ pub fn soft_argmin(
     let shape = symbolic(g, &[x], |s| op.output_shape(s[0])).map_err(|e| ctx.err(e.message))?;
     match form {
         OpForm::Custom => {
-            crate::import_domain(g);
             let mut attrs = vec![phasor_graph::attr_float("step", step)];
             if window > 0 {
                 // absent is 0, so a model without a window reads as it did before the attribute
                 attrs.push(phasor_graph::attr_int("window", window.into()));
             }
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x)],
-                attrs,
-                vec![(DType::F32, shape)],
-            )?[0])
+            Ok(crate::custom_node(g, &ctx, &[x], attrs, vec![shape])?[0])
         }
         OpForm::Standard if shape.len() != 4 => {
             // the sums' 1x1 Conv is 2-D: [N, D, ...] runs as [N, D, 1, S], S the positions

@@ -1,7 +1,7 @@
 //! `ai.phasornet.UpsampleVolume` in a graph: the custom node, or a fixed 1x1 Conv that doubles the
 //! hypotheses and a bilinear Resize.
 
-use phasor_graph::{ConvOpts, DType, Graph, ResizeMode, Tensor, Value};
+use phasor_graph::{ConvOpts, Graph, ResizeMode, Tensor, Value};
 use phasor_ops::{Kernel, UpsampleVolume};
 
 use crate::{check_f32, symbolic, Emit, OpForm};
@@ -40,16 +40,7 @@ pub fn upsample_volume(g: &mut Graph, x: Value, form: OpForm) -> phasor_graph::R
     let shape =
         symbolic(g, &[x], |s| UpsampleVolume.output_shape(s[0])).map_err(|e| ctx.err(e.message))?;
     match form {
-        OpForm::Custom => {
-            crate::import_domain(g);
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x)],
-                vec![],
-                vec![(DType::F32, shape)],
-            )?[0])
-        }
+        OpForm::Custom => Ok(crate::custom_node(g, &ctx, &[x], vec![], vec![shape])?[0]),
         OpForm::Standard => {
             let deeper = deepen_volume(g, x)?;
             g.resize(deeper, &[2.0, 2.0], ResizeMode::Linear, "half_pixel")

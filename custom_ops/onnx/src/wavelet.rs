@@ -1,7 +1,7 @@
 //! `ai.phasornet.Dwt2` and `ai.phasornet.Idwt2` in a graph: the custom nodes, or depthwise
 //! stride-2 Convs and ConvTransposes with the wavelet's fixed filters.
 
-use phasor_graph::{ConvOpts, DType, Dim, Graph, Tensor, Value};
+use phasor_graph::{ConvOpts, Dim, Graph, Tensor, Value};
 use phasor_ops::{Dwt2, Idwt2, Kernel, Wavelet};
 
 use crate::{check_f32, symbolic, Emit, OpForm};
@@ -61,17 +61,10 @@ pub fn dwt2(
     };
     match form {
         OpForm::Custom => {
-            crate::import_domain(g);
             let ctx = g.begin(Dwt2::OP_TYPE);
             check_f32(g, &ctx, x)?;
             let s = symbolic(g, &[x], |s| op.output_shape(s[0])).map_err(|e| ctx.err(e.message))?;
-            let outs = g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &[Some(x)],
-                wavelet_attrs(wavelet),
-                vec![(DType::F32, s); 4],
-            )?;
+            let outs = crate::custom_node(g, &ctx, &[x], wavelet_attrs(wavelet), vec![s; 4])?;
             Ok([outs[0], outs[1], outs[2], outs[3]])
         }
         OpForm::Standard => g.scoped("dwt2", |g| {
@@ -117,17 +110,9 @@ pub fn idwt2(
     };
     match form {
         OpForm::Custom => {
-            crate::import_domain(g);
             let ctx = g.begin(Idwt2::OP_TYPE);
             let s = shape_check(g, &ctx)?;
-            let inputs: Vec<Option<Value>> = bands.iter().map(|b| Some(*b)).collect();
-            Ok(g.emit(
-                &ctx,
-                phasor_ops::DOMAIN,
-                &inputs,
-                wavelet_attrs(wavelet),
-                vec![(DType::F32, s)],
-            )?[0])
+            Ok(crate::custom_node(g, &ctx, &bands, wavelet_attrs(wavelet), vec![s])?[0])
         }
         OpForm::Standard => g.scoped("idwt2", |g| {
             let ctx = g.begin(Idwt2::OP_TYPE);
@@ -161,6 +146,7 @@ pub fn idwt2(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use phasor_graph::DType;
     use phasor_ops::wavelet::WAVELETS;
 
     #[test]
