@@ -392,3 +392,22 @@ def test_an_empty_disparity_is_refused_without_a_panic(scene, tmp_path, kind):
     assert "panicked" not in o.stderr and str(d) in o.stderr, o.stderr
     assert "empty" in o.stderr, o.stderr
     assert not depth.exists()
+
+
+@pytest.mark.parametrize(
+    "focal,baseline,what",
+    [
+        ("1e41", "1", "the depth at pixel"),
+        ("1e300", "1e300", "the depth at pixel"),
+        ("1e-300", "1", "the depth at pixel (0, 0) is 7.1"),
+    ],
+)
+def test_depth_outside_float32_is_refused_not_written(scene, tmp_path, focal, baseline, what):
+    """A camera whose depths overflow float32 would write inf into the files (the depth files'
+    "unknown", and a PLY coordinate), and one whose depths underflow would write 0 m: a refusal
+    that names the camera instead."""
+    depth, ply = tmp_path / "z.pfm", tmp_path / "c.ply"
+    args = [RELEASE / "phasor", "depth", scene / "truth.pfm", "--left", scene / "im0.png"]
+    o = run([*args, "--focal", focal, "--baseline", baseline, "--depth", depth, "--ply", ply])
+    assert o.returncode == 1 and what in o.stderr and "outside float32's range" in o.stderr, o.stderr
+    assert not depth.exists() and not ply.exists()

@@ -338,6 +338,24 @@ impl Camera<'_> {
                 "--max-jump {jump}: dropped {dropped} pixels at depth edges"
             ));
         }
+        // the files hold float32: a depth beyond its range would be written as inf (the depth
+        // files' "unknown", and no PLY coordinate at all), one below it as 0 m
+        let outside = |z: f64| {
+            !z.is_finite() || z.abs() > f32::MAX as f64 || z.abs() < f32::MIN_POSITIVE as f64
+        };
+        if let Some((i, z)) = depth
+            .iter()
+            .enumerate()
+            .find_map(|(i, z)| z.filter(|z| outside(*z)).map(|z| (i, z)))
+        {
+            bail!(
+                "the depth at pixel ({}, {}) is {z:e} m, outside float32's range: the camera's \
+                 f x baseline ({:e} px m, from {from}) is out of any rig's range",
+                i % disparity.width,
+                i / disparity.width,
+                rig.fx * rig.baseline
+            );
+        }
         let (known, lo, hi) = depth
             .iter()
             .flatten()
@@ -372,6 +390,15 @@ impl Camera<'_> {
         if let Some(path) = &targets.ply {
             let rgb = left_rgb.context("a point cloud needs the left image's colours")?;
             let points = cloud::points(&rig, disparity.width, &depth, rgb);
+            if let Some(p) = points.iter().find(|p| !p.xyz.iter().all(|v| v.is_finite())) {
+                bail!(
+                    "a point of the cloud is {:?} m, outside float32's range: the camera (fx {:e}, \
+                     fy {:e} px, from {from}) is out of any rig's range",
+                    p.xyz,
+                    rig.fx,
+                    rig.fy
+                );
+            }
             let comment = format!(
                 "phasor: fx {} fy {} cx {} cy {} baseline {} m doffs {}",
                 rig.fx, rig.fy, rig.cx, rig.cy, rig.baseline, rig.doffs

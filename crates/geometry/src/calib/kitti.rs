@@ -116,6 +116,21 @@ P_rect_03: 7.215377e+02 0.000000e+00 6.095593e+02 -3.395242e+02 0.000000e+00 7.2
                 format!("{CAM_TO_CAM}P_rect_02: 1\n"),
                 "calib_cam_to_cam.txt: P_rect_02: given twice",
             ),
+            // a zero third row, and skew, which a rectified camera has not
+            (
+                CAM_TO_CAM.replace(
+                    "2.199936e+00 0.000000e+00 0.000000e+00 1.000000e+00",
+                    "2.199936e+00 0.000000e+00 0.000000e+00 0.000000e+00",
+                ),
+                "calib_cam_to_cam.txt: P_rect_03: its third row starts 0 0 0",
+            ),
+            (
+                CAM_TO_CAM.replace(
+                    "P_rect_02: 7.215377e+02 0.000000e+00",
+                    "P_rect_02: 7.215377e+02 1.000000e-01",
+                ),
+                "calib_cam_to_cam.txt: P_rect_02: it has skew",
+            ),
         ];
         for (text, want) in cases {
             let e = parse("calib_cam_to_cam.txt", &text)

@@ -100,6 +100,15 @@ pub fn detect(text: &str) -> Option<Format> {
 /// `extrinsics.yml`, merged). `unit` is the unit of an OpenCV calibration's translation (the
 /// square size's); the other formats state theirs, and giving one for them is an error.
 pub fn parse(sources: &[Source], unit: Option<LengthUnit>) -> Result<(Rig, Format), GeometryError> {
+    // a UTF-8 byte-order mark (Windows editors write one) is not part of the text
+    let unmarked: Vec<Source> = sources
+        .iter()
+        .map(|s| Source {
+            name: s.name,
+            text: s.text.strip_prefix('\u{feff}').unwrap_or(s.text),
+        })
+        .collect();
+    let sources = unmarked.as_slice();
     let Some(first) = sources.first() else {
         return Err(GeometryError::format(
             "--calib",
@@ -306,6 +315,30 @@ pub(crate) fn from_projections(
     (right_name, right): (&str, &[f64]),
     metres_per_unit: f64,
 ) -> Result<Rig, GeometryError> {
+    for (name, p) in [(left_name, left), (right_name, right)] {
+        // a rectified camera: K = [fx 0 cx; 0 fy cy; 0 0 1] (the third row's translation may be
+        // non-zero, as in KITTI's P_rect_02 against cam0)
+        if p[8] != 0.0 || p[9] != 0.0 || p[10] != 1.0 {
+            return Err(GeometryError::field(
+                source,
+                name,
+                format!(
+                    "its third row starts {} {} {}, where a camera's is 0 0 1",
+                    p[8], p[9], p[10]
+                ),
+            ));
+        }
+        if p[1] != 0.0 || p[4] != 0.0 {
+            return Err(GeometryError::field(
+                source,
+                name,
+                format!(
+                    "it has skew (P[0][1] = {}, P[1][0] = {}); a rectified camera has none",
+                    p[1], p[4]
+                ),
+            ));
+        }
+    }
     let fx = left[0];
     if fx <= 0.0 {
         return Err(GeometryError::field(
@@ -377,6 +410,30 @@ mod tests {
             Some(Format::OpenCv)
         );
         assert_eq!(detect("focal 1000\n"), None);
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_not_part_of_the_text() {
+        let text = "cam0=[100 0 40; 0 100 30; 0 0 1]\ncam1=[100 0 40; 0 100 30; 0 0 1]\nbaseline=50\nwidth=80\nheight=60\n";
+        let marked = format!("\u{feff}{text}");
+        let plain = parse(
+            &[Source {
+                name: "calib.txt",
+                text,
+            }],
+            None,
+        )
+        .unwrap();
+        let bom = parse(
+            &[Source {
+                name: "calib.txt",
+                text: &marked,
+            }],
+            None,
+        )
+        .unwrap();
+        assert_eq!(plain, bom);
+        assert_eq!(bom.1, Format::Middlebury);
     }
 
     #[test]

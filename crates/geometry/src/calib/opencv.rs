@@ -361,8 +361,21 @@ pub(super) fn parse(sources: &[Source], unit: LengthUnit) -> Result<Rig, Geometr
         Some((source, _)) => Some(Err(GeometryError::field(source, key, "expected a number"))),
         None => None,
     };
-    if let (Some(w), Some(h)) = (number("image_width"), number("image_height")) {
-        rig.size = Some((w?, h?));
+    match (number("image_width"), number("image_height")) {
+        (Some(w), Some(h)) => rig.size = Some((w?, h?)),
+        (None, None) => {}
+        // half a size would be ignored, and the rig then applied to a resized pair unscaled
+        (Some(_), None) | (None, Some(_)) => {
+            let (given, missing) = match nodes.contains_key("image_width") {
+                true => ("image_width", "image_height"),
+                false => ("image_height", "image_width"),
+            };
+            return Err(GeometryError::field(
+                &names,
+                missing,
+                format!("missing, while {given} is given: the image size needs both"),
+            ));
+        }
     }
     Ok(rig)
 }
@@ -461,6 +474,27 @@ P2: !!opencv-matrix
             y
         );
         assert_eq!(x.size, Some((640, 480)));
+    }
+
+    #[test]
+    fn half_an_image_size_is_refused() {
+        let e = one(
+            "extrinsics.xml",
+            &EXTRINSICS_XML.replace("<image_height>480</image_height>\n", ""),
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(e, "extrinsics.xml: image_height: missing, while image_width is given: the image size needs both");
+        let e = one(
+            "extrinsics.xml",
+            &EXTRINSICS_XML.replace("<image_width>640</image_width>\n", ""),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("extrinsics.xml: image_width: missing, while image_height"),
+            "{e}"
+        );
     }
 
     #[test]
