@@ -329,7 +329,30 @@ pub(super) fn parse(sources: &[Source], unit: LengthUnit) -> Result<Rig, Geometr
     let metres = unit.metres();
     let mut rig = match (matrix(&nodes, "P1", 3, 4)?, matrix(&nodes, "P2", 3, 4)?) {
         (Some((source, p1)), Some((_, p2))) => {
-            from_projections(source, ("P1", p1), ("P2", p2), metres)?
+            let rig = from_projections(source, ("P1", p1), ("P2", p2), metres)?;
+            // stereoRectify writes Q from the same cameras: one that disagrees is another rig's
+            if let Some((q_source, q)) = matrix(&nodes, "Q", 4, 4)? {
+                let from_q = from_q(q_source, q, metres)?;
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * a.abs().max(b.abs()).max(1.0);
+                let fields = [
+                    ("f", rig.fx, from_q.fx),
+                    ("cx", rig.cx, from_q.cx),
+                    ("cy", rig.cy, from_q.cy),
+                    ("baseline", rig.baseline, from_q.baseline),
+                    ("doffs", rig.doffs, from_q.doffs),
+                ];
+                if let Some((name, p, q)) = fields.iter().find(|(_, p, q)| !close(*p, *q)) {
+                    return Err(GeometryError::field(
+                        q_source,
+                        "Q",
+                        format!(
+                            "its {name} ({q}) differs from P1 and P2's ({p}): Q and the \
+                             projections are not one rectification"
+                        ),
+                    ));
+                }
+            }
+            rig
         }
         (Some((source, _)), None) | (None, Some((source, _))) => {
             return Err(GeometryError::field(
@@ -474,6 +497,30 @@ P2: !!opencv-matrix
             y
         );
         assert_eq!(x.size, Some((640, 480)));
+    }
+
+    #[test]
+    fn a_q_that_disagrees_with_the_projections_is_refused() {
+        // Q for P1, P2 above: f 550, c (320, 240), Tx = -3.3 cm, cx' - cx = 10
+        let q = |f: &str| {
+            format!(
+                "Q: !!opencv-matrix\n   rows: 4\n   cols: 4\n   dt: d\n   data: [ 1., 0., 0., -3.2e+02, \
+                 0., 1., 0., -2.4e+02, 0., 0., 0., {f}, 0., 0., 3.0303030303030303e-01, \
+                 3.0303030303030303e+00 ]\n"
+            )
+        };
+        let agreeing = format!("{EXTRINSICS_YAML}{}", q("5.5e+02"));
+        assert_eq!(
+            one("e.yml", &agreeing).unwrap(),
+            one("e.yml", EXTRINSICS_YAML).unwrap()
+        );
+        let e = one("e.yml", &format!("{EXTRINSICS_YAML}{}", q("6.5e+02")))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("e.yml: Q: its f (650) differs from P1 and P2's (550)"),
+            "{e}"
+        );
     }
 
     #[test]
