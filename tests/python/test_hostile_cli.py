@@ -5,6 +5,7 @@ the command did not finish."""
 
 import os
 import resource
+import shutil
 import stat
 import struct
 import subprocess
@@ -14,7 +15,7 @@ import zlib
 import numpy as np
 import onnx
 import pytest
-from conftest import RELEASE, record
+from conftest import RELEASE, ROOT, record
 from onnx import TensorProto, helper
 from PIL import Image
 
@@ -575,3 +576,23 @@ def test_output_names_are_refused_before_the_model_loads_and_a_refused_batch_lea
     out = tmp_path / "out"
     refused([PHASOR, "infer", "--model", broken, "--left-dir", frames, "--right-dir", frames, "-o", out], "broken.onnx")
     assert not out.exists(), "the refused batch left its output folder"
+
+
+def test_a_copied_binary_finds_only_the_libraries_its_documentation_names(files, tmp_path):
+    """`phasor` copied out of the checkout, with no ORT_DYLIB_PATH and no library beside it, fails
+    naming where it looked, and never reaches back into the build tree's .venv; with
+    libonnxruntime beside it, it runs."""
+    deployed = tmp_path / "opt" / "bin"
+    deployed.mkdir(parents=True)
+    shutil.copy2(PHASOR, deployed / "phasor")
+    env = {k: v for k, v in os.environ.items() if k != "ORT_DYLIB_PATH"}
+    args = [deployed / "phasor", "infer", "--model", files / "model.onnx", "--backend", "ort"]
+    args += [files / "left.png", files / "right.png", "-o", tmp_path / "d.pfm"]
+    err = refused(args, "the onnxruntime library (libonnxruntime.so) was not found", env=env)
+    assert str(deployed) in err and "../lib" in err and ".venv" not in err.split("Looked in:")[1], err
+    assert not (tmp_path / "d.pfm").exists()
+    wheel = next((ROOT / ".venv" / "lib").glob("python3*/site-packages/onnxruntime/capi"))
+    lib = sorted(wheel.glob("libonnxruntime.so*"))[-1]
+    shutil.copy2(lib, deployed / lib.name)
+    rc, _, err, _ = run(args, env=env)
+    assert rc == 0, err

@@ -1,6 +1,7 @@
 //! Where a runtime's shared library is, without anyone setting variables by hand: an explicit
-//! variable, then beside the executable or in `../lib` (a deployed binary), then the Python wheel
-//! in this checkout's `.venv` that `scripts/setup.sh` installs.
+//! variable, then beside the executable or in `../lib` (a deployed binary), then, for a binary
+//! that still lives in this checkout only, the Python wheel in the checkout's `.venv` that
+//! `scripts/setup.sh` installs. A binary copied elsewhere never reaches back into the build tree.
 
 use std::path::{Path, PathBuf};
 
@@ -18,9 +19,22 @@ pub enum Lookup {
     NotFound(Vec<PathBuf>),
 }
 
+/// The checkout the binary was built in.
+fn checkout() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
 /// The checkout's virtual environment, as `scripts/setup.sh` creates it.
 fn checkout_venv() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv")
+    checkout().join(".venv")
+}
+
+/// Whether `exe` lies inside the checkout it was built in (its `target/`, say), both resolved.
+fn in_checkout(exe: &Path) -> bool {
+    match (exe.canonicalize(), checkout().canonicalize()) {
+        (Ok(exe), Ok(root)) => exe.starts_with(root),
+        _ => false,
+    }
 }
 
 /// The newest `stem` or `stem.VERSION` in `dir`.
@@ -66,16 +80,17 @@ pub fn find(lib: &Library) -> Lookup {
         };
     }
     let mut looked = Vec::new();
-    if let Some(exe_dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
+    let exe = std::env::current_exe().ok();
+    if let Some(exe_dir) = exe.as_ref().and_then(|e| e.parent().map(Path::to_path_buf)) {
         for dir in [exe_dir.clone(), exe_dir.join("../lib")] {
             if let Some(p) = versioned_lib_in(&dir, lib.stem) {
                 return Lookup::At(p);
             }
             looked.push(dir);
         }
+    }
+    if !exe.as_deref().is_some_and(in_checkout) {
+        return Lookup::NotFound(looked);
     }
     let venv = checkout_venv();
     if let Some(p) = venv_library(&venv, lib) {

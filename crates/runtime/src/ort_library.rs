@@ -22,8 +22,9 @@ pub enum LibraryError {
     #[error("{ENV_VAR} is set to `{0}`, but no file is there")]
     EnvPathMissing(PathBuf),
     #[error(
-        "the onnxruntime library (libonnxruntime.so) was not found; run `scripts/setup.sh`, which installs \
-         the onnxruntime wheel into .venv, or set {ENV_VAR} to a libonnxruntime.so of version 1.17 or newer. \
+        "the onnxruntime library (libonnxruntime.so) was not found: set {ENV_VAR} to a \
+         libonnxruntime.so of version 1.17 or newer, put one beside this binary or in ../lib, or \
+         (in the checkout) run `scripts/setup.sh`, which installs the onnxruntime wheel into .venv. \
          Looked in: {}",
         .0.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
     )]
