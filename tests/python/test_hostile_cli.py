@@ -596,3 +596,24 @@ def test_a_copied_binary_finds_only_the_libraries_its_documentation_names(files,
     shutil.copy2(lib, deployed / lib.name)
     rc, _, err, _ = run(args, env=env)
     assert rc == 0, err
+
+
+@pytest.mark.parametrize("name", ["sparse.pfm", "sparse.npy"])
+def test_a_large_file_of_something_else_is_refused_by_its_magic_before_it_is_read(tmp_path, name):
+    """A sparse 1.5 GiB file named .pfm or .npy, within the readers' size bound but with the
+    wrong magic: the refusal comes from its first bytes. Under a 1 GiB address-space cap,
+    reading it whole would fail to allocate instead, so the message tells which happened."""
+    big = tmp_path / name
+    with open(big, "wb") as f:
+        f.write(b"GARBAGE!")
+        f.truncate(3 << 29)
+
+    def one_gib():
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    o = subprocess.run(
+        [str(PHASOR), "color", str(big), str(tmp_path / "c.png")], capture_output=True, text=True, preexec_fn=one_gib
+    )
+    want = "it does not start with Pf or PF" if name.endswith(".pfm") else "missing the \\x93NUMPY magic"
+    assert o.returncode == 1 and want in o.stderr, o.stderr
+    assert not (tmp_path / "c.png").exists()

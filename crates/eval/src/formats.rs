@@ -227,9 +227,24 @@ fn token(bytes: &[u8], mut pos: usize) -> Option<(&str, usize)> {
         .and_then(|(t, p)| t.map(|t| (t, p)))
 }
 
+/// The first bytes of `path`, to check its magic before the whole file is read.
+fn read_head(path: &Path, n: usize) -> Result<Vec<u8>, FormatError> {
+    phasor_io::read_input_head(path, n).map_err(|error| FormatError::Io {
+        path: path.to_path_buf(),
+        error,
+    })
+}
+
 pub fn read_pfm(path: &Path) -> Result<Disparity, FormatError> {
-    let bytes = read_bytes(path)?;
     let bad = |m: &str| invalid(path, format!("not a PFM file: {m}"));
+    let head = read_head(path, 2)?;
+    if head.is_empty() {
+        return Err(bad("empty"));
+    }
+    if head != b"Pf" && head != b"PF" {
+        return Err(bad("it does not start with Pf or PF"));
+    }
+    let bytes = read_bytes(path)?;
     let (magic, p) = token(&bytes, 0).ok_or_else(|| bad("empty"))?;
     let channels = match magic {
         "Pf" => 1,
@@ -366,8 +381,12 @@ fn encode_png16(
 }
 
 pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
-    let bytes = read_bytes(path)?;
     let bad = |m: String| invalid(path, format!("not a supported .npy file: {m}"));
+    // the magic first: a large file of something else is refused before it is read
+    if read_head(path, 6)? != b"\x93NUMPY" {
+        return Err(bad("missing the \\x93NUMPY magic".into()));
+    }
+    let bytes = read_bytes(path)?;
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(bad("missing the \\x93NUMPY magic".into()));
     }

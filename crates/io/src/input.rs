@@ -14,7 +14,17 @@ pub fn read_input(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
     if meta.len() > max_bytes {
         return Err(too_large(meta.len(), max_bytes));
     }
-    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    // a failed allocation would abort the process; under a memory limit it is an error
+    let mut bytes = Vec::new();
+    bytes.try_reserve_exact(meta.len() as usize).map_err(|_| {
+        Error::new(
+            ErrorKind::OutOfMemory,
+            format!(
+                "is {} bytes, more than this process can allocate",
+                meta.len()
+            ),
+        )
+    })?;
     // a file that grows while it is read is held to the bound too
     std::fs::File::open(path)?
         .take(max_bytes + 1)
@@ -23,6 +33,20 @@ pub fn read_input(path: &Path, max_bytes: u64) -> std::io::Result<Vec<u8>> {
         return Err(too_large(bytes.len() as u64, max_bytes));
     }
     Ok(bytes)
+}
+
+/// The first `n` bytes of `path` (fewer where it is shorter), a regular file: a format's magic,
+/// checked before the whole file is read.
+pub fn read_input_head(path: &Path, n: usize) -> std::io::Result<Vec<u8>> {
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(Error::new(ErrorKind::InvalidInput, not_regular(&meta)));
+    }
+    let mut head = Vec::with_capacity(n);
+    std::fs::File::open(path)?
+        .take(n as u64)
+        .read_to_end(&mut head)?;
+    Ok(head)
 }
 
 /// [`read_input`] as UTF-8 text.
@@ -88,6 +112,14 @@ mod tests {
         assert!(e.contains("is a FIFO"), "{e}");
         std::fs::write(&file, [0xff, 0xfe]).unwrap();
         assert!(read_input_text(&file, 10).is_err());
+        // the head: at most n bytes, of regular files only
+        std::fs::write(&file, b"Pf\n4 4\n-1\n").unwrap();
+        assert_eq!(read_input_head(&file, 2).unwrap(), b"Pf");
+        assert_eq!(read_input_head(&file, 100).unwrap().len(), 10);
+        assert!(read_input_head(&fifo, 2)
+            .unwrap_err()
+            .to_string()
+            .contains("is a FIFO"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

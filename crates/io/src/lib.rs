@@ -7,7 +7,7 @@ pub mod input;
 pub mod seeded;
 
 pub use atomic::{remove_stale_temporaries, write_atomic, write_atomic_all};
-pub use input::{read_input, read_input_text};
+pub use input::{read_input, read_input_head, read_input_text};
 pub use seeded::XorShift;
 
 /// The longest image side any tool reads, writes or accepts as an argument or a calibration's
