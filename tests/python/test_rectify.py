@@ -249,3 +249,24 @@ def test_bad_arguments(rig, tmp_path):
     )
     assert o.returncode == 1 and "README.md: rectification reads OpenCV" in o.stderr, o.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_a_calibration_for_another_image_size_is_refused(rig, tmp_path):
+    """Intrinsics hold at the size they were calibrated at: a file that records 2x the pair's
+    size (image_width/image_height, as calibration scripts write them) is refused, not applied
+    to the smaller pair; the matching size goes through."""
+    for (w, h), ok in [((2 * W, 2 * H), False), ((W, H), True)]:
+        write_storage(
+            tmp_path / "sized.yml", {"M1": K1, "D1": D1, "M2": K2, "D2": D2, "image_width": w, "image_height": h}
+        )
+        out = [tmp_path / "l.png", tmp_path / "r.png"]
+        calib = ["--calib", tmp_path / "sized.yml", "--calib", rig / "extrinsics.xml"]
+        o = run([RELEASE / "phasor", "rectify", *calib, rig / "l.png", rig / "r.png", "-o", *out])
+        if ok:
+            assert o.returncode == 0, o.stderr
+        else:
+            assert (
+                o.returncode == 1
+                and f"the calibration is for {2 * W}x{2 * H} images, but the pair is {W}x{H}" in o.stderr
+            )
+            assert not any(p.exists() for p in out), o.stderr

@@ -118,6 +118,23 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
         );
     }
     let size = (left.width() as usize, left.height() as usize);
+    // intrinsics hold for the image size they were calibrated at, and rectification does not
+    // rescale them: another size would be rectified wrongly without a word
+    if let Some((w, h)) = calib::recorded_size(&sources)? {
+        if (w, h) != size {
+            bail!(
+                "{}: the calibration is for {w}x{h} images, but the pair is {}x{}; rectify the \
+                 pair at the size it was calibrated at",
+                sources
+                    .iter()
+                    .map(|s| s.name)
+                    .collect::<Vec<_>>()
+                    .join(" + "),
+                size.0,
+                size.1
+            );
+        }
+    }
     let rect = rectify::stereo_rectify(&rig, size, a.alpha)?;
     let mut encoded = Vec::new();
     for (image, cam, r, p) in [

@@ -13,7 +13,7 @@ mod kitti;
 mod middlebury;
 mod opencv;
 
-pub use opencv::stereo_rig;
+pub use opencv::{recorded_size, stereo_rig};
 
 use std::collections::HashMap;
 

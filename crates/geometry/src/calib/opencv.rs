@@ -323,6 +323,36 @@ pub fn stereo_rig(sources: &[Source]) -> Result<StereoRig, GeometryError> {
     })
 }
 
+/// `image_width` and `image_height`, where the files record them: both or neither.
+fn image_size(nodes: &Nodes, names: &str) -> Result<Option<(usize, usize)>, GeometryError> {
+    let number = |key: &str| match nodes.get(key) {
+        Some((source, Value::Number(v))) => Some(side(source, key, *v)),
+        Some((source, _)) => Some(Err(GeometryError::field(source, key, "expected a number"))),
+        None => None,
+    };
+    match (number("image_width"), number("image_height")) {
+        (Some(w), Some(h)) => Ok(Some((w?, h?))),
+        (None, None) => Ok(None),
+        // half a size would be ignored, and the rig then applied to a resized pair unscaled
+        (Some(_), None) | (None, Some(_)) => {
+            let (given, missing) = match nodes.contains_key("image_width") {
+                true => ("image_width", "image_height"),
+                false => ("image_height", "image_width"),
+            };
+            Err(GeometryError::field(
+                names,
+                missing,
+                format!("missing, while {given} is given: the image size needs both"),
+            ))
+        }
+    }
+}
+
+/// The image size (W, H) the rig's files record, for rectification's check against the pair.
+pub fn recorded_size(sources: &[Source]) -> Result<Option<(usize, usize)>, GeometryError> {
+    image_size(&read_all(sources)?, &super::names(sources))
+}
+
 pub(super) fn parse(sources: &[Source], unit: LengthUnit) -> Result<Rig, GeometryError> {
     let nodes = read_all(sources)?;
     let names = super::names(sources);
@@ -379,27 +409,7 @@ pub(super) fn parse(sources: &[Source], unit: LengthUnit) -> Result<Rig, Geometr
             }
         },
     };
-    let number = |key: &str| match nodes.get(key) {
-        Some((source, Value::Number(v))) => Some(side(source, key, *v)),
-        Some((source, _)) => Some(Err(GeometryError::field(source, key, "expected a number"))),
-        None => None,
-    };
-    match (number("image_width"), number("image_height")) {
-        (Some(w), Some(h)) => rig.size = Some((w?, h?)),
-        (None, None) => {}
-        // half a size would be ignored, and the rig then applied to a resized pair unscaled
-        (Some(_), None) | (None, Some(_)) => {
-            let (given, missing) = match nodes.contains_key("image_width") {
-                true => ("image_width", "image_height"),
-                false => ("image_height", "image_width"),
-            };
-            return Err(GeometryError::field(
-                &names,
-                missing,
-                format!("missing, while {given} is given: the image size needs both"),
-            ));
-        }
-    }
+    rig.size = image_size(&nodes, &names)?;
     Ok(rig)
 }
 
