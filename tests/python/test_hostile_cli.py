@@ -617,3 +617,24 @@ def test_a_large_file_of_something_else_is_refused_by_its_magic_before_it_is_rea
     want = "it does not start with Pf or PF" if name.endswith(".pfm") else "missing the \\x93NUMPY magic"
     assert o.returncode == 1 and want in o.stderr, o.stderr
     assert not (tmp_path / "c.png").exists()
+
+
+def test_a_swapped_pair_gets_a_warning_and_the_right_order_none(files, tmp_path):
+    """A textured view and the same view with its content 12 px to the left (a right view): in
+    that order no warning; in the other order a warning naming both files, and the run goes on."""
+    y, x = np.mgrid[0:96, 0:320].astype(np.float64)
+
+    def view(shift):
+        u = x + shift
+        v = 120 + 60 * np.sin(u * 0.37) + 50 * np.cos(u * 0.11 + y * 0.05)
+        return np.repeat(v[..., None], 3, axis=2).clip(0, 255).astype(np.uint8)
+
+    left, right = tmp_path / "l.png", tmp_path / "r.png"
+    Image.fromarray(view(0.0)).save(left)
+    Image.fromarray(view(12.0)).save(right)
+    infer = [PHASOR, "infer", "--model", files / "model.onnx"]
+    rc, _, err, _ = run([*infer, left, right, "-o", tmp_path / "a.pfm"])
+    assert rc == 0 and "look swapped" not in err, err
+    rc, _, err, _ = run([*infer, right, left, "-o", tmp_path / "b.pfm"])
+    assert rc == 0 and f"{right} and {left} look swapped" in err, err
+    assert (tmp_path / "b.pfm").exists()

@@ -14,6 +14,7 @@ pub mod colour;
 pub mod commands;
 pub mod host;
 pub mod limits;
+pub mod pairs;
 pub mod version;
 
 pub use colour::turbo;
@@ -148,12 +149,13 @@ impl Stereo {
         Ok(self.run_files_keeping_left(left, right)?.0)
     }
 
-    /// [`Stereo::run_files`], also giving back the left image as the model read it.
+    /// [`Stereo::run_files`], also giving back the left image as the model read it, and whether
+    /// the views look swapped ([`pairs::looks_swapped`]).
     pub fn run_files_keeping_left(
         &mut self,
         left: &Path,
         right: &Path,
-    ) -> anyhow::Result<(Disparity, Array4<f32>)> {
+    ) -> anyhow::Result<(Disparity, Array4<f32>, bool)> {
         let (l, r) = (read_rgb(left)?, read_rgb(right)?);
         if l.shape() != r.shape() {
             bail!(
@@ -166,10 +168,11 @@ impl Stereo {
                 r.shape()[2]
             );
         }
+        let swapped = pairs::looks_swapped(&l, &r).0;
         let l = l.into_dyn();
         let d = self.run(&l, &r.into_dyn())?;
         let l = l.into_dimensionality().expect("read_rgb gives a 4-D array");
-        Ok((d, l))
+        Ok((d, l, swapped))
     }
 
     /// The disparity of one pair given as [1, 3, H, W] arrays.

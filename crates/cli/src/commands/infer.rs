@@ -78,7 +78,16 @@ fn write_output(
         targets,
         say,
     } = extras;
-    let (d, left_image) = stereo.run_files_keeping_left(left, right)?;
+    let (d, left_image, swapped) = stereo.run_files_keeping_left(left, right)?;
+    if swapped {
+        eprintln!(
+            "phasor: warning: {} and {} look swapped: the right view's content lies to the right \
+             of the left's, where a rectified pair has it to the left; give the left camera's \
+             image first",
+            left.display(),
+            right.display()
+        );
+    }
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
     let geometry = camera
