@@ -41,20 +41,60 @@ function turbo(t) {
   });
 }
 
+// The span the colours cover: the finite values' 0.5% and 99.5% quantiles (nearest rank), as
+// phasor infer --color's, so that a few wrong pixels cannot squeeze the rest into a few colours.
+function ownRange(disparity) {
+  const finite = Float32Array.from(disparity.filter((v) => Number.isFinite(v))).sort();
+  if (finite.length === 0) return [0, 0];
+  const at = (q) => finite[Math.round((finite.length - 1) * q)];
+  return [at(0.005), at(0.995)];
+}
+
+const LEGEND_HEIGHT = 34;
+
+// The colour bar under the map, from row `top` of `ctx`: the turbo ramp from lo (left) to hi
+// (right), five ticks and their labels in pixels.
+function drawLegend(ctx, width, top, lo, hi) {
+  ctx.save();
+  ctx.translate(0, top);
+  ctx.fillStyle = "#181818";
+  ctx.fillRect(0, 0, width, LEGEND_HEIGHT);
+  const x0 = 8, x1 = width - 9;
+  for (let x = x0; x <= x1; x++) {
+    const [r, g, b] = turbo((x - x0) / Math.max(1, x1 - x0));
+    ctx.fillStyle = `rgb(${r},${g},${b})`;
+    ctx.fillRect(x, 3, 1, 10);
+  }
+  ctx.fillStyle = "#ebebeb";
+  ctx.font = "11px system-ui, sans-serif";
+  const span = hi - lo;
+  const digits = span >= 20 ? 0 : span >= 2 ? 1 : 2;
+  const ticks = width >= 240 ? 5 : 2;
+  for (let i = 0; i < ticks; i++) {
+    const x = x0 + ((x1 - x0) * i) / (ticks - 1);
+    ctx.fillRect(Math.round(x), 13, 1, 4);
+    const text = (lo + (span * i) / (ticks - 1)).toFixed(digits) + (i === ticks - 1 ? " px" : "");
+    ctx.textAlign = i === 0 ? "left" : i === ticks - 1 ? "right" : "center";
+    ctx.fillText(text, i === 0 ? x0 : i === ticks - 1 ? x1 + 1 : x, 29);
+  }
+  ctx.restore();
+}
+
 function draw(disparity, width, height) {
-  let lo = Infinity, hi = -Infinity;
-  for (const v of disparity) { if (Number.isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); } }
+  const [lo, hi] = ownRange(disparity);
   const canvas = document.getElementById("view");
   canvas.width = width;
-  canvas.height = height;
+  canvas.height = height + LEGEND_HEIGHT;
   const ctx = canvas.getContext("2d");
   const img = ctx.createImageData(width, height);
   const span = hi > lo ? hi - lo : 1;
   for (let i = 0; i < width * height; i++) {
-    const [r, g, b] = turbo((disparity[i] - lo) / span);
+    const v = disparity[i];
+    const [r, g, b] = Number.isFinite(v) ? turbo((v - lo) / span) : [0, 0, 0];
     img.data.set([r, g, b, 255], 4 * i);
   }
   ctx.putImageData(img, 0, 0);
+  drawLegend(ctx, width, height, lo, hi);
   return [lo, hi];
 }
 
