@@ -638,3 +638,21 @@ def test_a_swapped_pair_gets_a_warning_and_the_right_order_none(files, tmp_path)
     rc, _, err, _ = run([*infer, right, left, "-o", tmp_path / "b.pfm"])
     assert rc == 0 and f"{right} and {left} look swapped" in err, err
     assert (tmp_path / "b.pfm").exists()
+
+
+@pytest.mark.parametrize("ext", ["bmp", "tiff", "webp"])
+def test_bmp_tiff_and_webp_give_the_pngs_disparity(files, tmp_path, ext):
+    """The same pixels as BMP, TIFF or lossless WebP: the same disparity as the PNG, bit for bit."""
+    names = []
+    for side in ["left", "right"]:
+        p = tmp_path / f"{side}.{ext}"
+        options = {"lossless": True} if ext == "webp" else {}
+        Image.open(files / f"{side}.png").save(p, **options)
+        names.append(p)
+    assert np.array_equal(np.asarray(Image.open(names[0]).convert("RGB")), np.asarray(Image.open(files / "left.png")))
+    infer = [PHASOR, "infer", "--model", files / "model.onnx"]
+    rc, _, err, _ = run([*infer, files / "left.png", files / "right.png", "-o", tmp_path / "png.pfm"])
+    assert rc == 0, err
+    rc, _, err, _ = run([*infer, *names, "-o", tmp_path / f"{ext}.pfm"])
+    assert rc == 0, err
+    assert (tmp_path / "png.pfm").read_bytes() == (tmp_path / f"{ext}.pfm").read_bytes()

@@ -19,7 +19,11 @@ pub mod version;
 
 pub use colour::turbo;
 
-/// An image as float32 [1, 3, H, W] RGB in 0..255. PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA
+/// The image files the tools read, by extension (for folders of frames).
+pub const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "tif", "tiff", "webp"];
+
+/// An image as float32 [1, 3, H, W] RGB in 0..255. PNG, JPEG, BMP, TIFF or WebP, 8 or 16 bit,
+/// gray, RGB or RGBA
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
 /// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
@@ -36,14 +40,20 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
             .with_guessed_format()
             .with_context(|| format!("cannot read {}", path.display()))
     };
-    let (w, h) = open()?
-        .into_dimensions()
-        .with_context(|| format!("{}: not a readable PNG or JPEG image", path.display()))?;
+    let (w, h) = open()?.into_dimensions().with_context(|| {
+        format!(
+            "{}: not a readable PNG, JPEG, BMP, TIFF or WebP image",
+            path.display()
+        )
+    })?;
     let (w, h) = (w as usize, h as usize);
     limits::check_model_input(&format!("image {}", path.display()), h, w)?;
-    let img = open()?
-        .decode()
-        .with_context(|| format!("{}: not a readable PNG or JPEG image", path.display()))?;
+    let img = open()?.decode().with_context(|| {
+        format!(
+            "{}: not a readable PNG, JPEG, BMP, TIFF or WebP image",
+            path.display()
+        )
+    })?;
     let rgb = img.to_rgb32f();
     let raw = rgb.into_raw();
     let mut out = Array4::<f32>::zeros((1, 3, h, w));

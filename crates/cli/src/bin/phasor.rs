@@ -27,7 +27,7 @@ enum Command {
     /// Run an exported model on an image pair (or many) and write the disparity.
     ///
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
-    /// KITTI: disparity*256) or .npy. Images: PNG or JPEG, 8 or 16 bit, gray, RGB or RGBA.
+    /// KITTI: disparity*256) or .npy. Images: PNG, JPEG, BMP, TIFF or WebP, 8 or 16 bit, gray, RGB or RGBA.
     #[command(after_help = limits::help())]
     Infer(infer::InferArgs),
     /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.

@@ -130,13 +130,17 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| {
                 p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
-                    ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str())
+                    crate::IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str())
                 })
             })
             .collect();
         lefts.sort();
         if lefts.is_empty() {
-            bail!("{}: no PNG or JPEG images", ld.display());
+            bail!(
+                "{}: no images (.{})",
+                ld.display(),
+                crate::IMAGE_EXTENSIONS.join(", .")
+            );
         }
         for l in lefts {
             let name = l.file_name().unwrap();

@@ -15,7 +15,7 @@ pub struct RectifyArgs {
     /// (intrinsics.yml) and R, T (extrinsics.yml); give both files as two --calib
     #[arg(long, value_name = "FILE", required = true)]
     calib: Vec<PathBuf>,
-    /// The left image (PNG or JPEG), at the size the rig was calibrated at
+    /// The left image (PNG, JPEG, BMP, TIFF or WebP), at the size the rig was calibrated at
     left: PathBuf,
     /// The right image
     right: PathBuf,

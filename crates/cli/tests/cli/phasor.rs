@@ -408,7 +408,7 @@ fn infer_errors_are_clear_and_exit_non_zero() {
         ),
         (
             infer(m, junk, a, o),
-            format!("{junk}: not a readable PNG or JPEG image"),
+            format!("{junk}: not a readable PNG, JPEG, BMP, TIFF or WebP image"),
         ),
         (infer(m, a, b, o), "is 64x64 but right".into()),
         (
