@@ -213,4 +213,71 @@ mod tests {
         assert_eq!(&bytes[end + 8..end + 12], &3.5f32.to_le_bytes());
         assert_eq!(&bytes[end + 12..], &[1, 2, 3]);
     }
+
+    /// Which pixels of a `w`-wide map `drop_jumps` keeps.
+    fn kept_after_jumps(d: &[f32], w: usize, max_jump: f32) -> Vec<bool> {
+        let mut z = vec![Some(1.0); d.len()];
+        drop_jumps(&mut z, d, w, max_jump);
+        z.iter().map(Option::is_some).collect()
+    }
+
+    #[test]
+    fn jumps_are_found_in_every_direction_and_not_at_the_threshold() {
+        // a step between rows (a horizontal edge), 3 wide and 4 high
+        let rows = [5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 9.0, 9.0, 9.0, 9.0, 9.0, 9.0];
+        let kept = kept_after_jumps(&rows, 3, 1.0);
+        assert_eq!(
+            kept,
+            [true, true, true, false, false, false, false, false, false, true, true, true]
+        );
+        // one far pixel in a corner, then in the opposite corner: only its 8-neighbourhood
+        // goes, whichever side of it they lie (above, below, left, right, diagonal)
+        for corner in [0usize, 8] {
+            let mut d = [5.0f32; 9];
+            d[corner] = 20.0;
+            let kept = kept_after_jumps(&d, 3, 1.0);
+            let (cx, cy) = (corner % 3, corner / 3);
+            for (i, k) in kept.iter().enumerate() {
+                let near = (i % 3).abs_diff(cx) <= 1 && (i / 3).abs_diff(cy) <= 1;
+                assert_eq!(*k, !near, "pixel {i} with the far pixel at {corner}");
+            }
+        }
+        // a difference of exactly max_jump is not a jump; the next float above is
+        assert!(kept_after_jumps(&[5.0, 6.0], 2, 1.0).iter().all(|k| *k));
+        let just_over = [5.0, f32::from_bits(6.0f32.to_bits() + 1)];
+        assert!(just_over[1] - just_over[0] > 1.0);
+        assert!(kept_after_jumps(&just_over, 2, 1.0).iter().all(|k| !*k));
+    }
+
+    #[test]
+    fn depth_limits_keep_their_own_value() {
+        // Z = 100 * 0.5 / 10 = 5 m: a far limit of exactly 5 m keeps it
+        let at = DepthRange {
+            max_depth: 5.0,
+            ..DepthRange::default()
+        };
+        assert_eq!(depth_map(&rig(), &[10.0], at), [Some(5.0)]);
+        // d exactly at the minimum disparity is kept: Z = 100 * 0.5 / 1
+        assert_eq!(
+            depth_map(&rig(), &[1.0, 0.999], DepthRange::default()),
+            [Some(50.0), None]
+        );
+    }
+
+    #[test]
+    fn points_of_an_anisotropic_camera() {
+        // fx 100, fy 50, principal point (1, 0.5): a 2x2 map at Z = 5 m
+        let r = Rig {
+            fy: 50.0,
+            cy: 0.5,
+            ..rig()
+        };
+        let z = [Some(5.0); 4];
+        let rgb: Vec<u8> = (0..12).collect();
+        let p = points(&r, 2, &z, &rgb);
+        // pixel (1, 0): X = 0, Y = (0 - 0.5) 5 / 50; pixel (0, 1): X = -5 / 100, Y = 0.5 * 5 / 50
+        assert_eq!(p[1].xyz, [0.0, -0.05, 5.0]);
+        assert_eq!(p[2].xyz, [-0.05, 0.05, 5.0]);
+        assert_eq!(p[2].rgb, [6, 7, 8]);
+    }
 }

@@ -227,4 +227,65 @@ mod tests {
         .unwrap_err();
         assert!(bad.to_string().contains("cx"), "{bad}");
     }
+
+    #[test]
+    fn an_anisotropic_camera_off_centre() {
+        // fx != fy and a principal point far from the centre: each axis uses its own
+        let r = Rig {
+            fx: 800.0,
+            fy: 600.0,
+            cx: 100.25,
+            cy: 300.75,
+            baseline: 0.2,
+            doffs: 3.0,
+            size: Some((640, 480)),
+        };
+        // Z = 800 * 0.2 / (77 + 3) = 2 m; X = (500.25 - 100.25) 2 / 800, Y = (0.75 - 300.75) 2 / 600
+        assert_eq!(r.depth(77.0, 1.0), Some(2.0));
+        assert_eq!(r.point(500.25, 0.75, 2.0), [1.0, -1.0, 2.0]);
+        // three quarters: each focal length, principal point and doffs by its own axis
+        let s = r.for_image(480, 360, None, "t").unwrap();
+        assert_eq!((s.fx, s.fy), (600.0, 450.0));
+        assert_eq!(s.cx, (100.25 + 0.5) * 0.75 - 0.5);
+        assert_eq!(s.cy, (300.75 + 0.5) * 0.75 - 0.5);
+        assert_eq!((s.doffs, s.baseline), (2.25, 0.2));
+        assert_eq!(s.size, Some((480, 360)));
+    }
+
+    #[test]
+    fn values_on_each_threshold() {
+        let r = rig();
+        // d + doffs exactly at the minimum disparity is kept: 1000 * 0.1 / 1
+        assert_eq!(r.depth(-1.0, 1.0), Some(100.0));
+        assert_eq!(r.depth(-1.0, 1.0 + 1e-9), None);
+        // a resize within 1% of uniform is one (0.9% here), beyond it a crop (1.1%)
+        let square = Rig {
+            size: Some((1000, 1000)),
+            ..rig()
+        };
+        assert!(square.for_image(1009, 1000, None, "t").is_ok());
+        assert!(square.for_image(1000, 1009, None, "t").is_ok());
+        assert!(square.for_image(1011, 1000, None, "t").is_err());
+        assert!(square.for_image(1000, 1011, None, "t").is_err());
+        // an empty recorded size, and a zero baseline, are refused; a tiny positive one is not
+        assert!(Rig {
+            size: Some((0, 480)),
+            ..rig()
+        }
+        .validated("t")
+        .is_err());
+        assert!(Rig {
+            baseline: 0.0,
+            ..rig()
+        }
+        .validated("t")
+        .is_err());
+        assert!(Rig {
+            baseline: 1e-300,
+            ..rig()
+        }
+        .validated("t")
+        .is_ok());
+        assert!(Rig { fx: 0.0, ..rig() }.validated("t").is_err());
+    }
 }
