@@ -15,6 +15,7 @@ here while it runs: the mutants are written into this checkout, and each file is
 """
 
 import argparse
+import bisect
 import dataclasses
 import io
 import pathlib
@@ -50,7 +51,7 @@ AREAS = {
     "geometry": Area(
         files=("crates/geometry/src/**/*.rs",),
         tiers=(
-            ("own", [cargo_test("phasor-geometry")]),
+            ("crate", [cargo_test("phasor-geometry")]),
             ("cli", [cargo_test("phasor-cli")]),
             ("pytest", [RELEASE_CLI, PYTEST + ["tests/python/test_depth.py", "tests/python/test_rectify.py"]]),
         ),
@@ -59,7 +60,7 @@ AREAS = {
     "cli": Area(
         files=("crates/cli/src/**/*.rs",),
         tiers=(
-            ("own", [cargo_test("phasor-cli")]),
+            ("crate", [cargo_test("phasor-cli")]),
             (
                 "pytest",
                 [
@@ -127,6 +128,15 @@ SWAPS = {
 }
 
 
+# names that come in pairs, where a slip writes one for the other: an axis, a side, a bound
+PARTNERS = {}
+for a, b in [
+    ("fx", "fy"), ("cx", "cy"), ("sx", "sy"), ("x", "y"), ("dx", "dy"), ("width", "height"),
+    ("w", "h"), ("left", "right"), ("min", "max"), ("lo", "hi"), ("near", "far"),
+]:  # fmt: skip
+    PARTNERS[a], PARTNERS[b] = b, a
+
+
 @dataclasses.dataclass(frozen=True)
 class Mutant:
     path: str
@@ -171,6 +181,7 @@ def unary_minus(line, col):
 def python_mutants(path, text):
     out = []
     lines = text.splitlines(keepends=True)
+    names = set(re.findall(r"\b\w+\b", text))
     tokens = tokenize.generate_tokens(io.StringIO(text).readline)
     for tok in tokens:
         (row, col), s = tok.start, tok.string
@@ -183,6 +194,8 @@ def python_mutants(path, text):
             out.append(Mutant(path, row, col, "-", ""))
         elif tok.type == tokenize.NAME and s in ("and", "or"):
             out.append(Mutant(path, row, col, s, SWAPS[s]))
+        elif tok.type == tokenize.NAME and s in PARTNERS and PARTNERS[s] in names:
+            out.append(Mutant(path, row, col, s, PARTNERS[s]))
         elif tok.type == tokenize.NUMBER:
             new = literal_mutation(s)
             if new is not None:
@@ -193,7 +206,8 @@ def python_mutants(path, text):
 RUST_TOKEN = re.compile(
     r"""(?P<skip>//[^\n]*|/\*.*?\*/|r(?P<hashes>\#*)".*?"(?P=hashes)|b?"(?:\\.|[^"\\])*"|b?'(?:\\.|[^'\\])'|'[a-z_]+\b)
       |(?P<num>\b\d[\d_]*(?:\.\d[\d_]*)?(?:[eE][-+]?\d+)?(?:f32|f64|u8|u16|u32|u64|usize|i32|i64|isize)?\b)
-      |(?P<op>&&|\|\||<=|>=|==|!=|\+=|-=|[-+*/<>])""",
+      |(?P<op>&&|\|\||<=|>=|==|!=|\+=|-=|[-+*/<>])
+      |(?P<name>\b[a-z_]\w*\b)""",
     re.S | re.X,
 )
 
@@ -204,11 +218,16 @@ def rust_mutants(path, text):
     body = text if end < 0 else text[:end]
     starts = [0] + [m.end() for m in re.finditer("\n", text)]
     out = []
+    names = set(re.findall(r"\b\w+\b", body))
     for m in RUST_TOKEN.finditer(body):
         if m.group("skip"):
             continue
+        if m.group("name"):
+            s = m.group()
+            if s not in PARTNERS or PARTNERS[s] not in names:
+                continue
         pos = m.start()
-        row = next(i for i in range(len(starts) - 1, -1, -1) if starts[i] <= pos)
+        row = bisect.bisect_right(starts, pos) - 1
         line = text[starts[row] : text.find("\n", pos) if text.find("\n", pos) >= 0 else len(text)]
         col = pos - starts[row]
         s = m.group()
@@ -223,6 +242,8 @@ def rust_mutants(path, text):
             out.append(Mutant(path, row + 1, col, s, SWAPS[s]))
         elif s == "-" and unary_minus(line, col):
             out.append(Mutant(path, row + 1, col, "-", ""))
+        elif m.group("name"):
+            out.append(Mutant(path, row + 1, col, s, PARTNERS[s]))
     return out
 
 
@@ -246,12 +267,14 @@ def apply(text, m):
     return "".join(lines)
 
 
-def run_tiers(area, path, log):
+def run_tiers(area, path, log, only=None):
     """The first tier whose tests fail, "timeout", "unviable" when the code does not build, or
     None when every tier passes."""
     own = area.own.get(pathlib.Path(path).stem)
     tiers = ((("own", [PYTEST + own]),) if own else ()) + area.tiers
     for name, commands in tiers:
+        if only and name not in only:
+            continue
         for cmd in commands:
             try:
                 r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=area.timeout)
@@ -277,6 +300,7 @@ def main():
     p.add_argument("--in-diff", metavar="REV", help="only lines changed since REV")
     p.add_argument("--file", action="append", help="only these files (paths under the root)")
     p.add_argument("--match", metavar="REGEX", help="only mutants whose name (as --list prints it) matches")
+    p.add_argument("--tier", action="append", help="run only these tiers (own, then the area's by name)")
     p.add_argument("--list", action="store_true", help="print the mutants and stop")
     a = p.parse_args()
     area = AREAS[a.area]
@@ -320,7 +344,7 @@ def main():
             try:
                 f.write_text(apply(original, m))
                 log.write(f"=== {m.name()}\n")
-                verdict = run_tiers(area, m.path, log)
+                verdict = run_tiers(area, m.path, log, a.tier)
             finally:
                 f.write_text(original)
             kind = "unviable" if verdict == "unviable" else "missed" if verdict is None else "caught"
