@@ -351,3 +351,98 @@ def test_the_writer_names_each_view_and_its_truth(tmp_path):
         close = np.abs(back - im0)[inside] < 3  # the PNGs round each view to whole levels
         assert close.mean() > 0.8, f"{scene}: {close.mean():.2f} of the pixels warp back"
         assert np.abs(im0 - im1)[d > 2].mean() > 3  # the views differ where d moves the texture
+
+
+def test_two_slanted_layers_that_cross_show_the_nearer_at_each_pixel():
+    # two full-canvas planes slanted against each other: they cross along x = 48.5 - 0.2 y (never
+    # on a pixel), so each view switches layer there, and the right view at a different x
+    rng = np.random.default_rng(7)
+    a = Layer(np.ones((H, CW), bool), smooth_texture(rng), 5.3, 0.1, 0.02)
+    b = Layer(np.ones((H, CW), bool), smooth_texture(rng), 15.0, -0.1, -0.02)
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float64)
+    for order in ([a, b], [b, a]):
+        v = render(order, W)
+        # left: the larger disparity of the two at the pixel itself
+        da, db = a.disparity(xs, ys), b.disparity(xs, ys)
+        want_b = db > da
+        assert 0.3 < want_b.mean() < 0.9
+        assert np.array_equal(v.left_layer == order.index(b), want_b)
+        np.testing.assert_allclose(v.disparity, np.maximum(da, db), atol=1e-5)
+        want_left = np.where(want_b[..., None], b.texture[:, :W], a.texture[:, :W])
+        np.testing.assert_array_equal(v.left, want_left)
+        # right: each layer's source point solves x - d(x, y) = x' in closed form; the nearer
+        # surface there is the one seen, sampled between the source's two neighbours
+        src = {id(p): (xs + p.a + p.c * ys) / (1 - p.b) for p in (a, b)}
+        d_at = {id(p): p.disparity(src[id(p)], ys) for p in (a, b)}
+        right_b = d_at[id(b)] > d_at[id(a)]
+        assert np.array_equal(v.right_layer == order.index(b), right_b)
+        assert not np.array_equal(right_b, want_b)  # the switch moves between the views
+        source = np.where(right_b, src[id(b)], src[id(a)])
+        # float32 storage of x < 128: at most 7.6e-6 off (see the warp test above)
+        np.testing.assert_allclose(v.right_source_x, source, atol=1e-5)
+        for y, x in [(0, 0), (5, 30), (12, 40), (23, 63), (17, 51)]:
+            layer = b if right_b[y, x] else a
+            want = interpolate_row(layer.texture, y, source[y, x])
+            assert np.abs(v.right[y, x] - want).max() < 1e-3, (y, x)
+        assert not v.hole.any()
+
+
+def block_photo(bh=16, bw=16, rows=6, cols=8, seed=0):
+    """A photo of flat blocks, each its own segment and its own colour, for tests of where
+    segments and colours fall after a crop."""
+    rng = np.random.default_rng(seed)
+    code = rng.choice(1 << 24, rows * cols, replace=False)  # distinct colours
+    colours = np.stack([code >> 16, (code >> 8) & 255, code & 255], 1)
+    labels = np.arange(rows * cols).reshape(rows, cols).repeat(bh, 0).repeat(bw, 1).astype(np.int32)
+    return photos.Photo("blocks", colours[labels].astype(np.float32), labels, rows * cols), colours
+
+
+def interior(labels, r):
+    """Pixels whose (2r+1)^2 neighbourhood holds one label."""
+    h, w = labels.shape
+    same = np.zeros((h, w), bool)
+    core = labels[r : h - r, r : w - r]
+    ok = np.ones_like(core, bool)
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            ok &= labels[r + dy : h - r + dy, r + dx : w - r + dx] == core
+    same[r : h - r, r : w - r] = ok
+    return same
+
+
+def test_a_scaled_mirrored_crop_keeps_its_segments_on_its_colours():
+    # scaled by non-integer factors, cropped and maybe mirrored: the segment of each pixel must
+    # name the block whose colour the pixel has (PIL's downscaling filter reaches 1/s px, so only
+    # pixels 2 px inside a block are exact)
+    photo, colours = block_photo()
+    mirrored = []
+    for seed in range(16):
+        tex, seg = photo_scenes.photo_crop(np.random.default_rng(seed), photo, 30, 50, scale=(0.7, 1.3))
+        assert tex.shape == (30, 50, 3) and seg.shape == (30, 50)
+        inner = interior(seg, 2)
+        assert inner.mean() > 0.2, seed
+        np.testing.assert_array_equal(tex[inner], colours[seg[inner]].astype(np.float32), err_msg=str(seed))
+        # blocks are numbered left to right: a mirrored crop numbers them right to left
+        steps = np.sign(np.diff(seg, axis=1))
+        mirrored.append(bool((steps < 0).any()))
+        assert not ((steps < 0).any() and (steps > 0).any()), seed
+        # rows go down in both
+        assert (np.diff(seg, axis=0) >= 0).all(), seed
+    assert 3 <= sum(mirrored) <= 13, mirrored
+
+
+def test_warp_layers_follow_the_photo_s_edges():
+    # on a photo of flat blocks, every change of layer in the left view lies on a change of
+    # colour: a segment map shifted, flipped or scaled apart from its texture puts layer edges
+    # inside flat blocks
+    photo, _ = block_photo(seed=1)
+    for seed in range(6):
+        v = photo_scenes.warp(np.random.default_rng(seed), [photo], 40, 64, 30.0)
+        for axis in (0, 1):
+            layer = np.moveaxis(v.left_layer, axis, 1)
+            colour = np.moveaxis(v.left, axis, 1)
+            edge = layer[:, 1:-2] != layer[:, 2:-1]  # between pixels k+1 and k+2
+            # the resize blends the two blocks over at most a pixel each side of the edge
+            moved = np.abs(colour[:, :-3] - colour[:, 3:]).max(-1) > 0
+            assert edge.any(), (seed, axis)
+            assert moved[edge].all(), (seed, axis, int((~moved[edge]).sum()))
