@@ -250,6 +250,16 @@ mod tests {
         assert_eq!(s.cy, (300.75 + 0.5) * 0.75 - 0.5);
         assert_eq!((s.doffs, s.baseline), (2.25, 0.2));
         assert_eq!(s.size, Some((480, 360)));
+        // a third of 1282x1110 rounds to 427x370: x and y scale by their own ratios
+        let odd = Rig {
+            size: Some((1282, 1110)),
+            ..r
+        }
+        .for_image(427, 370, None, "t")
+        .unwrap();
+        assert_eq!(odd.fx, 800.0 * (427.0 / 1282.0));
+        assert_eq!(odd.fy, 600.0 * (370.0 / 1110.0));
+        assert_eq!(odd.doffs, 3.0 * (427.0 / 1282.0));
     }
 
     #[test]
