@@ -287,6 +287,42 @@ def test_kitti_and_middlebury_agree(scene, tmp_path):
     np.testing.assert_array_equal(read_pfm(tmp_path / "plain.pfm"), read_pfm(outs["middlebury"]))
 
 
+def test_focal_and_baseline_give_the_cloud_of_the_same_camera_as_a_file(scene, tmp_path):
+    """--focal/--baseline/--doffs/--principal with --ply: the same points and colours as the same
+    camera written as Middlebury's calib.txt, with the principal point off the centre (so a
+    swapped or defaulted one shows), and the centre when --principal is left out."""
+    clouds = {}
+    for name, (cx, cy) in [("off", (100.25, 40.75)), ("centre", ((W - 1) / 2, (H - 1) / 2))]:
+        calib = tmp_path / f"{name}.txt"
+        calib.write_text(
+            f"cam0=[{FOCAL} 0 {cx}; 0 {FOCAL} {cy}; 0 0 1]\ncam1=[{FOCAL} 0 {cx + DOFFS}; 0 {FOCAL} {cy}; 0 0 1]\n"
+            f"doffs={DOFFS}\nbaseline={BASELINE_M * 1000}\n"
+        )
+        flags = ["--focal", FOCAL, "--baseline", BASELINE_M, "--doffs", DOFFS]
+        if name == "off":
+            flags += ["--principal", f"{cx},{cy}"]
+        for how, camera in [("file", ["--calib", calib]), ("flags", flags)]:
+            out = tmp_path / f"{name}-{how}.ply"
+            o = run([RELEASE / "phasor", "depth", scene / "truth.pfm", "--left", scene / "im0.png", *camera])
+            assert o.returncode != 0 and "--depth or --ply" in o.stderr, o.stderr
+            o = run(
+                [RELEASE / "phasor", "depth", scene / "truth.pfm", "--left", scene / "im0.png", *camera, "--ply", out]
+            )
+            assert o.returncode == 0, o.stderr
+            clouds[name, how] = read_ply(out)
+        for k in (0, 1):
+            np.testing.assert_array_equal(clouds[name, "flags"][k], clouds[name, "file"][k])
+        # and the file's points are where the camera puts them: pixel (x, y) at Z = f b / (d + doffs)
+        points, colours = clouds[name, "file"]
+        y, x = np.mgrid[0:H, 0:W].astype(np.float64)
+        z = FOCAL * BASELINE_M / (plane_disparity() + DOFFS)
+        want = np.stack([(x - cx) * z / FOCAL, (y - cy) * z / FOCAL, z], -1).reshape(-1, 3)
+        # float32 coordinates of a few metres: 2^-24 relative
+        np.testing.assert_allclose(points, want, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(colours, np.asarray(Image.open(scene / "im0.png")).reshape(-1, 3))
+    assert not np.array_equal(clouds["off", "file"][0], clouds["centre", "file"][0])
+
+
 def test_depth_png_and_range_limits(scene, tmp_path):
     o = run(
         [

@@ -81,6 +81,52 @@ def test_matches_opencv(rig, tmp_path, alpha):
         assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
 
 
+# every distortion model OpenCV writes: 4, 5 (above), 8 (rational), 12 (thin prism) and 14
+# coefficients (the tilt at zero); the extra terms sized to move a corner by several pixels
+MODELS = {
+    "4": ([-0.2, 0.05, 0.002, -0.001], [0.08, -0.1, -0.001, 0.002]),
+    "8": ([-0.25, 0.08, 0.001, -0.0015, -0.01, 0.05, -0.02, 0.01], [0.1, -0.2, -0.002, 0.001, 0.03, -0.04, 0.03, 0.02]),
+    "12": (
+        [-0.25, 0.08, 0.001, -0.0015, -0.01, 0.05, -0.02, 0.01, 0.004, -0.002, -0.003, 0.001],
+        [0.1, -0.2, -0.002, 0.001, 0.03, -0.04, 0.03, 0.02, -0.005, 0.001, 0.004, -0.002],
+    ),
+    "14": (
+        [-0.25, 0.08, 0.001, -0.0015, -0.01, 0.05, -0.02, 0.01, 0.004, -0.002, -0.003, 0.001, 0.0, 0.0],
+        [0.1, -0.2, -0.002, 0.001, 0.03, -0.04, 0.03, 0.02, -0.005, 0.001, 0.004, -0.002, 0.0, 0.0],
+    ),
+}
+
+
+@pytest.mark.parametrize("model,r_form", [("4", "matrix"), ("8", "vector"), ("12", "matrix"), ("14", "vector")])
+def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, model, r_form):
+    """The same comparison as above for each model, with K's fx != fy, and R stored as
+    stereoCalibrate's 3x3 matrix or as the 3x1 rotation vector OpenCV's samples also write."""
+    d1, d2 = (np.array([c]) for c in MODELS[model])
+    write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
+    r = R if r_form == "matrix" else cv2.Rodrigues(R)[0]
+    assert r.shape == ((3, 3) if r_form == "matrix" else (3, 1))
+    write_storage(tmp_path / "extrinsics.yml", {"R": r, "T": T})
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", tmp_path / "intrinsics.yml", "--calib", tmp_path / "extrinsics.yml"]
+        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml"]
+    )
+    assert o.returncode == 0, o.stderr
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), R, T, alpha=-1)
+    mine = read_storage(tmp_path / "rect.yml", ["R1", "R2", "P1", "P2", "Q"])
+    # the rotation vector goes through Rodrigues' formula both ways: a few ulps
+    np.testing.assert_allclose(mine["R1"], r1, atol=1e-12)
+    np.testing.assert_allclose(mine["R2"], r2, atol=1e-12)
+    # P's and Q's tolerances as in test_matches_opencv: OpenCV's float32 corners
+    for name, ref in [("P1", p1), ("P2", p2), ("Q", q)]:
+        np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
+    for got, k, d, rr, pp, src in [(out[0], K1, d1, r1, p1, "l.png"), (out[1], K2, d2, r2, p2, "r.png")]:
+        mx, my = cv2.initUndistortRectifyMap(k, d, rr, pp, (W, H), cv2.CV_32FC1)
+        ref = cv2.remap(cv2.imread(str(rig / src)), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        diff = np.abs(ref.astype(int) - cv2.imread(str(got)).astype(int))
+        assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
+
+
 def test_the_rectified_cameras_give_depth(rig, tmp_path):
     """The rectified calibration feeds `phasor depth`: a constant disparity comes back at
     f b / d with OpenCV's f and b."""
