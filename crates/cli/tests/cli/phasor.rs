@@ -371,6 +371,155 @@ fn infer_writes_every_format_for_any_image_kind() {
     assert!(dir.join("listed.pfm").exists());
 }
 
+/// A textured left view and its right view with the texture moved `shift` px to the left, each
+/// frame of a sequence its own pair (so a frame read from the wrong folder or the wrong index
+/// gives another disparity).
+fn shifted_pair(w: u32, h: u32, shift: u32, seed: u32) -> (image::RgbImage, image::RgbImage) {
+    // random 3x3 blocks: features at every scale the network matches at, none periodic
+    let texture = |x: u32, y: u32| {
+        let (bx, by) = (x / 3, y / 3);
+        let v = bx.wrapping_mul(2654435761) ^ by.wrapping_mul(40503) ^ seed.wrapping_mul(97);
+        let v = v ^ (v >> 13);
+        image::Rgb([v as u8, (v >> 8) as u8, (v >> 16) as u8])
+    };
+    let left = image::RgbImage::from_fn(w, h, |x, y| texture(x, y));
+    let right = image::RgbImage::from_fn(w, h, |x, y| texture(x + shift, y));
+    (left, right)
+}
+
+#[test]
+fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
+    let tmp = scratch();
+    // the shipped weights: an untrained network gives one disparity whatever the shift
+    let model = exported(tmp.path(), "seq.onnx", &[]);
+    let m = model.to_str().unwrap();
+    let dir = tmp.path();
+    let (ld, rd) = (dir.join("left"), dir.join("right"));
+    std::fs::create_dir_all(&ld).unwrap();
+    std::fs::create_dir_all(&rd).unwrap();
+    let calib = dir.join("calib.txt");
+    std::fs::write(
+        &calib,
+        "cam0=[100 0 30.5; 0 90 20.25; 0 0 1]\nbaseline=50\ndoffs=1.5\n",
+    )
+    .unwrap();
+    let frames = [("a", 4, 1), ("b", 9, 2), ("c", 14, 3)];
+    for (stem, shift, seed) in frames {
+        let (l, r) = shifted_pair(80, 64, shift, seed);
+        l.save(ld.join(format!("{stem}.png"))).unwrap();
+        r.save(rd.join(format!("{stem}.png"))).unwrap();
+    }
+    let camera = [
+        "--calib",
+        calib.to_str().unwrap(),
+        "--depth-format",
+        "npy",
+        "--max-jump",
+        "2",
+    ];
+    let seq = dir.join("seq");
+    let mut args = vec![
+        "infer",
+        "--model",
+        m,
+        "--backend",
+        "tract",
+        "--left-dir",
+        ld.to_str().unwrap(),
+        "--right-dir",
+        rd.to_str().unwrap(),
+        "-o",
+    ];
+    let (seq_disp, seq_depth, seq_ply) = (seq.join("d"), seq.join("z"), seq.join("p"));
+    args.extend([seq_disp.to_str().unwrap(), "--format", "npy"]);
+    args.extend(camera);
+    args.extend([
+        "--depth",
+        seq_depth.to_str().unwrap(),
+        "--ply",
+        seq_ply.to_str().unwrap(),
+    ]);
+    let o = phasor(&args);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let mut disparities = Vec::new();
+    for (stem, shift, _) in frames {
+        // the pair alone, with the same flags
+        let one = dir.join(format!("one-{stem}"));
+        std::fs::create_dir_all(&one).unwrap();
+        let (l, r) = (
+            ld.join(format!("{stem}.png")),
+            rd.join(format!("{stem}.png")),
+        );
+        let (d, z, p) = (one.join("d.npy"), one.join("z.npy"), one.join("p.ply"));
+        let mut args = vec![
+            "infer",
+            "--model",
+            m,
+            "--backend",
+            "tract",
+            l.to_str().unwrap(),
+            r.to_str().unwrap(),
+            "-o",
+            d.to_str().unwrap(),
+        ];
+        args.extend(camera);
+        args.extend(["--depth", z.to_str().unwrap(), "--ply", p.to_str().unwrap()]);
+        let o = phasor(&args);
+        assert!(o.status.success(), "{}", text(&o).1);
+        // one session and one thread count: the same arithmetic, so the same bits
+        let read = |p: &std::path::Path| std::fs::read(p).unwrap();
+        let name = |d: &std::path::Path, ext: &str| d.join(format!("{stem}.{ext}"));
+        assert_eq!(read(&name(&seq_disp, "npy")), read(&d), "{stem}: disparity");
+        assert_eq!(read(&name(&seq_depth, "npy")), read(&z), "{stem}: depth");
+        assert_eq!(read(&name(&seq_ply, "ply")), read(&p), "{stem}: cloud");
+        let disp = phasor_eval::read_disparity(&d).unwrap();
+        // the frame's own shift: the median over the interior within 2 px of it
+        let mut inner: Vec<f32> = (8..56)
+            .flat_map(|y| (16..64).map(move |x| (x, y)))
+            .map(|(x, y)| disp.data[y * 80 + x])
+            .collect();
+        inner.sort_by(f32::total_cmp);
+        let median = inner[inner.len() / 2];
+        assert!(
+            (median - shift as f32).abs() < 2.0,
+            "{stem}: median {median} for a shift of {shift}"
+        );
+        disparities.push(disp.data);
+    }
+    assert!(disparities[0] != disparities[1] && disparities[1] != disparities[2]);
+    // a list in another order: each line's output is its own pair's
+    let list = dir.join("list.txt");
+    let lines: String = ["c", "a", "b"]
+        .iter()
+        .map(|stem| {
+            format!(
+                "{} {} {}\n",
+                ld.join(format!("{stem}.png")).display(),
+                rd.join(format!("{stem}.png")).display(),
+                dir.join(format!("listed-{stem}.npy")).display()
+            )
+        })
+        .collect();
+    std::fs::write(&list, lines).unwrap();
+    let o = phasor(&[
+        "infer",
+        "--model",
+        m,
+        "--backend",
+        "tract",
+        "--list",
+        list.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    for (stem, _, _) in frames {
+        assert_eq!(
+            std::fs::read(dir.join(format!("listed-{stem}.npy"))).unwrap(),
+            std::fs::read(dir.join(format!("one-{stem}/d.npy"))).unwrap(),
+            "{stem}: listed"
+        );
+    }
+}
+
 #[test]
 fn infer_errors_are_clear_and_exit_non_zero() {
     let tmp = scratch();
