@@ -44,7 +44,7 @@ fn channel_attention_matches_the_reference_in_both_runtimes() {
     );
 }
 
-/// The reference of [`pointwise_convs`]'s six outputs, in the graph's order.
+/// The reference of [`pointwise_convs`]'s eight outputs, in the graph's order.
 fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     let w = weights(g);
     let conv = |x: &T4, name: &str, stride, pad, group| {
@@ -57,7 +57,43 @@ fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     let strided = conv(&without_bias, "strided", 2, 0, 1);
     let grouped = conv(&without_bias, "grouped", 1, 0, 7);
     let padded = conv(x, "padded", 1, 1, 1);
-    vec![with_bias, without_bias, to_one, strided, grouped, padded]
+    // a 1x1 conv over zero padding gives its bias there: the unpadded conv, framed by the bias
+    let framed = |name: &str, [top, left, bottom, right]: [usize; 4]| {
+        let y = conv(x, name, 1, 0, 1);
+        let bias = w[&format!("{name}.bias")].as_f32().unwrap();
+        let [n, c, h, wd] = y.s;
+        let mut out = T4::zeros([n, c, h + top + bottom, wd + left + right]);
+        for (b, ch, i, j) in indices(out.s) {
+            let inside = i >= top && i < top + h && j >= left && j < left + wd;
+            let id = out.idx(b, ch, i, j);
+            out.d[id] = if inside {
+                y.at(b, ch, i - top, j - left)
+            } else {
+                bias[ch] as f64
+            };
+        }
+        out
+    };
+    let padded_after = framed("padded_after", [0, 0, 1, 2]);
+    let padded_before = framed("padded_before", [2, 1, 0, 0]);
+    vec![
+        with_bias,
+        without_bias,
+        to_one,
+        strided,
+        grouped,
+        padded,
+        padded_after,
+        padded_before,
+    ]
+}
+
+/// Every index of a 4-d shape, in row-major order.
+fn indices(s: [usize; 4]) -> impl Iterator<Item = (usize, usize, usize, usize)> {
+    (0..s[0]).flat_map(move |n| {
+        (0..s[1])
+            .flat_map(move |c| (0..s[2]).flat_map(move |h| (0..s[3]).map(move |w| (n, c, h, w))))
+    })
 }
 
 #[test]
@@ -97,7 +133,7 @@ fn tract_runs_exactly_the_plain_1x1_convs_natively() {
             .count();
         (replaced, kept)
     };
-    // with_bias, without_bias and to_one; not the strided, grouped or padded ones
+    // with_bias, without_bias and to_one; not the strided, grouped or padded ones (either side)
     assert_eq!(count(&pointwise_convs().unwrap()), (3, 3));
     // conv_stack's 1x1 conv has a weight computed at run time
     assert_eq!(count(&conv_stack().unwrap()), (0, 0));

@@ -52,7 +52,8 @@ pub fn conv_stack() -> Result<Graph> {
 
 /// 1x1 convs that tract runs through phasor-ops' kernel (custom_ops/tract/src/pointwise_conv.rs),
 /// with a bias and without, and to one channel, and beside them the 1x1 convs it leaves to
-/// tract: strided, grouped, padded. Outputs in that order.
+/// tract: strided, grouped, padded on both sides, after only and before only. Outputs in that
+/// order.
 pub fn pointwise_convs() -> Result<Graph> {
     let mut g = Graph::new("pointwise_convs");
     let mut rng = Rng::new(9);
@@ -92,6 +93,21 @@ pub fn pointwise_convs() -> Result<Graph> {
         &[3, 6, 1, 1],
         true,
         valid().pads(&[1, 1, 1, 1]),
+    )?;
+    // pads on one side only, [top, left, bottom, right]: after, then before
+    conv(
+        "padded_after",
+        x,
+        &[3, 6, 1, 1],
+        true,
+        valid().pads(&[0, 0, 1, 2]),
+    )?;
+    conv(
+        "padded_before",
+        x,
+        &[2, 6, 1, 1],
+        true,
+        valid().pads(&[2, 1, 0, 0]),
     )?;
     Ok(g)
 }
