@@ -8,6 +8,9 @@
 # scores) do not run here.
 #
 # Usage: scripts/mutants.sh CRATE [cargo-mutants arguments: --in-diff FILE, --shard K/N, --file F]
+#        scripts/mutants.sh geometry|cli|training [scripts/mutants.py arguments: --sample N, --in-diff REV]
+# The second form runs scripts/mutants.py, this project's own driver over the same patch kinds,
+# with each area's tiers of tests: the crate's, the CLI's, then the pytest files that run them.
 # Needs cargo-mutants and cargo-nextest (`cargo install cargo-mutants cargo-nextest`) and the
 # release build of scripts/setup.sh --dev. The mutants are written into this checkout one at a time
 # (--in-place): do not edit or build here while it runs.
@@ -15,13 +18,20 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 crate=${1:-}
 case "$crate" in
+  geometry | cli | training)
+    shift
+    exec .venv/bin/python scripts/mutants.py "$crate" "$@"
+    ;;
+  phasor-geometry) dependents=phasor-geometry,phasor-cli ;;
+  phasor-cli) dependents=phasor-cli ;;
   phasor-ops) dependents=phasor-ops,phasor-tests,phasornet ;;
   phasornet) dependents=phasornet,phasor-tests,phasor-cli ;;
   phasor-eval) dependents=phasor-eval,phasor-cli ;;
   phasor-graph) dependents=phasor-graph,phasor-tests,phasornet ;;
   phasor-io) dependents=phasor-io,phasor-tests,phasornet,phasor-eval ;;
   *)
-    echo "usage: scripts/mutants.sh phasor-ops|phasornet|phasor-eval|phasor-graph|phasor-io [cargo-mutants arguments]" >&2
+    echo "usage: scripts/mutants.sh phasor-ops|phasornet|phasor-eval|phasor-graph|phasor-io|phasor-geometry|phasor-cli [cargo-mutants arguments]" >&2
+    echo "       scripts/mutants.sh geometry|cli|training [scripts/mutants.py arguments]" >&2
     exit 2
     ;;
 esac
