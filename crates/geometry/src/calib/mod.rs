@@ -516,4 +516,44 @@ mod tests {
         assert!(number("k.txt", "f", "inf").is_err());
         assert!(side("k.txt", "width", 12.5).is_err());
     }
+
+    #[test]
+    fn projections_on_each_side_of_their_thresholds() {
+        let left = [
+            500.0, 0.0, 320.0, 0.0, 0.0, 510.0, 100.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ];
+        let with = |i: usize, v: f64| {
+            let mut right = left;
+            right[3] = -50.0;
+            right[i] = v;
+            from_projections("p.txt", ("P2", &left), ("P3", &right), 1.0)
+        };
+        let rig = with(2, 330.0).unwrap();
+        // fx from the left, fy its own, doffs the principal points' difference
+        assert_eq!(
+            (rig.fx, rig.fy, rig.cx, rig.cy),
+            (500.0, 510.0, 320.0, 100.0)
+        );
+        assert_eq!((rig.baseline, rig.doffs), (0.1, 10.0));
+        // rows: the principal points' y may differ by up to 1e-3 px (2^-10 in, 2^-9 out)
+        assert!(with(6, 100.0 + 0.0009765625).is_ok());
+        assert!(with(6, 100.0 - 0.0009765625).is_ok());
+        assert!(with(6, 100.0 + 0.001953125).is_err());
+        assert!(with(6, 100.0 - 0.001953125).is_err());
+        // focal lengths: within 1e-6 of fx (2.5e-4 px of 500 in, 1e-3 out), for x and for y
+        assert!(with(0, 500.000_25).is_ok());
+        assert!(with(0, 500.001).is_err());
+        assert!(with(0, 499.999).is_err());
+        assert!(with(5, 510.000_25).is_ok());
+        assert!(with(5, 510.001).is_err());
+        // a vertical offset as large as the horizontal one is still a horizontal rig; larger is not
+        assert!(with(7, 50.0).is_ok());
+        assert!(with(7, -50.0).is_ok());
+        let e = with(7, 50.5).unwrap_err().to_string();
+        assert!(e.contains("one above the other"), "{e}");
+        // the focal length must be positive, in the left projection
+        let mut flipped = left;
+        flipped[0] = -500.0;
+        assert!(from_projections("p.txt", ("P2", &flipped), ("P3", &flipped), 1.0).is_err());
+    }
 }
