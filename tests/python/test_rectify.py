@@ -97,10 +97,13 @@ MODELS = {
 }
 
 
-@pytest.mark.parametrize("model,r_form", [("4", "matrix"), ("8", "vector"), ("12", "matrix"), ("14", "vector")])
-def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, model, r_form):
+@pytest.mark.parametrize(
+    "model,r_form,alpha", [("4", "matrix", -1), ("8", "vector", 1), ("12", "matrix", 0.5), ("14", "vector", 1)]
+)
+def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, model, r_form, alpha):
     """The same comparison as above for each model, with K's fx != fy, and R stored as
-    stereoCalibrate's 3x3 matrix or as the 3x1 rotation vector OpenCV's samples also write."""
+    stereoCalibrate's 3x3 matrix or as the 3x1 rotation vector OpenCV's samples also write; the
+    scaling alphas, whose rectangles each model bends its own way."""
     d1, d2 = (np.array([c]) for c in MODELS[model])
     write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
     r = R if r_form == "matrix" else cv2.Rodrigues(R)[0]
@@ -109,10 +112,10 @@ def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, mo
     out = [tmp_path / "l.png", tmp_path / "r.png"]
     o = run(
         [RELEASE / "phasor", "rectify", "--calib", tmp_path / "intrinsics.yml", "--calib", tmp_path / "extrinsics.yml"]
-        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml"]
+        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml", "--alpha", alpha]
     )
     assert o.returncode == 0, o.stderr
-    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), R, T, alpha=-1)
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), R, T, alpha=alpha)
     mine = read_storage(tmp_path / "rect.yml", ["R1", "R2", "P1", "P2", "Q"])
     # the rotation vector goes through Rodrigues' formula both ways: a few ulps
     np.testing.assert_allclose(mine["R1"], r1, atol=1e-12)

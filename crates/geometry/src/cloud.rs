@@ -185,6 +185,7 @@ mod tests {
         let dropped = drop_jumps(&mut z, &d, 4, 1.0);
         // an empty map (a zero-width file) drops nothing and does not divide by its width
         assert_eq!(drop_jumps(&mut [], &[], 0, 1.0), 0);
+        assert_eq!(drop_jumps(&mut [Some(1.0)], &[1.0], 0, 1.0), 0);
         let kept: Vec<bool> = z.iter().map(Option::is_some).collect();
         assert_eq!(
             kept,

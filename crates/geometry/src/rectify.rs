@@ -499,6 +499,28 @@ mod tests {
             let back = rotation_vector(&rotation_matrix(w));
             assert!(close(&back, &w, 1e-9), "{w:?} -> {back:?}");
         }
+        // half turns, where the axis comes from the diagonal and its signs from the rest: the
+        // vector may come back as -w (the same rotation), so the matrices are compared
+        let pi = std::f64::consts::PI;
+        let k = pi / 3f64.sqrt();
+        for w in [
+            [pi, 0.0, 0.0],
+            [0.0, pi, 0.0],
+            [0.0, 0.0, pi],
+            [k, k, k],
+            [k, -k, k],
+            [k, k, -k],
+            [0.0, pi / 2f64.sqrt(), -pi / 2f64.sqrt()],
+        ] {
+            let back = rotation_vector(&rotation_matrix(w));
+            let norm = (back[0] * back[0] + back[1] * back[1] + back[2] * back[2]).sqrt();
+            assert!((norm - pi).abs() < 1e-9, "{w:?} -> {back:?}");
+            let (a, b) = (rotation_matrix(w), rotation_matrix(back));
+            assert!(
+                close(a.as_flattened(), b.as_flattened(), 1e-9),
+                "{w:?} -> {back:?}"
+            );
+        }
         let r = rotation_matrix([0.3, 0.2, 0.1]);
         assert!(check_rotation(&r, "e.yml", "R").is_ok());
         let mut bad = r;

@@ -198,4 +198,27 @@ dymax=0.000
             assert!(e.starts_with(want), "{e}\n  wanted {want}");
         }
     }
+
+    #[test]
+    fn cam1_on_each_side_of_its_thresholds() {
+        let cam1 = |fx: &str, cy: &str| {
+            let text = ADIRONDACK.replace(
+                "cam1=[4161.221 0 1654.636; 0 4161.221 984.686",
+                &format!("cam1=[{fx} 0 1654.636; 0 {fx} {cy}"),
+            );
+            parse("calib.txt", &text)
+        };
+        // the focal lengths within 1e-6 of cam0's (4.2e-3 px here), the rows within 1e-3 px
+        assert!(cam1("4161.225", "984.686").is_ok());
+        assert!(cam1("4161.217", "984.686").is_ok());
+        assert!(cam1("4161.2255", "984.686").is_err());
+        assert!(cam1("4161.221", "984.6869").is_ok());
+        assert!(cam1("4161.221", "984.6851").is_ok());
+        let e = cam1("4161.221", "984.6875").unwrap_err().to_string();
+        assert!(
+            e.contains("(4161.221, 984.6875) differs from cam0's (4161.221, 984.686)"),
+            "{e}"
+        );
+        assert!(cam1("4161.221", "984.6845").is_err());
+    }
 }

@@ -538,11 +538,19 @@ mod tests {
         // rows: the principal points' y may differ by up to 1e-3 px (2^-10 in, 2^-9 out)
         assert!(with(6, 100.0 + 0.0009765625).is_ok());
         assert!(with(6, 100.0 - 0.0009765625).is_ok());
-        assert!(with(6, 100.0 + 0.001953125).is_err());
+        let e = with(6, 100.0 + 0.001953125).unwrap_err().to_string();
+        assert!(
+            e.contains("principal point's y (100.001953125) differs from P2's (100)"),
+            "{e}"
+        );
         assert!(with(6, 100.0 - 0.001953125).is_err());
         // focal lengths: within 1e-6 of fx (2.5e-4 px of 500 in, 1e-3 out), for x and for y
         assert!(with(0, 500.000_25).is_ok());
-        assert!(with(0, 500.001).is_err());
+        let e = with(0, 500.001).unwrap_err().to_string();
+        assert!(
+            e.contains("(500.001, 510) differ from P2's (500, 510)"),
+            "{e}"
+        );
         assert!(with(0, 499.999).is_err());
         assert!(with(5, 510.000_25).is_ok());
         assert!(with(5, 510.001).is_err());

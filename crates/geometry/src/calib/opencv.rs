@@ -694,4 +694,52 @@ P2: !!opencv-matrix
         assert!((r.doffs - p.doffs).abs() < 1e-12, "{} {}", r.doffs, p.doffs);
         assert_eq!((r.fx, r.cx, r.cy), (p.fx, p.cx, p.cy));
     }
+
+    #[test]
+    fn a_q_is_refused_for_any_entry_off_its_pattern() {
+        // each entry a horizontal rig's Q holds at 0 (or 1), moved alone, is refused
+        let good = [
+            1.0, 0., 0., -320., 0., 1., 0., -240., 0., 0., 0., 550., 0., 0., 0.3, 3.0,
+        ];
+        assert!(from_q("q.yml", &good, 0.01).is_ok());
+        for i in [0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14] {
+            let mut q = good;
+            q[i] = if q[i] == 0.0 { 0.25 } else { 0.0 };
+            assert!(from_q("q.yml", &q, 0.01).is_err(), "Q entry {i} = {}", q[i]);
+        }
+    }
+
+    #[test]
+    fn camera_matrices_need_positive_focal_lengths_and_no_more() {
+        let rig = |k: &str| {
+            let text = format!(
+                "%YAML:1.0\nM1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {k} ]\n\
+                 M2: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5e2, 0., 3e2, 0., 5e2, 2e2, 0., 0., 1. ]\n\
+                 R: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., 0., 0. ]\n\
+                 T: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ -1., 0., 0. ]\n"
+            );
+            stereo_rig(&[Source {
+                name: "i.yml",
+                text: &text,
+            }])
+        };
+        // half a pixel is absurd but positive: a camera; zero or below is not
+        assert!(rig("0.5, 0., 3e2, 0., 0.5, 2e2, 0., 0., 1.").is_ok());
+        for k in [
+            "0., 0., 3e2, 0., 5e2, 2e2, 0., 0., 1.",
+            "5e2, 0., 3e2, 0., 0., 2e2, 0., 0., 1.",
+            "5e2, 0., 3e2, 0., -5e2, 2e2, 0., 0., 1.",
+            "5e2, 0., 3e2, 0.1, 5e2, 2e2, 0., 0., 1.",
+            "5e2, 0., 3e2, 0., 5e2, 2e2, 0.1, 0., 1.",
+            "5e2, 0., 3e2, 0., 5e2, 2e2, 0., 0.1, 1.",
+            "5e2, 0., 3e2, 0., 5e2, 2e2, 0., 0., 2.",
+        ] {
+            let e = rig(k).unwrap_err().to_string();
+            assert!(e.starts_with("i.yml: M1: not a camera matrix"), "{k}: {e}");
+        }
+        // R as a rotation vector: the identity here
+        let r = rig("5e2, 0., 3e2, 0., 5e2, 2e2, 0., 0., 1.").unwrap();
+        assert_eq!(r.r, rotation_matrix([0.0; 3]));
+        assert_eq!(r.t, [-1.0, 0.0, 0.0]);
+    }
 }
