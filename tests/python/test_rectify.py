@@ -130,6 +130,29 @@ def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, mo
         assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
 
 
+@pytest.mark.parametrize("yaw", [0.12, -0.12])
+@pytest.mark.parametrize("alpha", [0, 1])
+def test_a_toed_in_rig_matches_opencv_where_each_side_bounds_the_scale(rig, tmp_path, yaw, alpha):
+    """A rig turned about y by 0.12 rad either way: one side of the rectified images reaches
+    furthest out, so the scale's left and right terms (not only the top and bottom ones) decide
+    alpha's crop."""
+    r = cv2.Rodrigues(np.array([0.0, yaw, 0.0]))[0]
+    d1, d2 = (np.array([c]) for c in MODELS["4"])
+    write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
+    write_storage(tmp_path / "extrinsics.yml", {"R": r, "T": T})
+    out = [tmp_path / "l.png", tmp_path / "r.png"]
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", tmp_path / "intrinsics.yml", "--calib", tmp_path / "extrinsics.yml"]
+        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml", "--alpha", alpha]
+    )
+    assert o.returncode == 0, o.stderr
+    *_, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), r, T, alpha=alpha)
+    mine = read_storage(tmp_path / "rect.yml", ["P1", "P2", "Q"])
+    # the tolerances of test_matches_opencv: OpenCV's float32 corners
+    for name, ref in [("P1", p1), ("P2", p2), ("Q", q)]:
+        np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
+
+
 def test_the_rectified_cameras_give_depth(rig, tmp_path):
     """The rectified calibration feeds `phasor depth`: a constant disparity comes back at
     f b / d with OpenCV's f and b."""

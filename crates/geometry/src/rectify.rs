@@ -3,8 +3,9 @@
 //! `initUndistortRectifyMap` with bilinear resampling.
 //!
 //! Each camera is turned by half the rotation between them, then both by the rotation that
-//! makes the baseline the x axis; the new cameras share one focal length (the smaller, shortened
-//! for barrel distortion) and one principal point, centred on the undistorted image corners.
+//! makes the baseline the x axis; the new cameras share one focal length (the mean of the two
+//! vertical ones, as OpenCV 5 takes it) and one principal point, centred on the undistorted image
+//! corners.
 
 use crate::GeometryError;
 
@@ -319,16 +320,18 @@ pub fn stereo_rectify(
         let mut s1: f64 = f64::MAX;
         for (cam, r, p, c) in [(&rig.left, &r1, &p1, cc[0]), (&rig.right, &r2, &p2, cc[1])] {
             let (inner, outer) = rectangles(cam, r, p, size);
+            // each side's reach from the principal point: to pixel 0 and to the last pixel's
+            // centre (w - 1), as OpenCV 5 takes it
             s0 = s0
                 .max(c[0] / (c[0] - inner[0]))
                 .max(c[1] / (c[1] - inner[1]))
-                .max((nx - c[0]) / (inner[2] - c[0]))
-                .max((ny - c[1]) / (inner[3] - c[1]));
+                .max((nx - 1.0 - c[0]) / (inner[2] - c[0]))
+                .max((ny - 1.0 - c[1]) / (inner[3] - c[1]));
             s1 = s1
                 .min(c[0] / (c[0] - outer[0]))
                 .min(c[1] / (c[1] - outer[1]))
-                .min((nx - c[0]) / (outer[2] - c[0]))
-                .min((ny - c[1]) / (outer[3] - c[1]));
+                .min((nx - 1.0 - c[0]) / (outer[2] - c[0]))
+                .min((ny - 1.0 - c[1]) / (outer[3] - c[1]));
         }
         s = s0 * (1.0 - alpha) + s1 * alpha;
     }
@@ -387,9 +390,10 @@ fn rectangles(
     let pr = mul(&camera_part(p), r);
     for y in 0..N {
         for x in 0..N {
-            // from the first pixel's centre to one past the last, as OpenCV samples it
-            let u = x as f64 * size.0 as f64 / (N - 1) as f64;
-            let v = y as f64 * size.1 as f64 / (N - 1) as f64;
+            // from the first pixel's centre to the last's, as OpenCV 5 samples it (OpenCV 4
+            // went one past the last)
+            let u = x as f64 * (size.0 as f64 - 1.0) / (N - 1) as f64;
+            let v = y as f64 * (size.1 as f64 - 1.0) / (N - 1) as f64;
             let (xn, yn) = cam.undistort(u, v);
             let q = apply(&pr, [xn, yn, 1.0]);
             let (px, py) = (q[0] / q[2], q[1] / q[2]);
