@@ -515,6 +515,7 @@ mod tests {
             [k, -k, k],
             [k, k, -k],
             [0.0, pi / 2f64.sqrt(), -pi / 2f64.sqrt()],
+            [0.0, 0.6 * pi, 0.8 * pi],
         ] {
             let back = rotation_vector(&rotation_matrix(w));
             let norm = (back[0] * back[0] + back[1] * back[1] + back[2] * back[2]).sqrt();
