@@ -21,6 +21,7 @@ import io
 import pathlib
 import random
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -333,6 +334,8 @@ def main():
     ).stdout
     if dirty.strip():
         p.error(f"commit or stash the changes to the {a.area} files first: the mutants are written into them")
+    # a stopped run must still restore the file it mutated: SIGTERM unwinds like Ctrl-C
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     out = ROOT / "mutants.out" / a.area
     out.mkdir(parents=True, exist_ok=True)
     results = {"caught": [], "missed": [], "unviable": []}

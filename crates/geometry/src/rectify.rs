@@ -181,16 +181,18 @@ pub fn rotation_vector(r: &Mat3) -> [f64; 3] {
         if c > 0.0 {
             return [0.0; 3];
         }
-        // near pi: the axis from R = 2 a a^T - I
-        let mut a = [0, 1, 2].map(|i| ((r[i][i] + 1.0) / 2.0).max(0.0).sqrt());
-        if r[0][1] < 0.0 {
-            a[1] = -a[1];
-        }
-        if r[0][2] < 0.0 {
-            a[2] = -a[2];
-        }
-        if a[0] == 0.0 && r[1][2] < 0.0 {
-            a[2] = -a[2];
+        // near pi: the axis from R = 2 a a^T - I, its largest component from the diagonal and
+        // the others from that one's row (signs read off a component near 0 would be noise)
+        let d = [0, 1, 2].map(|i| ((r[i][i] + 1.0) / 2.0).max(0.0));
+        let i = (0..3).fold(0, |m, j| if d[j] > d[m] { j } else { m });
+        let ai = d[i].sqrt();
+        let mut a = [0.0; 3];
+        for (j, aj) in a.iter_mut().enumerate() {
+            *aj = if j == i {
+                ai
+            } else {
+                (r[i][j] + r[j][i]) / (4.0 * ai)
+            };
         }
         let theta = s.atan2(c);
         return a.map(|v| v * theta);
