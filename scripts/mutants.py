@@ -35,7 +35,8 @@ RELEASE_CLI = ["cargo", "build", "--release", "--locked", "-q", "-p", "phasor-cl
 @dataclasses.dataclass(frozen=True)
 class Area:
     files: tuple  # globs under ROOT
-    tiers: tuple  # (name, [commands]): each command a list of arguments
+    tiers: tuple  # (name, [commands][, stems]): each command a list of arguments; stems, where
+    # given, are the files (by stem) the tier is run for
     timeout: int  # seconds for one tier
     # a first tier of the tests named for the mutated file (its stem to test files), where they
     # are a small part of the tiers' tests
@@ -45,6 +46,10 @@ class Area:
 def cargo_test(*packages, tests=()):
     return ["cargo", "test", "--release", "--locked", "-q", *(f"-p{p}" for p in packages), *tests]
 
+
+# the training code's two halves: what makes a scene, and what trains on it
+SCENES = ("augment", "camera", "indoor", "photo_scenes", "photos", "procedural", "render")
+TRAINER = ("arguments", "datasets", "distributed", "files", "loading", "losses", "train", "__init__")
 
 AREAS = {
     # the crate's own tests, then the CLI's (depth, rectify, infer's clouds), then the pytest files
@@ -93,8 +98,9 @@ AREAS = {
                         "tests/python/test_losses.py",
                     ]
                 ],
+                SCENES,
             ),
-            ("trainer", [PYTEST + ["tests/python/test_train.py", "tests/python/test_distributed.py"]]),
+            ("trainer", [PYTEST + ["tests/python/test_train.py", "tests/python/test_distributed.py"]], TRAINER),
         ),
         timeout=900,
         own={
@@ -268,14 +274,19 @@ def apply(text, m):
     return "".join(lines)
 
 
+def tiers_for(area, path, only=None):
+    """The tiers that judge a mutant of `path`, in order: its own test file, then the area's."""
+    stem = pathlib.Path(path).stem
+    own = area.own.get(stem)
+    tiers = [("own", [PYTEST + own])] if own else []
+    tiers += [(t[0], t[1]) for t in area.tiers if len(t) < 3 or stem in t[2]]
+    return [t for t in tiers if not only or t[0] in only]
+
+
 def run_tiers(area, path, log, only=None):
     """The first tier whose tests fail, "timeout", "unviable" when the code does not build, or
     None when every tier passes."""
-    own = area.own.get(pathlib.Path(path).stem)
-    tiers = ((("own", [PYTEST + own]),) if own else ()) + area.tiers
-    for name, commands in tiers:
-        if only and name not in only:
-            continue
+    for name, commands in tiers_for(area, path, only):
         for cmd in commands:
             try:
                 r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=area.timeout)
@@ -302,6 +313,7 @@ def main():
     p.add_argument("--file", action="append", help="only these files (paths under the root)")
     p.add_argument("--match", metavar="REGEX", help="only mutants whose name (as --list prints it) matches")
     p.add_argument("--tier", action="append", help="run only these tiers (own, then the area's by name)")
+    p.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of the tiers")
     p.add_argument("--list", action="store_true", help="print the mutants and stop")
     a = p.parse_args()
     area = AREAS[a.area]
@@ -334,6 +346,19 @@ def main():
     ).stdout
     if dirty.strip():
         p.error(f"commit or stash the changes to the {a.area} files first: the mutants are written into them")
+    if not a.no_baseline:
+        # the unmutated code must pass every tier it will be judged by, or every mutant would
+        # count as caught (a missing binary, a path outside this checkout)
+        commands = []
+        for m in mutants:
+            for name, cmds in tiers_for(area, m.path, a.tier):
+                commands += [(name, c) for c in cmds if (name, c) not in commands]
+        for name, cmd in commands:
+            r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=area.timeout)
+            if r.returncode != 0:
+                print((r.stdout + r.stderr)[-3000:], file=sys.stderr)
+                p.error(f"the {name} tier fails without a mutant ({' '.join(cmd[:8])}): fix that first")
+        print(f"mutants: baseline: {len(commands)} test commands pass unmutated", flush=True)
     # a stopped run must still restore the file it mutated: SIGTERM unwinds like Ctrl-C
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     out = ROOT / "mutants.out" / a.area
