@@ -215,6 +215,19 @@ def test_the_weights_export_as_they_are(tiny, tmp_path):
     assert "the architecture they record" in r.stderr
 
 
+def test_crop_sizes_on_each_side_of_their_rules():
+    """--crop HxW: both sides multiples of 32 and at least 64, each side checked on its own."""
+    import argparse
+
+    from phasornet.training.arguments import parse_size
+
+    assert parse_size("64x64") == (64, 64)
+    assert parse_size("128X320") == (128, 320)
+    for text in ["32x128", "128x32", "96x100", "100x96", "0x64", "64x", "axb", "64x64x64"]:
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_size(text)
+
+
 @pytest.mark.parametrize(
     "args,message",
     [
