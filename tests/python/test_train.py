@@ -215,6 +215,30 @@ def test_the_weights_export_as_they_are(tiny, tmp_path):
     assert "the architecture they record" in r.stderr
 
 
+@pytest.mark.parametrize(
+    "option,accepted,refused",
+    [
+        ("--stage", ["0", "1", "2"], ["3", "-1"]),
+        ("--lr", ["1", "1e-9"], ["0", "1.0001"]),
+        ("--warmup", ["0.001", "0.999"], ["0", "1"]),
+        ("--weight-decay", ["0"], ["-1e-9"]),
+        ("--threads", ["0", "1"], ["-1"]),
+        ("--checkpoint-every", ["1"], ["0"]),
+        ("--cost-volume-loss", ["0", "1000"], ["1000.5", "-0.1"]),
+    ],
+)
+def test_each_argument_rule_on_its_edges(capsys, option, accepted, refused):
+    """Each rule's closed ends are accepted and what lies just past them refused, at parse time."""
+    from phasornet.training.arguments import parser
+
+    for v in accepted:
+        parser().parse_args(["out", option, v])
+    for v in refused:
+        with pytest.raises(SystemExit):
+            parser().parse_args(["out", option, v])
+    assert option in capsys.readouterr().err
+
+
 def test_crop_sizes_on_each_side_of_their_rules():
     """--crop HxW: both sides multiples of 32 and at least 64, each side checked on its own."""
     import argparse
