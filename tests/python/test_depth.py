@@ -341,6 +341,11 @@ def test_depth_png_and_range_limits(scene, tmp_path):
     mm = np.asarray(Image.open(tmp_path / "z.png")).astype(np.int64)
     near = z_true <= 3.0
     assert 0 < near.sum() < H * W
+    # the summary counts the pixels kept and their range
+    kept = z_true[near]
+    assert f"{100 * near.mean():.1f}% of pixels have a depth, {kept.min():.3f} m to {kept.max():.3f} m" in o.stderr, (
+        o.stderr
+    )
     np.testing.assert_array_equal(mm[near], np.round(z_true[near] * 1000))
     assert np.all(mm[~near] == 0)
     points, _ = read_ply(tmp_path / "p.ply")
