@@ -150,6 +150,17 @@ def test_huge_or_tiny_images_are_refused_before_decoding(files):
         "the limit here is 4000 pixels (set by PHASOR_MAX_PIXELS)",
         env=env,
     )
+    # the least limit is one pixel; none is refused as a setting, before any image is read
+    for value, message in [
+        ("0", "PHASOR_MAX_PIXELS=0: the limit must be positive"),
+        ("1", "the limit here is 1 pixels"),
+    ]:
+        refused(
+            [PHASOR, "infer", "--model", files / "model.onnx", files / "left.png", files / "right.png"]
+            + ["-o", files / "never.pfm"],
+            message,
+            env=dict(os.environ, PHASOR_MAX_PIXELS=value),
+        )
 
 
 @pytest.mark.parametrize("command", [["check", "--model", "M"], ["bench", "--model", "M"], ["synth", "S"]])

@@ -194,5 +194,16 @@ mod tests {
             "{e}"
         );
         assert!(check_model_input("image a.png", 384, 1248).is_ok());
+        // the side limit holds on each axis alone: a strip 16385 long is refused either way
+        for (h, w) in [(64, 16385), (16385, 64)] {
+            let e = check_model_input("image a.png", h, w)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("the longest side the tools accept is 16384"),
+                "{e}"
+            );
+        }
+        assert!(check_model_input("image a.png", 64, 16384).is_ok());
     }
 }
