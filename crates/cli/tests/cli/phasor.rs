@@ -382,7 +382,7 @@ fn shifted_pair(w: u32, h: u32, shift: u32, seed: u32) -> (image::RgbImage, imag
         let v = v ^ (v >> 13);
         image::Rgb([v as u8, (v >> 8) as u8, (v >> 16) as u8])
     };
-    let left = image::RgbImage::from_fn(w, h, |x, y| texture(x, y));
+    let left = image::RgbImage::from_fn(w, h, texture);
     let right = image::RgbImage::from_fn(w, h, |x, y| texture(x + shift, y));
     (left, right)
 }
