@@ -55,17 +55,19 @@ def rig(tmp_path_factory):
     return d
 
 
-@pytest.mark.parametrize("alpha", [-1, 0, 0.5, 1])
-def test_matches_opencv(rig, tmp_path, alpha):
+def assert_rectifies_as_opencv(rig, tmp_path, calib, d1, d2, r, alpha):
+    """`phasor rectify --calib` each of `calib` on the fixture's pair, against OpenCV's
+    stereoRectify, initUndistortRectifyMap and remap on the same rig (K1, K2, T; d1, d2, r)."""
     out = [tmp_path / "l.png", tmp_path / "r.png"]
     o = run(
-        [RELEASE / "phasor", "rectify", "--calib", rig / "intrinsics.yml", "--calib", rig / "extrinsics.xml"]
-        + [rig / "l.png", rig / "r.png", "-o", *out, "--alpha", alpha, "--rectified-calib", tmp_path / "rect.yml"]
+        [RELEASE / "phasor", "rectify", *[a for f in calib for a in ("--calib", f)], rig / "l.png", rig / "r.png"]
+        + ["-o", *out, "--alpha", alpha, "--rectified-calib", tmp_path / "rect.yml"]
     )
     assert o.returncode == 0, o.stderr
-    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, (W, H), R, T, alpha=alpha)
+    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), r, T, alpha=alpha)
     mine = read_storage(tmp_path / "rect.yml", ["R1", "R2", "P1", "P2", "Q"])
-    # rotations: double precision throughout, both sides
+    # rotations: double precision throughout, both sides (a rotation vector goes through
+    # Rodrigues' formula both ways: a few ulps)
     np.testing.assert_allclose(mine["R1"], r1, atol=1e-12)
     np.testing.assert_allclose(mine["R2"], r2, atol=1e-12)
     # OpenCV keeps the undistorted corners in float32 (2^-24 of a few hundred pixels is 2e-5 px
@@ -74,11 +76,16 @@ def test_matches_opencv(rig, tmp_path, alpha):
         np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
     # the images: OpenCV's remap interpolates with 1/32-step fixed-point weights, which moves a
     # pixel by at most one grey level from exact bilinear sampling (measured: max 1, mean 0.0)
-    for got, k, d, rr, pp, src in [(out[0], K1, D1, r1, p1, "l.png"), (out[1], K2, D2, r2, p2, "r.png")]:
+    for got, k, d, rr, pp, src in [(out[0], K1, d1, r1, p1, "l.png"), (out[1], K2, d2, r2, p2, "r.png")]:
         mx, my = cv2.initUndistortRectifyMap(k, d, rr, pp, (W, H), cv2.CV_32FC1)
         ref = cv2.remap(cv2.imread(str(rig / src)), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         diff = np.abs(ref.astype(int) - cv2.imread(str(got)).astype(int))
         assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
+
+
+@pytest.mark.parametrize("alpha", [-1, 0, 0.5, 1])
+def test_matches_opencv(rig, tmp_path, alpha):
+    assert_rectifies_as_opencv(rig, tmp_path, [rig / "intrinsics.yml", rig / "extrinsics.xml"], D1, D2, R, alpha)
 
 
 # every distortion model OpenCV writes: 4, 5 (above), 8 (rational), 12 (thin prism) and 14
@@ -97,37 +104,23 @@ MODELS = {
 }
 
 
+def write_rig(tmp_path, d1, d2, r_stored):
+    write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
+    write_storage(tmp_path / "extrinsics.yml", {"R": r_stored, "T": T})
+    return [tmp_path / "intrinsics.yml", tmp_path / "extrinsics.yml"]
+
+
 @pytest.mark.parametrize(
     "model,r_form,alpha", [("4", "matrix", -1), ("8", "vector", 1), ("12", "matrix", 0.5), ("14", "vector", 1)]
 )
 def test_every_distortion_model_and_r_as_a_vector_match_opencv(rig, tmp_path, model, r_form, alpha):
-    """The same comparison as above for each model, with K's fx != fy, and R stored as
-    stereoCalibrate's 3x3 matrix or as the 3x1 rotation vector OpenCV's samples also write; the
-    scaling alphas, whose rectangles each model bends its own way."""
+    """Each model, with K's fx != fy, and R stored as stereoCalibrate's 3x3 matrix or as the 3x1
+    rotation vector OpenCV's samples also write; the scaling alphas, whose rectangles each model
+    bends its own way."""
     d1, d2 = (np.array([c]) for c in MODELS[model])
-    write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
-    r = R if r_form == "matrix" else cv2.Rodrigues(R)[0]
-    assert r.shape == ((3, 3) if r_form == "matrix" else (3, 1))
-    write_storage(tmp_path / "extrinsics.yml", {"R": r, "T": T})
-    out = [tmp_path / "l.png", tmp_path / "r.png"]
-    o = run(
-        [RELEASE / "phasor", "rectify", "--calib", tmp_path / "intrinsics.yml", "--calib", tmp_path / "extrinsics.yml"]
-        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml", "--alpha", alpha]
-    )
-    assert o.returncode == 0, o.stderr
-    r1, r2, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), R, T, alpha=alpha)
-    mine = read_storage(tmp_path / "rect.yml", ["R1", "R2", "P1", "P2", "Q"])
-    # the rotation vector goes through Rodrigues' formula both ways: a few ulps
-    np.testing.assert_allclose(mine["R1"], r1, atol=1e-12)
-    np.testing.assert_allclose(mine["R2"], r2, atol=1e-12)
-    # P's and Q's tolerances as in test_matches_opencv: OpenCV's float32 corners
-    for name, ref in [("P1", p1), ("P2", p2), ("Q", q)]:
-        np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
-    for got, k, d, rr, pp, src in [(out[0], K1, d1, r1, p1, "l.png"), (out[1], K2, d2, r2, p2, "r.png")]:
-        mx, my = cv2.initUndistortRectifyMap(k, d, rr, pp, (W, H), cv2.CV_32FC1)
-        ref = cv2.remap(cv2.imread(str(rig / src)), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-        diff = np.abs(ref.astype(int) - cv2.imread(str(got)).astype(int))
-        assert diff.max() <= 1 and diff.mean() < 0.05, (src, diff.max(), diff.mean())
+    stored = R if r_form == "matrix" else cv2.Rodrigues(R)[0]
+    assert stored.shape == ((3, 3) if r_form == "matrix" else (3, 1))
+    assert_rectifies_as_opencv(rig, tmp_path, write_rig(tmp_path, d1, d2, stored), d1, d2, R, alpha)
 
 
 @pytest.mark.parametrize("yaw", [0.12, -0.12])
@@ -138,19 +131,7 @@ def test_a_toed_in_rig_matches_opencv_where_each_side_bounds_the_scale(rig, tmp_
     alpha's crop."""
     r = cv2.Rodrigues(np.array([0.0, yaw, 0.0]))[0]
     d1, d2 = (np.array([c]) for c in MODELS["4"])
-    write_storage(tmp_path / "intrinsics.yml", {"M1": K1, "D1": d1, "M2": K2, "D2": d2})
-    write_storage(tmp_path / "extrinsics.yml", {"R": r, "T": T})
-    out = [tmp_path / "l.png", tmp_path / "r.png"]
-    o = run(
-        [RELEASE / "phasor", "rectify", "--calib", tmp_path / "intrinsics.yml", "--calib", tmp_path / "extrinsics.yml"]
-        + [rig / "l.png", rig / "r.png", "-o", *out, "--rectified-calib", tmp_path / "rect.yml", "--alpha", alpha]
-    )
-    assert o.returncode == 0, o.stderr
-    *_, p1, p2, q, _, _ = cv2.stereoRectify(K1, d1, K2, d2, (W, H), r, T, alpha=alpha)
-    mine = read_storage(tmp_path / "rect.yml", ["P1", "P2", "Q"])
-    # the tolerances of test_matches_opencv: OpenCV's float32 corners
-    for name, ref in [("P1", p1), ("P2", p2), ("Q", q)]:
-        np.testing.assert_allclose(mine[name], ref, atol=1e-4, rtol=1e-9, err_msg=name)
+    assert_rectifies_as_opencv(rig, tmp_path, write_rig(tmp_path, d1, d2, r), d1, d2, r, alpha)
 
 
 def test_the_rectified_cameras_give_depth(rig, tmp_path):

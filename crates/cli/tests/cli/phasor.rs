@@ -301,74 +301,6 @@ fn infer_writes_every_format_for_any_image_kind() {
         let (cw, ch) = image::open(&colour).unwrap().to_rgb8().dimensions();
         assert!(cw == w && ch > h + 10, "{cw}x{ch} for a {w}x{h} map");
     }
-    // batch: folders and a list
-    let (ld, rd, od) = (dir.join("left"), dir.join("right"), dir.join("out"));
-    let calib = dir.join("calib.txt");
-    std::fs::write(&calib, "cam0=[100 0 40; 0 100 30; 0 0 1]\nbaseline=50\n").unwrap();
-    for d in [&ld, &rd] {
-        std::fs::create_dir_all(d).unwrap();
-        rgb.save(d.join("a.png")).unwrap();
-        rgb.save(d.join("b.png")).unwrap();
-    }
-    let o = phasor(&[
-        "infer",
-        "--model",
-        model.to_str().unwrap(),
-        "--backend",
-        "tract",
-        "--left-dir",
-        ld.to_str().unwrap(),
-        "--right-dir",
-        rd.to_str().unwrap(),
-        "-o",
-        od.to_str().unwrap(),
-        "--format",
-        "npy",
-        "--calib",
-        calib.to_str().unwrap(),
-        "--depth",
-        dir.join("depth").to_str().unwrap(),
-        "--depth-format",
-        "png",
-        "--ply",
-        dir.join("clouds").to_str().unwrap(),
-    ]);
-    let (_, err) = text(&o);
-    assert!(o.status.success(), "{err}");
-    assert!(od.join("a.npy").exists() && od.join("b.npy").exists());
-    // each pair's depth and cloud, named as its disparity; the camera said once
-    for stem in ["a", "b"] {
-        let mm = image::open(dir.join("depth").join(format!("{stem}.png"))).unwrap();
-        assert_eq!(mm.color(), image::ColorType::L16);
-        let ply = std::fs::read(dir.join("clouds").join(format!("{stem}.ply"))).unwrap();
-        assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
-    }
-    assert_eq!(err.matches("camera: fx").count(), 1, "{err}");
-    // a sequence reports its rate
-    assert!(
-        err.contains("wrote 2 disparities in") && err.contains("frames per second"),
-        "{err}"
-    );
-    let list = dir.join("list.txt");
-    std::fs::write(
-        &list,
-        format!(
-            "# left right out\n{} {} {}\n",
-            l.display(),
-            r.display(),
-            dir.join("listed.pfm").display()
-        ),
-    )
-    .unwrap();
-    let o = phasor(&[
-        "infer",
-        "--model",
-        model.to_str().unwrap(),
-        "--list",
-        list.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o).1);
-    assert!(dir.join("listed.pfm").exists());
 }
 
 /// A textured left view and its right view with the texture moved `shift` px to the left, each
@@ -413,7 +345,7 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
         "--calib",
         calib.to_str().unwrap(),
         "--depth-format",
-        "npy",
+        "png",
         "--max-jump",
         "2",
     ];
@@ -440,7 +372,14 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
         seq_ply.to_str().unwrap(),
     ]);
     let o = phasor(&args);
-    assert!(o.status.success(), "{}", text(&o).1);
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    // the camera said once, and the rate of the sequence
+    assert_eq!(err.matches("camera: fx").count(), 1, "{err}");
+    assert!(
+        err.contains("wrote 3 disparities in") && err.contains("frames per second"),
+        "{err}"
+    );
     let mut disparities = Vec::new();
     for (stem, shift, _) in frames {
         // the pair alone, with the same flags
@@ -450,7 +389,7 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
             ld.join(format!("{stem}.png")),
             rd.join(format!("{stem}.png")),
         );
-        let (d, z, p) = (one.join("d.npy"), one.join("z.npy"), one.join("p.ply"));
+        let (d, z, p) = (one.join("d.npy"), one.join("z.png"), one.join("p.ply"));
         let mut args = vec![
             "infer",
             "--model",
@@ -470,7 +409,13 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
         let read = |p: &std::path::Path| std::fs::read(p).unwrap();
         let name = |d: &std::path::Path, ext: &str| d.join(format!("{stem}.{ext}"));
         assert_eq!(read(&name(&seq_disp, "npy")), read(&d), "{stem}: disparity");
-        assert_eq!(read(&name(&seq_depth, "npy")), read(&z), "{stem}: depth");
+        assert_eq!(read(&name(&seq_depth, "png")), read(&z), "{stem}: depth");
+        let mm = image::open(name(&seq_depth, "png")).unwrap();
+        assert_eq!(
+            mm.color(),
+            image::ColorType::L16,
+            "{stem}: 16-bit millimetres"
+        );
         assert_eq!(read(&name(&seq_ply, "ply")), read(&p), "{stem}: cloud");
         let disp = phasor_eval::read_disparity(&d).unwrap();
         // the frame's own shift: the median over the interior within 2 px of it
@@ -489,16 +434,15 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
     assert!(disparities[0] != disparities[1] && disparities[1] != disparities[2]);
     // a list in another order: each line's output is its own pair's
     let list = dir.join("list.txt");
-    let lines: String = ["c", "a", "b"]
-        .iter()
-        .map(|stem| {
+    let lines: String = std::iter::once("# left right out\n".to_string())
+        .chain(["c", "a", "b"].iter().map(|stem| {
             format!(
                 "{} {} {}\n",
                 ld.join(format!("{stem}.png")).display(),
                 rd.join(format!("{stem}.png")).display(),
                 dir.join(format!("listed-{stem}.npy")).display()
             )
-        })
+        }))
         .collect();
     std::fs::write(&list, lines).unwrap();
     let o = phasor(&[

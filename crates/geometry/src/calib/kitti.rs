@@ -196,12 +196,16 @@ P_rect_03: 7.215377e+02 0.000000e+00 6.095593e+02 -3.395242e+02 0.000000e+00 7.2
             (r.fx, r.fy, r.cx, r.cy),
             (721.5377, 721.5377, 609.5593, 172.854)
         );
+        // the file without the lines `drop` picks
+        let without = |drop: &dyn Fn(&str) -> bool| -> String {
+            FULL_CAM_TO_CAM
+                .lines()
+                .filter(|l| !drop(l))
+                .map(|l| format!("{l}\n"))
+                .collect()
+        };
         // without the colour pair, the grey one: 387.5744 / 721.5377 m
-        let grey: String = FULL_CAM_TO_CAM
-            .lines()
-            .filter(|l| !l.contains("_02:") && !l.contains("_03:"))
-            .map(|l| format!("{l}\n"))
-            .collect();
+        let grey = without(&|l| l.contains("_02:") || l.contains("_03:"));
         let r = parse("calib_cam_to_cam.txt", &grey).unwrap();
         assert!(
             (r.baseline - 387.5744 / 721.5377).abs() < 1e-12,
@@ -209,11 +213,7 @@ P_rect_03: 7.215377e+02 0.000000e+00 6.095593e+02 -3.395242e+02 0.000000e+00 7.2
             r.baseline
         );
         // one camera of the colour pair alone is a broken file, not a reason to use the grey pair
-        let half: String = FULL_CAM_TO_CAM
-            .lines()
-            .filter(|l| !l.starts_with("P_rect_03"))
-            .map(|l| format!("{l}\n"))
-            .collect();
+        let half = without(&|l| l.starts_with("P_rect_03"));
         let e = parse("calib_cam_to_cam.txt", &half)
             .unwrap_err()
             .to_string();
