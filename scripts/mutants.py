@@ -227,17 +227,14 @@ def rust_mutants(path, text):
     out = []
     names = set(re.findall(r"\b\w+\b", body))
     for m in RUST_TOKEN.finditer(body):
-        if m.group("skip"):
+        s = m.group()
+        if m.group("skip") or (m.group("name") and PARTNERS.get(s) not in names):
             continue
-        if m.group("name"):
-            s = m.group()
-            if s not in PARTNERS or PARTNERS[s] not in names:
-                continue
         pos = m.start()
         row = bisect.bisect_right(starts, pos) - 1
-        line = text[starts[row] : text.find("\n", pos) if text.find("\n", pos) >= 0 else len(text)]
+        line_end = text.find("\n", pos)
+        line = text[starts[row] : line_end if line_end >= 0 else len(text)]
         col = pos - starts[row]
-        s = m.group()
         if m.group("num"):
             # an index or a tuple field (`.0`) is not a literal worth moving
             if line[:col].endswith("."):

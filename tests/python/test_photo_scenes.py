@@ -372,12 +372,11 @@ def test_two_slanted_layers_that_cross_show_the_nearer_at_each_pixel():
         np.testing.assert_array_equal(v.left, want_left)
         # right: each layer's source point solves x - d(x, y) = x' in closed form; the nearer
         # surface there is the one seen, sampled between the source's two neighbours
-        src = {id(p): (xs + p.a + p.c * ys) / (1 - p.b) for p in (a, b)}
-        d_at = {id(p): p.disparity(src[id(p)], ys) for p in (a, b)}
-        right_b = d_at[id(b)] > d_at[id(a)]
+        src_a, src_b = ((xs + p.a + p.c * ys) / (1 - p.b) for p in (a, b))
+        right_b = b.disparity(src_b, ys) > a.disparity(src_a, ys)
         assert np.array_equal(v.right_layer == order.index(b), right_b)
         assert not np.array_equal(right_b, want_b)  # the switch moves between the views
-        source = np.where(right_b, src[id(b)], src[id(a)])
+        source = np.where(right_b, src_b, src_a)
         # float32 storage of x < 128: at most 7.6e-6 off (see the warp test above)
         np.testing.assert_allclose(v.right_source_x, source, atol=1e-5)
         for y, x in [(0, 0), (5, 30), (12, 40), (23, 63), (17, 51)]:

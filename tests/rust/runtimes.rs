@@ -47,35 +47,19 @@ fn channel_attention_matches_the_reference_in_both_runtimes() {
 /// The reference of [`pointwise_convs`]'s eight outputs, in the graph's order.
 fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
     let w = weights(g);
-    let conv = |x: &T4, name: &str, stride, pad, group| {
+    // pads as ONNX writes them, [top, left, bottom, right]
+    let conv = |x: &T4, name: &str, stride, pads, group| {
         let bias = w.get(&format!("{name}.bias"));
-        ref_conv(x, &w[&format!("{name}.weight")], bias, stride, pad, group)
+        ref_conv_pads(x, &w[&format!("{name}.weight")], bias, stride, pads, group)
     };
-    let with_bias = conv(x, "with_bias", 1, 0, 1);
-    let without_bias = conv(&with_bias, "without_bias", 1, 0, 1);
-    let to_one = conv(x, "to_one", 1, 0, 1);
-    let strided = conv(&without_bias, "strided", 2, 0, 1);
-    let grouped = conv(&without_bias, "grouped", 1, 0, 7);
-    let padded = conv(x, "padded", 1, 1, 1);
-    // a 1x1 conv over zero padding gives its bias there: the unpadded conv, framed by the bias
-    let framed = |name: &str, [top, left, bottom, right]: [usize; 4]| {
-        let y = conv(x, name, 1, 0, 1);
-        let bias = w[&format!("{name}.bias")].as_f32().unwrap();
-        let [n, c, h, wd] = y.s;
-        let mut out = T4::zeros([n, c, h + top + bottom, wd + left + right]);
-        for (b, ch, i, j) in indices(out.s) {
-            let inside = i >= top && i < top + h && j >= left && j < left + wd;
-            let id = out.idx(b, ch, i, j);
-            out.d[id] = if inside {
-                y.at(b, ch, i - top, j - left)
-            } else {
-                bias[ch] as f64
-            };
-        }
-        out
-    };
-    let padded_after = framed("padded_after", [0, 0, 1, 2]);
-    let padded_before = framed("padded_before", [2, 1, 0, 0]);
+    let with_bias = conv(x, "with_bias", 1, [0; 4], 1);
+    let without_bias = conv(&with_bias, "without_bias", 1, [0; 4], 1);
+    let to_one = conv(x, "to_one", 1, [0; 4], 1);
+    let strided = conv(&without_bias, "strided", 2, [0; 4], 1);
+    let grouped = conv(&without_bias, "grouped", 1, [0; 4], 7);
+    let padded = conv(x, "padded", 1, [1; 4], 1);
+    let padded_after = conv(x, "padded_after", 1, [0, 0, 1, 2], 1);
+    let padded_before = conv(x, "padded_before", 1, [2, 1, 0, 0], 1);
     vec![
         with_bias,
         without_bias,
@@ -86,14 +70,6 @@ fn ref_pointwise_convs(g: &phasor_graph::Graph, x: &T4) -> Vec<T4> {
         padded_after,
         padded_before,
     ]
-}
-
-/// Every index of a 4-d shape, in row-major order.
-fn indices(s: [usize; 4]) -> impl Iterator<Item = (usize, usize, usize, usize)> {
-    (0..s[0]).flat_map(move |n| {
-        (0..s[1])
-            .flat_map(move |c| (0..s[2]).flat_map(move |h| (0..s[3]).map(move |w| (n, c, h, w))))
-    })
 }
 
 #[test]

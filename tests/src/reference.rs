@@ -61,11 +61,23 @@ pub fn ref_conv(
     pad: usize,
     group: usize,
 ) -> T4 {
+    ref_conv_pads(x, w, b, stride, [pad; 4], group)
+}
+
+/// [`ref_conv`] with ONNX's pads, `[top, left, bottom, right]`, one side each.
+pub fn ref_conv_pads(
+    x: &T4,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    stride: usize,
+    [top, left, bottom, right]: [usize; 4],
+    group: usize,
+) -> T4 {
     let ws = &w.shape;
     let wd = w.as_f32().unwrap();
     let (cout, cin_g, kh, kw) = (ws[0], ws[1], ws[2], ws[3]);
-    let ho = (x.s[2] + 2 * pad - kh) / stride + 1;
-    let wo = (x.s[3] + 2 * pad - kw) / stride + 1;
+    let ho = (x.s[2] + top + bottom - kh) / stride + 1;
+    let wo = (x.s[3] + left + right - kw) / stride + 1;
     let mut y = T4::zeros([x.s[0], cout, ho, wo]);
     let cout_g = cout / group;
     for n in 0..x.s[0] {
@@ -79,8 +91,8 @@ pub fn ref_conv(
                         for a in 0..kh {
                             for e in 0..kw {
                                 let (r, q) = (
-                                    (i * stride + a) as isize - pad as isize,
-                                    (j * stride + e) as isize - pad as isize,
+                                    (i * stride + a) as isize - top as isize,
+                                    (j * stride + e) as isize - left as isize,
                                 );
                                 if r >= 0
                                     && q >= 0
