@@ -427,6 +427,7 @@ def test_a_scaled_mirrored_crop_keeps_its_segments_on_its_colours():
         assert not ((steps < 0).any() and (steps > 0).any()), seed
         # rows go down in both
         assert (np.diff(seg, axis=0) >= 0).all(), seed
+    # a fair coin over 16 seeded crops: both kinds occur (outside 3..13 has odds of 0.4%)
     assert 3 <= sum(mirrored) <= 13, mirrored
 
 

@@ -418,7 +418,8 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
         );
         assert_eq!(read(&name(&seq_ply, "ply")), read(&p), "{stem}: cloud");
         let disp = phasor_eval::read_disparity(&d).unwrap();
-        // the frame's own shift: the median over the interior within 2 px of it
+        // the frame's own shift: the median over the interior within 2 px of it, under half the
+        // 5 px between the frames' shifts, so a frame given another's pair fails
         let mut inner: Vec<f32> = (8..56)
             .flat_map(|y| (16..64).map(move |x| (x, y)))
             .map(|(x, y)| disp.data[y * 80 + x])
