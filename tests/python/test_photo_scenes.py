@@ -327,6 +327,9 @@ def test_the_writer_makes_a_middlebury_folder_or_nothing(tmp_path):
     assert not bad.exists()
     r = subprocess.run([*cmd, str(bad), "--photos", str(root), "--count", "0"], capture_output=True, text=True)
     assert r.returncode == 2 and "--count 0" in r.stderr
+    r = subprocess.run([*cmd, str(bad), "--photos", str(root), "--size", "64x4097"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--size 64x4097: W is 4097, outside 16 to 4096" in r.stderr, r.stderr
+    assert not bad.exists()
 
 
 def test_the_writer_names_each_view_and_its_truth(tmp_path):

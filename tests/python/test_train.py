@@ -243,13 +243,13 @@ def test_crop_sizes_on_each_side_of_their_rules():
     """--crop HxW: both sides multiples of 32 and at least 64, each side checked on its own."""
     import argparse
 
-    from phasornet.training.arguments import parse_size
+    from phasornet.training.arguments import crop_size
 
-    assert parse_size("64x64") == (64, 64)
-    assert parse_size("128X320") == (128, 320)
+    assert crop_size("64x64") == (64, 64)
+    assert crop_size("128X320") == (128, 320)
     for text in ["32x128", "128x32", "96x100", "100x96", "0x64", "64x", "axb", "64x64x64"]:
         with pytest.raises(argparse.ArgumentTypeError):
-            parse_size(text)
+            crop_size(text)
 
 
 @pytest.mark.parametrize(

@@ -372,12 +372,8 @@ impl Camera<'_> {
         });
         let mut files = Vec::new();
         if let Some(path) = &targets.depth {
-            let (bytes, lost) = phasor_eval::formats::encode_depth(
-                path,
-                disparity.width,
-                disparity.height,
-                &depth,
-            )?;
+            let (bytes, lost) =
+                cloud::encode_depth(path, disparity.width, disparity.height, &depth)?;
             if lost > 0 {
                 notes.push(format!(
                     "{}: {lost} depths outside 1..65535 mm are stored as unknown (0); .pfm or .npy \

@@ -7,10 +7,8 @@
 //! - `.npy`: float32 or float64, C order, shape (H, W), (1, H, W) or (1, 1, H, W); NaN and
 //!   infinity mark unknown values.
 //!
-//! Writers are atomic (temporary file, then rename).
-//!
-//! Depth maps ([`encode_depth`]) use the same float formats, in metres with infinity for unknown,
-//! or a 16-bit PNG in millimetres with 0 for unknown (the convention of depth cameras' PNGs).
+//! Writers are atomic (temporary file, then rename). The encoders are public so that depth maps
+//! (`phasor_geometry::cloud::encode_depth`) are written in the same formats.
 
 use std::path::{Path, PathBuf};
 
@@ -66,7 +64,8 @@ fn invalid(path: &Path, message: impl Into<String>) -> FormatError {
     }
 }
 
-fn ext(path: &Path) -> String {
+/// `path`'s extension in lower case ("" without one): what picks a format.
+pub fn extension(path: &Path) -> String {
     path.extension()
         .and_then(|e| e.to_str())
         .unwrap_or("")
@@ -75,7 +74,7 @@ fn ext(path: &Path) -> String {
 
 /// Reads a disparity file, choosing the format by extension.
 pub fn read_disparity(path: &Path) -> Result<Disparity, FormatError> {
-    match ext(path).as_str() {
+    match extension(path).as_str() {
         "pfm" => read_pfm(path),
         "png" => read_kitti_png(path),
         "npy" => read_npy(path),
@@ -93,63 +92,13 @@ pub fn write_disparity(path: &Path, d: &Disparity) -> Result<(), FormatError> {
 /// The bytes of a disparity file in the format `path`'s extension names, for callers that write
 /// it together with other files ([`phasor_io::write_atomic_all`]).
 pub fn encode_disparity(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> {
-    match ext(path).as_str() {
+    match extension(path).as_str() {
         "pfm" => Ok(encode_pfm(d)),
         "png" => encode_kitti_png(path, d),
         "npy" => Ok(encode_npy(d)),
         _ => Err(FormatError::UnknownFormat {
             path: path.to_path_buf(),
         }),
-    }
-}
-
-/// The bytes of a depth map (metres, `None` unknown) in the format `path`'s extension names:
-/// `.pfm` or `.npy` float32 with infinity for unknown, or `.png` 16-bit millimetres (rounded)
-/// with 0 for unknown. Also returns how many known depths a PNG could not hold (beyond 65.535 m,
-/// or below 0.5 mm), which it stores as unknown.
-pub fn encode_depth(
-    path: &Path,
-    width: usize,
-    height: usize,
-    depth: &[Option<f64>],
-) -> Result<(Vec<u8>, usize), FormatError> {
-    assert_eq!(
-        depth.len(),
-        width * height,
-        "the depth map fills {width}x{height}"
-    );
-    let metres = || {
-        Disparity::new(
-            width,
-            height,
-            depth
-                .iter()
-                .map(|z| z.map_or(f32::INFINITY, |z| z as f32))
-                .collect(),
-        )
-    };
-    match ext(path).as_str() {
-        "pfm" => Ok((encode_pfm(&metres()), 0)),
-        "npy" => Ok((encode_npy(&metres()), 0)),
-        "png" => {
-            let mut lost = 0;
-            let raw: Vec<u16> = depth
-                .iter()
-                .map(|z| match z.map(|z| (z * 1000.0).round()) {
-                    Some(mm) if (1.0..=65535.0).contains(&mm) => mm as u16,
-                    Some(_) => {
-                        lost += 1;
-                        0
-                    }
-                    None => 0,
-                })
-                .collect();
-            Ok((encode_png16(path, width, height, raw)?, lost))
-        }
-        _ => Err(invalid(
-            path,
-            "unknown depth format; use .pfm or .npy (metres) or .png (16-bit millimetres)",
-        )),
     }
 }
 
@@ -299,7 +248,8 @@ pub fn write_pfm(path: &Path, d: &Disparity) -> Result<(), FormatError> {
     write_bytes(path, &encode_pfm(d))
 }
 
-fn encode_pfm(d: &Disparity) -> Vec<u8> {
+/// The bytes [`write_pfm`] writes.
+pub fn encode_pfm(d: &Disparity) -> Vec<u8> {
     let mut out = format!("Pf\n{} {}\n-1\n", d.width, d.height).into_bytes();
     for row in (0..d.height).rev() {
         for v in &d.data[row * d.width..(row + 1) * d.width] {
@@ -363,7 +313,8 @@ fn encode_kitti_png(path: &Path, d: &Disparity) -> Result<Vec<u8>, FormatError> 
     encode_png16(path, d.width, d.height, raw)
 }
 
-fn encode_png16(
+/// A 16-bit grey PNG of `raw`, row-major `width` x `height`; `path` only names it in errors.
+pub fn encode_png16(
     path: &Path,
     width: usize,
     height: usize,
@@ -482,7 +433,8 @@ pub fn write_npy(path: &Path, d: &Disparity) -> Result<(), FormatError> {
     write_bytes(path, &encode_npy(d))
 }
 
-fn encode_npy(d: &Disparity) -> Vec<u8> {
+/// The bytes [`write_npy`] writes.
+pub fn encode_npy(d: &Disparity) -> Vec<u8> {
     let mut header = format!(
         "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
         d.height, d.width

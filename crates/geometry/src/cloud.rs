@@ -1,6 +1,10 @@
-//! Depth maps and coloured point clouds from a disparity map and a rig.
+//! Depth maps and coloured point clouds from a disparity map and a rig, and their files.
 
 use crate::Rig;
+use phasor_eval::formats::{
+    encode_npy, encode_pfm, encode_png16, extension, Disparity, FormatError,
+};
+use std::path::Path;
 
 /// Which pixels get a depth.
 #[derive(Clone, Copy, Debug)]
@@ -32,6 +36,59 @@ pub fn depth_map(rig: &Rig, disparity: &[f32], range: DepthRange) -> Vec<Option<
                 .filter(|z| *z <= range.max_depth)
         })
         .collect()
+}
+
+/// The bytes of a depth map (metres, `None` unknown) in the format `path`'s extension names:
+/// `.pfm` or `.npy` float32 with infinity for unknown, as the disparity files, or `.png` 16-bit
+/// millimetres (rounded) with 0 for unknown, as depth cameras write them. Also returns how many
+/// known depths a PNG could not hold (beyond 65.535 m, or below 0.5 mm), which it stores as
+/// unknown.
+pub fn encode_depth(
+    path: &Path,
+    width: usize,
+    height: usize,
+    depth: &[Option<f64>],
+) -> Result<(Vec<u8>, usize), FormatError> {
+    assert_eq!(
+        depth.len(),
+        width * height,
+        "the depth map fills {width}x{height}"
+    );
+    let metres = || {
+        Disparity::new(
+            width,
+            height,
+            depth
+                .iter()
+                .map(|z| z.map_or(f32::INFINITY, |z| z as f32))
+                .collect(),
+        )
+    };
+    match extension(path).as_str() {
+        "pfm" => Ok((encode_pfm(&metres()), 0)),
+        "npy" => Ok((encode_npy(&metres()), 0)),
+        "png" => {
+            let mut lost = 0;
+            let raw: Vec<u16> = depth
+                .iter()
+                .map(|z| match z.map(|z| (z * 1000.0).round()) {
+                    Some(mm) if (1.0..=65535.0).contains(&mm) => mm as u16,
+                    Some(_) => {
+                        lost += 1;
+                        0
+                    }
+                    None => 0,
+                })
+                .collect();
+            Ok((encode_png16(path, width, height, raw)?, lost))
+        }
+        _ => Err(FormatError::Invalid {
+            path: path.to_path_buf(),
+            message: "unknown depth format; use .pfm or .npy (metres) or .png (16-bit \
+                      millimetres)"
+                .into(),
+        }),
+    }
 }
 
 /// Marks unknown the pixels whose disparity differs from one of its 8 neighbours' by more than
@@ -280,5 +337,32 @@ mod tests {
         assert_eq!(p[1].xyz, [0.0, -0.05, 5.0]);
         assert_eq!(p[2].xyz, [-0.05, 0.05, 5.0]);
         assert_eq!(p[2].rgb, [6, 7, 8]);
+    }
+
+    #[test]
+    fn depth_files_hold_metres_or_millimetres() {
+        let dir = tempfile::tempdir().unwrap();
+        let depth = [Some(1.25), None, Some(70.0), Some(0.0004)];
+        for name in ["d.pfm", "d.npy"] {
+            let path = dir.path().join(name);
+            let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
+            assert_eq!(lost, 0);
+            std::fs::write(&path, bytes).unwrap();
+            let back = phasor_eval::formats::read_disparity(&path).unwrap();
+            assert_eq!(back.data, [1.25, f32::INFINITY, 70.0, 0.0004], "{name}");
+        }
+        let path = dir.path().join("d.png");
+        let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
+        assert_eq!(lost, 2, "70 m and 0.4 mm do not fit in 1..65535 mm");
+        std::fs::write(&path, &bytes).unwrap();
+        let img = phasor_eval::formats::open_image(&path)
+            .unwrap()
+            .into_luma16();
+        assert_eq!(img.into_raw(), [1250, 0, 0, 0]);
+        let e = encode_depth(Path::new("d.tiff"), 2, 2, &depth).unwrap_err();
+        assert!(
+            e.to_string().starts_with("d.tiff: unknown depth format"),
+            "{e}"
+        );
     }
 }

@@ -4,7 +4,8 @@
 //! - [`calib`] reads Middlebury's `calib.txt`, KITTI's `calib_cam_to_cam.txt` (and the odometry
 //!   `calib.txt`), and OpenCV's stereo YAML or XML, into one [`Rig`].
 //! - [`Rig`] turns a disparity into depth and points, and scales itself to a resized pair.
-//! - [`cloud`] builds a coloured point cloud and writes it as binary PLY.
+//! - [`cloud`] makes the depth map and the coloured point cloud, and encodes them (PFM, npy or
+//!   16-bit PNG depth files; binary PLY).
 //! - [`rectify`] rectifies a calibrated, unrectified pair (Bouguet's method, as OpenCV's
 //!   `stereoRectify`), from the cameras [`calib::stereo_rig`] reads.
 

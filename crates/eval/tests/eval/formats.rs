@@ -255,27 +255,3 @@ fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
         assert!(e.contains(&format!("format version {version}")), "{e}");
     }
 }
-
-#[test]
-fn depth_files_hold_metres_or_millimetres() {
-    let dir = scratch();
-    let depth = [Some(1.25), None, Some(70.0), Some(0.0004)];
-    for name in ["d.pfm", "d.npy"] {
-        let path = dir.path().join(name);
-        let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
-        assert_eq!(lost, 0);
-        std::fs::write(&path, bytes).unwrap();
-        let back = read_disparity(&path).unwrap();
-        assert_eq!(back.data, [1.25, f32::INFINITY, 70.0, 0.0004], "{name}");
-    }
-    let path = dir.path().join("d.png");
-    let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
-    assert_eq!(lost, 2, "70 m and 0.4 mm do not fit in 1..65535 mm");
-    let img = image::load_from_memory(&bytes).unwrap().into_luma16();
-    assert_eq!(img.into_raw(), [1250, 0, 0, 0]);
-    let e = encode_depth(std::path::Path::new("d.tiff"), 2, 2, &depth).unwrap_err();
-    assert!(
-        e.to_string().starts_with("d.tiff: unknown depth format"),
-        "{e}"
-    );
-}

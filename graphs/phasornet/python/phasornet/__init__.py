@@ -3,6 +3,15 @@ names and layouts (`state_dict()` is what `phasor-export --save-weights` writes)
 the trainer."""
 
 from .config import VARIANTS, Config
-from .model import OUTPUTS, PhasorNet
 
 __all__ = ["Config", "OUTPUTS", "PhasorNet", "VARIANTS"]
+
+
+def __getattr__(name: str):
+    # the model (and torch) loads on first use, so that `phasornet.sizes` and the file helpers
+    # serve tools that run without torch, such as tools/gpu_bench.py on a GPU host
+    if name in ("OUTPUTS", "PhasorNet"):
+        from . import model
+
+        return getattr(model, name)
+    raise AttributeError(f"module 'phasornet' has no attribute {name!r}")

@@ -39,6 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+# run as a script on a GPU host without the package installed: the package beside this folder
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from phasornet.sizes import size_type  # noqa: E402 (after the path it is found on)
+from phasornet.training.files import atomic_write_bytes  # noqa: E402
+
 PROVIDERS = {
     "cuda": "CUDAExecutionProvider",
     "tensorrt": "TensorrtExecutionProvider",
@@ -49,16 +54,6 @@ CUSTOM_DOMAIN = "ai.phasornet"
 
 class BenchError(Exception):
     """What the user gets, with exit status 2."""
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--size {text!r}: expected HxW, like 384x1248") from None
-    if not (16 <= h <= 4096 and 16 <= w <= 4096):
-        raise argparse.ArgumentTypeError(f"--size {text!r}: each side must be 16 to 4096")
-    return h, w
 
 
 def custom_nodes(model: Path) -> list[str]:
@@ -231,7 +226,12 @@ def main(argv=None) -> int:
         default=["cuda"],
         help="comma-separated: cuda, tensorrt, cpu (default cuda)",
     )
-    p.add_argument("--size", type=parse_size, default=(384, 1248), help="HxW (default 384x1248)")
+    p.add_argument(
+        "--size",
+        type=size_type(least=(16, 16), most=(4096, 4096)),
+        default=(384, 1248),
+        help="HxW, 16 to 4096 a side (default 384x1248)",
+    )
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--warmup", type=int, default=3, help="untimed runs after the first, counted with it")
     p.add_argument("--cpu-threads", type=int, default=2, help="threads of the CPU reference and of --provider cpu")
@@ -255,9 +255,6 @@ def main(argv=None) -> int:
         print(f"gpu_bench: {e}", file=sys.stderr)
         return 2
     if a.json:
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-        from phasornet.training.files import atomic_write_bytes
-
         try:
             atomic_write_bytes(a.json, (json.dumps(report, indent=1) + "\n").encode())
         except OSError as e:

@@ -26,6 +26,7 @@ import numpy as np
 import onnx
 import torch
 from phasornet import OUTPUTS, PhasorNet
+from phasornet.sizes import size_type
 from safetensors.torch import load_file
 
 
@@ -125,7 +126,7 @@ def main():
     p.add_argument("out", type=Path)
     p.add_argument("--phasor-model", type=Path, help="phasor-export's model on the same weights (custom ops)")
     p.add_argument("--plugin", default="target/release/libphasornet_ops.so")
-    p.add_argument("--time", dest="size", type=lambda s: tuple(int(v) for v in s.split("x")))
+    p.add_argument("--time", dest="size", type=size_type(least=(64, 64)), help="HxW to time at")
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument(

@@ -11,17 +11,11 @@ from pathlib import Path
 from typing import NoReturn
 
 from ..config import VARIANTS
+from ..sizes import size_type
 from . import datasets
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not HxW") from None
-    if h % 32 or w % 32 or h < 64 or w < 64:
-        raise argparse.ArgumentTypeError(f"{text}: both sides must be multiples of 32, at least 64")
-    return h, w
+# --crop: multiples of the model's coarsest stride (32), at least 64 a side
+crop_size = size_type(least=(64, 64), multiple=32)
 
 
 def number(kind=float, low=None, high=None, low_open=False, high_open=False):
@@ -94,7 +88,7 @@ def parser() -> argparse.ArgumentParser:
         default=4,
         help="pairs per step, 2 (BatchNorm in ODConv) to 1024; under torchrun the global batch",
     )
-    p.add_argument("--crop", type=parse_size, default=(64, 128), help="training crop HxW, multiples of 32")
+    p.add_argument("--crop", type=crop_size, default=(64, 128), help="training crop HxW, multiples of 32")
     p.add_argument(
         "--data",
         default="procedural",

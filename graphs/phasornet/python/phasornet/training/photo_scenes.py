@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from ..sizes import parse_size
 from . import camera, photos
 from .datasets import write_pfm
 from .files import atomic_write_bytes, atomic_write_png
@@ -343,11 +344,9 @@ def writer_size(p, a, least: tuple[int, int]) -> tuple[int, int]:
     """--size as (h, w), each side from `least` to 4096, and --count from 1 to 10000; else the
     parser's usage error."""
     try:
-        h, w = (int(v) for v in a.size.lower().split("x"))
-    except ValueError:
-        p.error(f"--size {a.size!r}: HxW")
-    if not (least[0] <= h <= 4096 and least[1] <= w <= 4096):
-        p.error(f"--size {a.size}: H {least[0]} to 4096, W {least[1]} to 4096")
+        h, w = parse_size(a.size, least, (4096, 4096))
+    except ValueError as e:
+        p.error(f"--size {e}")
     if not 1 <= a.count <= 10000:
         p.error(f"--count {a.count}: 1 to 10000")
     return h, w
