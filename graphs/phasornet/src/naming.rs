@@ -10,15 +10,16 @@ pub fn scope(name: &str) -> String {
     scope.split('.').take(2).collect::<Vec<_>>().join(".")
 }
 
-/// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest).
+/// The paper's modules (its efficiency table: PAT, WQA, CDGA, the rest): PAT is all of
+/// `feature`, its transformer blocks (`feature.stages`) apart from its stem and downsampling.
 pub fn module(node: &str) -> &'static str {
     let scope = node.split('/').next().unwrap_or(node);
     if scope.starts_with("feature.stages") {
-        "PAT (transformer blocks)"
+        "PAT blocks"
     } else if scope.starts_with("feature") {
-        "features (stem, down)"
+        "PAT stem and downsampling"
     } else if scope.starts_with("cost_volume") || scope.starts_with("c2f") {
-        "cost volume and C2F"
+        "cost volume and C2FCVR"
     } else if scope.contains(".cdga") {
         "GCFRM CDGA"
     } else if scope.starts_with("refine")
@@ -75,7 +76,7 @@ pub fn op_kind(node: &str, op: &str) -> &'static str {
     {
         "Dwt2/Idwt2 (wavelets)"
     } else if scope.contains(".odconv") {
-        "ODConv"
+        "CDC3"
     } else if matches!(op, "Conv" | "FusedConv" | "ConvTranspose" | "PointwiseConv")
         || leaf.starts_with("Conv")
     {
@@ -95,17 +96,14 @@ mod tests {
 
     #[test]
     fn nodes_sort_into_the_papers_modules_and_components() {
-        assert_eq!(
-            module("feature.stages.2.3.ffn/Gelu"),
-            "PAT (transformer blocks)"
-        );
+        assert_eq!(module("feature.stages.2.3.ffn/Gelu"), "PAT blocks");
         assert_eq!(module("refine.decoder.1.cdga.conv/Conv"), "GCFRM CDGA");
         assert_eq!(module("refine.bottleneck.attn/Dwt2"), "GCFRM WQA blocks");
         assert_eq!(
             module("refine.stream1.stages.3.0/Conv"),
             "GCFRM Stream-1 and fusion"
         );
-        assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2F");
+        assert_eq!(module("c2f.cvr1/Add"), "cost volume and C2FCVR");
         assert_eq!(
             paper_component("feature.stages.1.0.attn/PhaseOnly"),
             "PAT (FFT/IFFT)"
@@ -175,11 +173,11 @@ mod tests {
                 "Conv",
                 "Dwt2/Idwt2 (wavelets)",
             ),
-            ("refine.decoder.0.cdga.odconv/MatMul", "MatMul", "ODConv"),
+            ("refine.decoder.0.cdga.odconv/MatMul", "MatMul", "CDC3"),
             (
                 "refine.decoder.0.cdga.odconv.kernel_fc/Conv",
                 "Conv",
-                "ODConv",
+                "CDC3",
             ),
             ("c2f.cvr2/LeakyRelu_nchwc", "Conv", "convs"),
             ("refine.input/Add", "PointwiseConv", "convs"),

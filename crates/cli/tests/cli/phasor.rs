@@ -645,7 +645,7 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         assert!((21e6..2e9).contains(&rss), "peak RSS {rss}");
         // the counted FLOPs scale with the padded pixels (64x96 is already a multiple of 32):
         // scaled to 384x1248 they are the 570.96 of `phasor-export --summary` (576.07 before
-        // UpsampleVolume and SoftArgmin replaced C2F's interpolation and sums convs), which
+        // UpsampleVolume and SoftArgmin replaced C2FCVR's interpolation and sums convs), which
         // prints two decimals: 0.01 is that rounding (0.005) with room for the JSON's float
         // formatting
         let gflops = r["gflops"].as_f64().unwrap();
@@ -659,12 +659,7 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
             .iter()
             .map(|p| (p[0].as_str().unwrap().to_string(), p[1].as_f64().unwrap()))
             .collect();
-        for kind in [
-            "PhaseOnly (FFT)",
-            "Dwt2/Idwt2 (wavelets)",
-            "ODConv",
-            "convs",
-        ] {
+        for kind in ["PhaseOnly (FFT)", "Dwt2/Idwt2 (wavelets)", "CDC3", "convs"] {
             assert!(
                 kinds.get(kind).is_some_and(|t| *t > 0.0),
                 "{kind} missing in {kinds:?}"
