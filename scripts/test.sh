@@ -10,17 +10,17 @@ for v in .venv .venv-ort120 .venv-lint; do
 done
 set -e
 cargo build --release --locked --workspace
-# the benches are run by hand (cargo bench); building them here keeps them compiling
-cargo build --release --locked --workspace --benches
 set +e
 failed=()
 cargo fmt --all --check || failed+=("rustfmt")
-# the release profile, as the build above: the dependencies' build scripts are shared
+# the release profile, as the build above: the dependencies' build scripts are shared. The
+# benches are run by hand (cargo bench); clippy's --all-targets type-checks them, which keeps them
+# compiling without a second optimised build of them
 cargo clippy --release --locked --workspace --all-targets -- -D warnings || failed+=("clippy")
 .venv-lint/bin/ruff check . || failed+=("ruff check")
 .venv-lint/bin/ruff format --check . || failed+=("ruff format")
 cargo test --release --locked --workspace --no-fail-fast || failed+=("cargo test")
-.venv/bin/python -m pytest -q tests/python || failed+=("pytest")
+.venv/bin/python -m pytest -q --durations=20 tests/python || failed+=("pytest")
 if [ ${#failed[@]} -gt 0 ]; then
   echo "test: failed: ${failed[*]}" >&2
   exit 1
