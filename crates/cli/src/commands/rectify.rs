@@ -96,7 +96,7 @@ pub fn run(a: RectifyArgs) -> anyhow::Result<()> {
     let files = CalibrationFiles::read(&a.calib)?;
     let sources = files.sources();
     for s in &sources {
-        if calib::detect(s.text) != Some(calib::Format::OpenCv) {
+        if calib::detect(s.text) != calib::Detected::Format(calib::Format::OpenCv) {
             bail!(
                 "{}: rectification reads OpenCV FileStorage YAML or XML (M1, D1, M2, D2, R, T)",
                 s.name

@@ -2,9 +2,11 @@
 //!
 //! | format | recognised by | lengths in |
 //! |---|---|---|
-//! | Middlebury `calib.txt` | a `cam0=` line | millimetres |
-//! | KITTI `calib_cam_to_cam.txt` (`P_rect_02`/`P_rect_03`), odometry `calib.txt` (`P2`/`P3`) | a `P_rect_0N:` or `PN:` line | metres |
-//! | OpenCV FileStorage YAML or XML with `P1` and `P2` (or `Q`) from `stereoRectify` | `%YAML` or `<opencv_storage>` | the calibration's own, stated by the caller |
+//! | Middlebury `calib.txt` | a `cam0=` or `cam1=` line | millimetres |
+//! | KITTI `calib_cam_to_cam.txt` (`P_rect_02`/`P_rect_03`), odometry `calib.txt` (`P2`/`P3`) | a `P_rect_0N:` or `PN:` line of numbers | metres |
+//! | OpenCV FileStorage YAML or XML with `P1` and `P2` (or `Q`) from `stereoRectify` | `%YAML`, `<?xml`, `<opencv_storage>` or `!!opencv-matrix` | the calibration's own, stated by the caller |
+//!
+//! A file with the marks of two formats is refused, naming both and their lines ([`detect`]).
 //!
 //! The caller reads the files (so that size limits and special files are its policy) and hands
 //! over their text with a name for the messages.
@@ -77,23 +79,60 @@ pub struct Source<'a> {
     pub text: &'a str,
 }
 
-/// Which format a file's text is in, or None.
-pub fn detect(text: &str) -> Option<Format> {
-    let start = text.trim_start_matches('\u{feff}').trim_start();
-    if start.starts_with("%YAML") || start.starts_with("<?xml") || text.contains("<opencv_storage")
-    {
-        return Some(Format::OpenCv);
-    }
-    for line in text.lines().map(str::trim) {
-        let key = line.split(['=', ':']).next().unwrap_or("").trim();
-        if line.contains('=') && key == "cam0" {
-            return Some(Format::Middlebury);
+/// What a file's content says it is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Detected {
+    /// The marks of one family and of no other.
+    Format(Format),
+    /// No family's marks.
+    Unknown,
+    /// The marks of two families, each with the line (from 1) of its first mark, in file order:
+    /// the file is read as neither, rather than guessed.
+    Mixed([(Format, usize); 2]),
+}
+
+/// Which format a file's text is in, from its content. A family's marks: OpenCV FileStorage's
+/// `%YAML` or `<?xml` header, `<opencv_storage>` or an `!!opencv-matrix` tag; Middlebury's
+/// `cam0=` or `cam1=`; KITTI's projection keys (`P_rect_02:`, `P2:`) followed by numbers, which an
+/// OpenCV YAML's `P2: !!opencv-matrix` is not. Comment lines (`#`) carry no marks.
+pub fn detect(text: &str) -> Detected {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    // the first line of each family's marks, in Format order: Middlebury, KITTI, OpenCV
+    let mut first: [Option<usize>; 3] = [None; 3];
+    for (n, line) in text.lines().map(str::trim).enumerate() {
+        if line.starts_with('#') {
+            continue;
         }
-        if line.contains(':') && kitti::is_projection_key(key) {
-            return Some(Format::Kitti);
+        let opencv = line.starts_with("%YAML")
+            || line.starts_with("<?xml")
+            || line.contains("<opencv_storage")
+            || line.contains("!!opencv-matrix");
+        let middlebury = line
+            .split_once('=')
+            .is_some_and(|(k, _)| matches!(k.trim(), "cam0" | "cam1"));
+        let kitti = line.split_once(':').is_some_and(|(k, v)| {
+            kitti::is_projection_key(k.trim())
+                && v.trim_start()
+                    .starts_with(|c: char| c.is_ascii_digit() || matches!(c, '-' | '+' | '.'))
+        });
+        for (i, marked) in [middlebury, kitti, opencv].into_iter().enumerate() {
+            if marked && first[i].is_none() {
+                first[i] = Some(n + 1);
+            }
         }
     }
-    None
+    let families = [Format::Middlebury, Format::Kitti, Format::OpenCv];
+    let mut found: Vec<(Format, usize)> = families
+        .into_iter()
+        .zip(first)
+        .filter_map(|(f, line)| line.map(|l| (f, l)))
+        .collect();
+    found.sort_by_key(|(_, line)| *line);
+    match found.as_slice() {
+        [] => Detected::Unknown,
+        [(f, _)] => Detected::Format(*f),
+        [a, b, ..] => Detected::Mixed([*a, *b]),
+    }
 }
 
 /// Reads a calibration from one file, or from OpenCV's pair of files (`intrinsics.yml` and
@@ -117,15 +156,21 @@ pub fn parse(sources: &[Source], unit: Option<LengthUnit>) -> Result<(Rig, Forma
     };
     let formats: Vec<Format> = sources
         .iter()
-        .map(|s| {
-            detect(s.text).ok_or_else(|| {
-                GeometryError::format(
-                    s.name,
-                    "not a calibration this tool reads: expected Middlebury's calib.txt (a \
-                     `cam0=` line), KITTI's calib_cam_to_cam.txt (`P_rect_02:`) or calib.txt \
-                     (`P2:`), or an OpenCV YAML or XML file from stereoRectify (P1 and P2, or Q)",
-                )
-            })
+        .map(|s| match detect(s.text) {
+            Detected::Format(f) => Ok(f),
+            Detected::Unknown => Err(GeometryError::format(
+                s.name,
+                "not a calibration this tool reads: expected Middlebury's calib.txt (a \
+                 `cam0=` line), KITTI's calib_cam_to_cam.txt (`P_rect_02:`) or calib.txt \
+                 (`P2:`), or an OpenCV YAML or XML file from stereoRectify (P1 and P2, or Q)",
+            )),
+            Detected::Mixed([(a, la), (b, lb)]) => Err(GeometryError::format(
+                s.name,
+                format!(
+                    "has the marks of two formats, {a} (line {la}) and {b} (line {lb}): one \
+                     file holds one format"
+                ),
+            )),
         })
         .collect::<Result<_, _>>()?;
     let format = formats[0];
@@ -397,19 +442,76 @@ mod tests {
     fn formats_are_recognised_by_content() {
         assert_eq!(
             detect("cam0=[1 0 0; 0 1 0; 0 0 1]\n"),
-            Some(Format::Middlebury)
+            Detected::Format(Format::Middlebury)
         );
         assert_eq!(
             detect("calib_time: x\nP_rect_02: 1 2\n"),
-            Some(Format::Kitti)
+            Detected::Format(Format::Kitti)
         );
-        assert_eq!(detect("P0: 1 2 3\n"), Some(Format::Kitti));
-        assert_eq!(detect("%YAML:1.0\nM1: 3\n"), Some(Format::OpenCv));
+        assert_eq!(detect("P0: 1 2 3\n"), Detected::Format(Format::Kitti));
+        assert_eq!(
+            detect("%YAML:1.0\nM1: 3\n"),
+            Detected::Format(Format::OpenCv)
+        );
         assert_eq!(
             detect("<?xml version=\"1.0\"?>\n<opencv_storage>"),
-            Some(Format::OpenCv)
+            Detected::Format(Format::OpenCv)
         );
-        assert_eq!(detect("focal 1000\n"), None);
+        assert_eq!(detect("focal 1000\n"), Detected::Unknown);
+    }
+
+    #[test]
+    fn each_family_is_told_by_its_own_marks_and_two_are_not_guessed() {
+        // an OpenCV YAML without its header: the tags mark it, and its `P2:` is not KITTI's
+        let yaml = "P1: !!opencv-matrix\n   rows: 3\n   cols: 4\n   dt: d\n   data: [ 5.5e+02, 0., \
+                    3.2e+02, 0., 0., 5.5e+02, 2.4e+02, 0., 0., 0., 1., 0. ]\nP2: !!opencv-matrix\n   \
+                    rows: 3\n   cols: 4\n   dt: d\n   data: [ 5.5e+02, 0., 3.3e+02, -1815., 0., \
+                    5.5e+02, 2.4e+02, 0., 0., 0., 1., 0. ]\n";
+        assert_eq!(detect(yaml), Detected::Format(Format::OpenCv));
+        let (rig, format) = parse(
+            &[Source {
+                name: "stereo.yml",
+                text: yaml,
+            }],
+            Some(LengthUnit::Millimetre),
+        )
+        .unwrap();
+        assert_eq!(format, Format::OpenCv);
+        // -P2[0][3] / fx = 1815 / 550 = 3.3 mm
+        assert!((rig.baseline - 0.0033).abs() < 1e-15, "{}", rig.baseline);
+        // comments carry no marks
+        assert_eq!(
+            detect("# from stereo.yml, its !!opencv-matrix P2\nP2: 7 0 3 0 0 7 2 0 0 0 1 0\n"),
+            Detected::Format(Format::Kitti)
+        );
+        let mixed = "cam0=[100 0 40; 0 100 30; 0 0 1]\ncam1=[100 0 40; 0 100 30; 0 0 1]\n\
+                     baseline=50\nwidth=80\nheight=60\nP2: 100 0 40 0 0 100 30 0 0 0 1 0\n";
+        assert_eq!(
+            detect(mixed),
+            Detected::Mixed([(Format::Middlebury, 1), (Format::Kitti, 6)])
+        );
+        let e = parse(
+            &[Source {
+                name: "calib.txt",
+                text: mixed,
+            }],
+            None,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "calib.txt: has the marks of two formats, Middlebury calib.txt (line 1) and KITTI \
+             calibration (line 6): one file holds one format"
+        );
+        // in file order, whichever family comes first
+        assert_eq!(
+            detect("P0: 1 0 0 0\n%YAML:1.0\n"),
+            Detected::Mixed([(Format::Kitti, 1), (Format::OpenCv, 2)])
+        );
+        assert_eq!(
+            detect("<?xml version=\"1.0\"?>\n<cam1=x>\ncam1=[1 0 0; 0 1 0; 0 0 1]\n"),
+            Detected::Mixed([(Format::OpenCv, 1), (Format::Middlebury, 3)])
+        );
     }
 
     #[test]
