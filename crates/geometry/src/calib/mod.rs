@@ -435,6 +435,9 @@ pub(crate) fn from_projections(
 }
 
 #[cfg(test)]
+mod properties;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
