@@ -418,6 +418,29 @@ def test_arguments_are_checked_before_any_work(scene, tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+def test_a_map_smaller_than_the_model_takes_still_gets_its_cloud(tmp_path):
+    """No model runs in `phasor depth`: a 32x32 map and its left image (a crop, a thumbnail)
+    give their 1024 points, with the image's colours, where the model's 64-px minimum does not
+    apply; a left image of another size is refused by both sizes."""
+    d = tmp_path / "small.pfm"
+    write_pfm(d, np.full((32, 32), 10.0, np.float32))
+    rgb = np.random.default_rng(0).integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    Image.fromarray(rgb).save(tmp_path / "small.png")
+    ply = tmp_path / "small.ply"
+    camera = ["--focal", "100", "--baseline", "0.1"]
+    o = run([RELEASE / "phasor", "depth", d, "--left", tmp_path / "small.png", *camera, "--ply", ply])
+    assert o.returncode == 0, o.stderr
+    xyz, colours = read_ply(ply)
+    assert len(xyz) == 32 * 32
+    # Z = f B / d = 100 * 0.1 / 10 everywhere, and the points run row by row as the pixels do
+    assert np.allclose(xyz[:, 2], 1.0, rtol=1e-6)
+    assert (colours == rgb.reshape(-1, 3)).all()
+    Image.fromarray(np.zeros((64, 64, 3), np.uint8)).save(tmp_path / "other.png")
+    o = run([RELEASE / "phasor", "depth", d, "--left", tmp_path / "other.png", *camera, "--ply", tmp_path / "o.ply"])
+    assert o.returncode == 1 and "other.png is 64x64 but the disparity" in o.stderr and "32x32" in o.stderr, o.stderr
+    assert "model" not in o.stderr, o.stderr
+
+
 @pytest.mark.parametrize("kind", ["pfm", "npy"])
 def test_an_empty_disparity_is_refused_without_a_panic(scene, tmp_path, kind):
     """A zero-width PFM (`Pf 0 64`) or an npy of shape (64, 0), with --max-jump (whose neighbour

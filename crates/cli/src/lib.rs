@@ -27,6 +27,29 @@ pub const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "tif", "ti
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
 /// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
+    read_rgb_within(path, |what, h, w| limits::check_model_input(what, h, w))
+}
+
+/// [`read_rgb`] for an image no model runs on (`phasor depth --left`, the point cloud's
+/// colours): any size up to [`limits::MAX_SIDE`] a side, converted as the model's inputs are, so
+/// that a cloud gets the colours `infer --ply` gives it.
+pub fn read_colours(path: &Path) -> anyhow::Result<Array4<f32>> {
+    read_rgb_within(path, |what, h, w| {
+        if h > limits::MAX_SIDE || w > limits::MAX_SIDE {
+            bail!(
+                "{what} is {h}x{w} (HxW); the longest side the tools accept is {}",
+                limits::MAX_SIDE
+            );
+        }
+        Ok(())
+    })
+}
+
+/// Reads the header, lets `check` refuse the size, and only then decodes.
+fn read_rgb_within(
+    path: &Path,
+    check: impl Fn(&str, usize, usize) -> anyhow::Result<()>,
+) -> anyhow::Result<Array4<f32>> {
     let bytes = match phasor_io::read_input(path, phasor_eval::formats::MAX_FILE_BYTES) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -47,7 +70,7 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
         )
     })?;
     let (w, h) = (w as usize, h as usize);
-    limits::check_model_input(&format!("image {}", path.display()), h, w)?;
+    check(&format!("image {}", path.display()), h, w)?;
     let img = open()?.decode().with_context(|| {
         format!(
             "{}: not a readable PNG, JPEG, BMP, TIFF or WebP image",

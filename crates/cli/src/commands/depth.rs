@@ -36,7 +36,7 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
     let d = phasor_eval::formats::read_disparity(&a.disparity)?;
     let rgb = match (&a.left, a.camera.wants_colours()) {
         (Some(left), true) => {
-            let image = crate::read_rgb(left)?;
+            let image = crate::read_colours(left)?;
             let (h, w) = (image.shape()[2], image.shape()[3]);
             if (w, h) != (d.width, d.height) {
                 bail!(

@@ -56,6 +56,18 @@ fn matrix(source: &str, field: &str, text: &str) -> Result<[f64; 9], GeometryErr
             "not a camera matrix: expected `[fx 0 cx; 0 fy cy; 0 0 1]` (no skew)",
         ));
     }
+    // before cam1 is compared with cam0: a tolerance scaled by a negative focal length is no
+    // tolerance, and the message would say that equal numbers differ
+    if m[0] <= 0.0 || m[4] <= 0.0 {
+        return Err(GeometryError::field(
+            source,
+            field,
+            format!(
+                "the focal lengths must be positive, got fx {} and fy {} px",
+                m[0], m[4]
+            ),
+        ));
+    }
     Ok(m)
 }
 
@@ -191,6 +203,22 @@ dymax=0.000
                     "0 4161.221 984.686; 0 1 1]\ncam1",
                 ),
                 "calib.txt: cam0: not a camera matrix",
+            ),
+            // both cameras' focal lengths negative and equal: refused as negative, not as
+            // different
+            (
+                ADIRONDACK.replace("[4161.221 0", "[-4161.221 0"),
+                "calib.txt: cam0: the focal lengths must be positive, got fx -4161.221 and fy \
+                 4161.221 px",
+            ),
+            (
+                ADIRONDACK.replace("0 4161.221 984.686", "0 -4161.221 984.686"),
+                "calib.txt: cam0: the focal lengths must be positive, got fx 4161.221 and fy \
+                 -4161.221 px",
+            ),
+            (
+                ADIRONDACK.replace("cam1=[4161.221 0", "cam1=[0 0"),
+                "calib.txt: cam1: the focal lengths must be positive, got fx 0 and fy",
             ),
         ];
         for (text, want) in cases {
