@@ -441,6 +441,25 @@ def test_a_map_smaller_than_the_model_takes_still_gets_its_cloud(tmp_path):
     assert "model" not in o.stderr, o.stderr
 
 
+def test_infer_refuses_a_calibration_that_cannot_fit_the_pair_before_the_model_loads(scene, tmp_path):
+    """The scene's calib.txt is for 256x128; a 256x160 pair (another aspect, a crop) is refused by
+    its header, before the model is read: the model named here does not exist, and the error is
+    the calibration's, not the model's. A uniform half size passes that check and reaches the
+    model."""
+    Image.new("RGB", (256, 160)).save(tmp_path / "l.png")
+    Image.new("RGB", (256, 160)).save(tmp_path / "r.png")
+    missing = tmp_path / "no-such-model.onnx"
+    args = ["--calib", scene / "calib.txt", "--depth", tmp_path / "z.pfm", "--model", missing]
+    o = run([RELEASE / "phasor", "infer", tmp_path / "l.png", tmp_path / "r.png", "-o", tmp_path / "d.pfm", *args])
+    assert o.returncode == 1, o.stderr
+    assert "l.png: " in o.stderr and "not a uniform resize" in o.stderr and "no-such-model" not in o.stderr, o.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.png", "r.png"]
+    Image.new("RGB", (128, 64)).save(tmp_path / "l.png")
+    Image.new("RGB", (128, 64)).save(tmp_path / "r.png")
+    o = run([RELEASE / "phasor", "infer", tmp_path / "l.png", tmp_path / "r.png", "-o", tmp_path / "d.pfm", *args])
+    assert o.returncode != 0 and "no-such-model" in o.stderr, o.stderr
+
+
 @pytest.mark.parametrize("kind", ["pfm", "npy"])
 def test_an_empty_disparity_is_refused_without_a_panic(scene, tmp_path, kind):
     """A zero-width PFM (`Pf 0 64`) or an npy of shape (64, 0), with --max-jump (whose neighbour

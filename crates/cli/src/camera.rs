@@ -305,6 +305,12 @@ impl Camera<'_> {
         Ok((scaled, format!("{names} ({how})")))
     }
 
+    /// Whether this camera fits a pair of `width` x `height` (a calibration refuses a crop or
+    /// another aspect), so that a run can be refused before the model loads.
+    pub fn check_size(&self, width: usize, height: usize) -> anyhow::Result<()> {
+        self.rig(width, height).map(|_| ())
+    }
+
     /// Encodes the asked-for depth map and point cloud of `disparity`, coloured by `left_rgb`
     /// (8-bit RGB, row-major, the disparity's size) when a PLY is asked for.
     pub fn encode(

@@ -45,6 +45,20 @@ pub fn read_colours(path: &Path) -> anyhow::Result<Array4<f32>> {
     })
 }
 
+/// An image file's size (width, height) from its header alone, where it is a regular file whose
+/// format the image crate knows; None otherwise, and reading it later gives the error.
+pub fn image_size(path: &Path) -> Option<(usize, usize)> {
+    if !path.metadata().ok()?.is_file() {
+        return None;
+    }
+    let reader = image::ImageReader::open(path)
+        .ok()?
+        .with_guessed_format()
+        .ok()?;
+    let (w, h) = reader.into_dimensions().ok()?;
+    Some((w as usize, h as usize))
+}
+
 /// Reads the header, lets `check` refuse the size, and only then decodes.
 fn read_rgb_within(
     path: &Path,

@@ -225,6 +225,17 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         }
     }
     let camera = a.camera.wanted().then(|| a.camera.load()).transpose()?;
+    // a calibration that cannot fit a pair (a crop, another aspect) is refused before the model
+    // loads, from the left images' headers
+    if let Some(camera) = &camera {
+        for (left, _, _) in &jobs {
+            if let Some((w, h)) = crate::image_size(left) {
+                camera
+                    .check_size(w, h)
+                    .with_context(|| left.display().to_string())?;
+            }
+        }
+    }
     // the batch folder is made once every check has passed, and removed again if the model
     // cannot load, so that a refused run leaves nothing behind
     let new_folder = match (&a.left_dir, &a.output) {
