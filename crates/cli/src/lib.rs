@@ -27,7 +27,7 @@ pub const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "bmp", "tif", "ti
 /// (gray is replicated, alpha dropped, 16-bit scaled to 0..255). Its size is checked against
 /// [`limits::check_model_input`] before it is decoded.
 pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
-    read_rgb_within(path, |what, h, w| limits::check_model_input(what, h, w))
+    read_rgb_within(path, limits::check_model_input)
 }
 
 /// [`read_rgb`] for an image no model runs on (`phasor depth --left`, the point cloud's
