@@ -2,12 +2,16 @@
 and remap; and on a real rig, OpenCV's stereo_calib chessboards (opencv-doc, fetched by
 scripts/fetch_data.sh real): after rectification a chessboard corner has one row in both views."""
 
+import re
 import subprocess
+import sys
 
 import cv2
 import numpy as np
 import pytest
-from conftest import RELEASE, ROOT
+from conftest import RELEASE, ROOT, read_pfm, tool
+from phasornet.training.datasets import write_pfm
+from plyfile import PlyData
 
 CHESSBOARD = ROOT / "data" / "real" / "chessboard"
 PAIRS = ["01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14"]
@@ -155,62 +159,37 @@ def test_the_rectified_cameras_give_depth(rig, tmp_path):
     np.testing.assert_allclose(np.load(tmp_path / "z.npy"), p1[0, 0] * baseline_m / 20.0, rtol=1e-6)
 
 
-# the flags of OpenCV's stereo_calib sample, which intrinsics.yml came from
-SAMPLE_FLAGS = (
-    cv2.CALIB_FIX_ASPECT_RATIO
-    + cv2.CALIB_ZERO_TANGENT_DIST
-    + cv2.CALIB_USE_INTRINSIC_GUESS
-    + cv2.CALIB_SAME_FOCAL_LENGTH
-    + cv2.CALIB_RATIONAL_MODEL
-    + cv2.CALIB_FIX_K3
-    + cv2.CALIB_FIX_K4
-    + cv2.CALIB_FIX_K5
-)
+CALIBRATE = ROOT / "graphs" / "phasornet" / "python" / "tools" / "calibrate.py"
 
 
 @pytest.fixture(scope="module")
 def chessboard_rig(tmp_path_factory):
-    """The rig of OpenCV's stereo_calib sample, calibrated here as the sample does from its 13
-    chessboard pairs, starting from its intrinsics.yml: 14 distortion coefficients (the rational
-    model, tilt zero) and T in squares."""
+    """The rig of OpenCV's stereo_calib sample, calibrated from its 13 chessboard pairs by
+    tools/calibrate.py as a user runs it (OpenCV's stereoCalibrate with the sample's flags): 14
+    distortion coefficients (the rational model, tilt zero), and T in mm for squares taken as
+    25 mm (the sample does not give its board's size)."""
     assert (CHESSBOARD / "intrinsics.yml").is_file(), f"{CHESSBOARD}: run scripts/fetch_data.sh real"
-    guess = read_storage(CHESSBOARD / "intrinsics.yml", ["M1", "D1", "M2", "D2"])
-    board = np.zeros((54, 3), np.float32)
-    board[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2)
-    objects, lefts, rights = [], [], []
-    for n in PAIRS:
-        found = []
-        for side in ("left", "right"):
-            gray = cv2.imread(str(CHESSBOARD / f"{side}{n}.jpg"), cv2.IMREAD_GRAYSCALE)
-            ok, corners = cv2.findChessboardCorners(gray, (9, 6))
-            if ok:
-                corners = cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), (3, 30, 0.01))
-            found.append(corners if ok else None)
-        if all(c is not None for c in found):
-            objects.append(board)
-            lefts.append(found[0])
-            rights.append(found[1])
-    assert len(objects) >= 10
-    size = cv2.imread(str(CHESSBOARD / "left01.jpg")).shape[1::-1]
-    rms, m1, d1, m2, d2, r, t, _, _ = cv2.stereoCalibrate(
-        objects,
-        lefts,
-        rights,
-        guess["M1"],
-        guess["D1"],
-        guess["M2"],
-        guess["D2"],
-        size,
-        flags=SAMPLE_FLAGS,
-        criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-5),
-    )
-    # measured: 0.47 px reprojection error; a board found in the wrong corner order is pixels off
-    assert rms < 1.0, rms
-    assert d1.size == 14
     d = tmp_path_factory.mktemp("chessboard")
-    write_storage(d / "intrinsics.yml", {"M1": m1, "D1": d1, "M2": m2, "D2": d2})
-    write_storage(d / "extrinsics.yml", {"R": r, "T": t})
-    return d, {"M1": m1, "D1": d1, "M2": m2, "D2": d2}, r, t, size
+    o = run(
+        [sys.executable, CALIBRATE, CHESSBOARD / "left*.jpg", CHESSBOARD / "right*.jpg"]
+        + ["--board", "9x6", "--square", "25", "--unit", "mm", "-o", d]
+    )
+    assert o.returncode == 0, o.stderr
+    # measured: 0.471 px, the sample's own 0.47; a board found in the wrong corner order is
+    # pixels off
+    rms = float(re.search(r"RMS reprojection error ([\d.]+) px", o.stdout)[1])
+    assert rms < 1.0, o.stdout
+    views = re.findall(r"^  left(\d+)\.jpg \+ right\1\.jpg: ([\d.]+) px left, ([\d.]+) px right$", o.stdout, re.M)
+    assert [n for n, _, _ in views] == PAIRS, o.stdout
+    # each view's error is an RMS over its 54 corners, so the whole RMS is theirs pooled (to the
+    # 3 decimals printed, 5e-4 on each)
+    pooled = np.sqrt(np.mean([float(e) ** 2 for _, *lr in views for e in lr]))
+    assert abs(pooled - rms) < 2e-3, (pooled, rms)
+    intr = read_storage(d / "intrinsics.yml", ["M1", "D1", "M2", "D2"])
+    ext = read_storage(d / "extrinsics.yml", ["R", "T"])
+    assert intr["D1"].size == 14
+    size = cv2.imread(str(CHESSBOARD / "left01.jpg")).shape[1::-1]
+    return d, intr, ext["R"], ext["T"], size
 
 
 def corners(gray):
@@ -264,6 +243,107 @@ def test_chessboard_rows_match_after_rectification(chessboard_rig, tmp_path):
     # 0.78 px but for one pair, 2.6 px, where OpenCV's own gives the same: the residual of the
     # calibration (0.47 px), not of the rectification
     assert max(means) < 0.5, means
+
+
+def test_the_camera_chain_runs_on_the_chessboard_as_deploy_md_writes_it(chessboard_rig, tmp_path):
+    """docs/deploy.md's chain on a real rig: calibrate (the fixture), rectify, then infer with the
+    rectified calibration, writing depth and a cloud. Each file is checked against the one it
+    came from: the depth is f B / (d + doffs) of the disparity with the rectified cameras' f, B
+    and doffs, the cloud holds the known depths, and the board's corners, by their own
+    disparities, land where OpenCV triangulates them. The model's accuracy on the board is not
+    asserted here: it is a measurement (docs/training.md), and this checks the chain."""
+    d, *_ = chessboard_rig
+    left, right, rect = tmp_path / "L.png", tmp_path / "R.png", tmp_path / "rectified.yml"
+    o = run(
+        [RELEASE / "phasor", "rectify", "--calib", d / "intrinsics.yml", "--calib", d / "extrinsics.yml"]
+        + [CHESSBOARD / "left03.jpg", CHESSBOARD / "right03.jpg", "-o", left, right, "--rectified-calib", rect]
+    )
+    assert o.returncode == 0, o.stderr
+    model = tmp_path / "model.onnx"
+    assert run([RELEASE / "phasor-export", model]).returncode == 0
+    disparity, depth, cloud = tmp_path / "D.pfm", tmp_path / "Z.pfm", tmp_path / "C.ply"
+    o = run(
+        [RELEASE / "phasor", "infer", "--model", model, left, right, "-o", disparity]
+        + ["--calib", rect, "--calib-unit", "mm", "--depth", depth, "--ply", cloud]
+    )
+    assert o.returncode == 0, o.stderr
+    p = read_storage(rect, ["P1", "P2"])
+    f, cx = p["P1"][0, 0], p["P1"][0, 2]
+    baseline_m = -p["P2"][0, 3] / p["P2"][0, 0] / 1000
+    doffs = p["P2"][0, 2] - cx
+    disp, z = read_pfm(disparity), read_pfm(depth)
+    known = np.isfinite(z)
+    assert known.mean() > 0.5, known.mean()
+    # float32 files of a float64 product: a relative 1e-6
+    np.testing.assert_allclose(z[known], f * baseline_m / (disp[known] + doffs), rtol=1e-6)
+    with open(cloud, "rb") as fh:
+        header = fh.read(400).split(b"end_header\n")[0].decode()
+    assert f"element vertex {known.sum()}" in header, header
+    # the geometry apart from the model: the board's corners, found in both rectified views,
+    # put their own disparities in a map that is unknown elsewhere, and `phasor depth` of it with
+    # the rectified calibration gives the points OpenCV triangulates from P1 and P2
+    gl, gr = (cv2.imread(str(v), cv2.IMREAD_GRAYSCALE) for v in (left, right))
+    cl, cr = corners(gl), corners(gr)
+    assert np.abs(cl[:, 1] - cr[:, 1]).max() < 1.0, "the rectified rows of the corners differ"
+    px = np.round(cl).astype(int)
+    order = np.lexsort((px[:, 0], px[:, 1]))  # the cloud runs row by row, as the pixels do
+    px, shift = px[order], (cl[:, 0] - cr[:, 0])[order]
+    corner_map = np.full(disp.shape, np.inf, np.float32)
+    corner_map[px[:, 1], px[:, 0]] = shift
+    write_pfm(tmp_path / "corners.pfm", corner_map)
+    points = tmp_path / "corners.ply"
+    o = run(
+        [RELEASE / "phasor", "depth", tmp_path / "corners.pfm", "--calib", rect, "--calib-unit", "mm"]
+        + ["--left", left, "--ply", points]
+    )
+    assert o.returncode == 0, o.stderr
+    v = PlyData.read(str(points))["vertex"]
+    ours = np.stack([v["x"], v["y"], v["z"]], 1).astype(np.float64)
+    seen_right = np.stack([px[:, 0] - shift, px[:, 1]]).astype(np.float64)
+    h = cv2.triangulatePoints(p["P1"], p["P2"], px.T.astype(np.float64), seen_right)
+    theirs = (h[:3] / h[3]).T / 1000
+    # float32 coordinates of about 0.3 m: 3e-8 m a unit of their last place
+    np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-7)
+
+
+def test_calibrate_refuses_what_it_cannot_calibrate_by_name(tmp_path, capsys):
+    """tools/calibrate.py's refusals: each is one line naming the argument or file, exit 2, and
+    nothing is written."""
+    calibrate = tool("calibrate")
+    board = ["--board", "9x6", "--square", "25", "--unit", "mm", "-o", str(tmp_path)]
+    lefts, rights = str(CHESSBOARD / "left0[1-3].jpg"), str(CHESSBOARD / "right0[1-3].jpg")
+    blank = tmp_path / "blank"
+    blank.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(blank / f"l{i}.png"), np.full((480, 640), 128, np.uint8))
+    (tmp_path / "broken.jpg").write_bytes(b"not a jpeg")
+    cases = [
+        ([lefts, str(CHESSBOARD / "right0[1-2].jpg"), *board], "3 left images but 2 right ones"),
+        ([str(tmp_path / "none*.png"), rights, *board], "none*.png': no such files"),
+        (
+            [str(blank / "l*.png"), rights, *board],
+            "l2.png: no 9x6 board found; pair left out\n"
+            "calibrate: the board was found in both views of 0 pair(s); calibration needs at least 3",
+        ),
+        ([str(tmp_path / "broken.jpg"), str(CHESSBOARD / "right01.jpg"), *board], "broken.jpg: not an image"),
+        (
+            [lefts, rights, *board[:-1], str(tmp_path / "missing")],
+            "-o " + str(tmp_path / "missing") + ": no such folder",
+        ),
+    ]
+    for args, message in cases:
+        assert calibrate.main(args) == 2, args
+        assert message in capsys.readouterr().err, (args, message)
+    for args, message in [
+        ([lefts, rights, "--board", "9", *board[2:]], "--board '9': expected HxW"),
+        ([lefts, rights, "--board", "1x6", *board[2:]], "--board 1x6: H is 1, outside 2 to 1000"),
+        ([lefts, rights, *board[:2], "--square", "nan", *board[4:]], "--square nan: must be a positive"),
+        ([lefts, rights, *board[:2], "--square", "-1", *board[4:]], "--square -1.0: must be a positive"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            calibrate.main(args)
+        assert e.value.code == 2 and message in capsys.readouterr().err, (args, message)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blank", "broken.jpg"]
 
 
 BAD = [
