@@ -27,15 +27,10 @@ pub fn long() -> &'static str {
             phasor_ops::DOMAIN_VERSION
         );
         for s in &phasornet::shipped::CHECKPOINTS {
-            let variant = s.config().ok().and_then(|c| {
-                phasornet::VARIANTS
-                    .iter()
-                    .find(|v| phasornet::Config::variant(v).is_ok_and(|vc| vc == c))
-                    .copied()
-            });
-            let fits = variant.map_or("an architecture of its own".to_string(), |v| {
-                format!("the `{v}` variant's default")
-            });
+            let fits = match s.variant() {
+                Ok(Some(v)) => format!("the `{v}` variant's default"),
+                _ => "an architecture of its own".to_string(),
+            };
             text.push_str(&format!("\n  {} ({fits})", s.name));
         }
         text

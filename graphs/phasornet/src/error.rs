@@ -21,9 +21,10 @@ pub enum Error {
     /// `{:#}`) does not print it twice.
     #[error(transparent)]
     Graph(#[from] phasor_graph::GraphError),
-    /// A shipped checkpoint whose label cannot be read.
-    #[error("shipped label {name}.json: {message}")]
-    Shipped { name: &'static str, message: String },
+    /// A checkpoint whose label cannot be read (`name` is its path without the extension for
+    /// a file, its name for a shipped one).
+    #[error("label {name}.json: {message}")]
+    Shipped { name: String, message: String },
     /// The weights used could not be saved.
     #[error("cannot write {}: {message}", path.display())]
     Save { path: PathBuf, message: String },

@@ -6,13 +6,17 @@ use std::path::Path;
 
 use crate::{Config, Error, Weights};
 
-/// One shipped checkpoint: float16 safetensors with the twin's names, as `phasor-train` wrote
-/// them, halved; and its label, `phasor-train`'s weights.json plus the held-out figures.
-pub struct Shipped {
-    pub name: &'static str,
-    pub safetensors: &'static [u8],
-    pub label: &'static str,
+/// One checkpoint: safetensors with the twin's names, as `phasor-train` wrote them (the shipped
+/// ones halved to float16), and its label, `phasor-train`'s weights.json plus the held-out
+/// figures. The shipped ones are built in; others are read from a folder of such pairs.
+pub struct Checkpoint<'a> {
+    pub name: &'a str,
+    pub safetensors: &'a [u8],
+    pub label: &'a str,
 }
+
+/// A checkpoint built into the toolchain.
+pub type Shipped = Checkpoint<'static>;
 
 macro_rules! shipped {
     ($name:literal) => {
@@ -30,10 +34,10 @@ pub static CHECKPOINTS: [Shipped; 2] = [
     shipped!("phasornet-lite-real-v2"),
 ];
 
-impl Shipped {
+impl Checkpoint<'_> {
     fn label_error(&self, message: String) -> Error {
         Error::Shipped {
-            name: self.name,
+            name: self.name.to_string(),
             message,
         }
     }
@@ -58,6 +62,30 @@ impl Shipped {
             .and_then(|s| s.as_str())
             .map(str::to_string)
             .ok_or_else(|| self.label_error("no \"summary\"".into()))
+    }
+
+    /// The named variant whose architecture the checkpoint was trained for, if one is.
+    pub fn variant(&self) -> Result<Option<&'static str>, Error> {
+        let config = self.config()?;
+        Ok(crate::VARIANTS
+            .iter()
+            .find(|v| Config::variant(v).is_ok_and(|c| c == config))
+            .copied())
+    }
+
+    /// How many numbers its tensors hold, from the safetensors header.
+    pub fn parameters(&self) -> Result<usize, Error> {
+        let st = safetensors::SafeTensors::deserialize(self.safetensors).map_err(|e| {
+            Error::WeightsRead {
+                path: format!("{}.safetensors", self.name).into(),
+                message: format!("not a safetensors file: {e}"),
+            }
+        })?;
+        Ok(st
+            .tensors()
+            .iter()
+            .map(|(_, t)| t.shape().iter().product::<usize>())
+            .sum())
     }
 
     pub fn weights(&self) -> Result<Weights, Error> {

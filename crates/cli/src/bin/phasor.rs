@@ -4,7 +4,9 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use phasor_cli::commands::{bench, check, color, depth, eval, export, infer, rectify, synth};
+use phasor_cli::commands::{
+    bench, check, color, depth, eval, export, infer, models, rectify, synth,
+};
 use phasor_cli::limits;
 
 #[derive(Parser)]
@@ -45,6 +47,9 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Colour a disparity file (a prediction or a ground truth) with `infer --color`'s turbo map.
     Color(color::ColorArgs),
+    /// List the trained checkpoints an export can embed: name, variant, size and how each was
+    /// trained.
+    Models(models::ModelsArgs),
     /// Turn a disparity file into depth in metres and a coloured point cloud (as `infer --calib
     /// ... --depth/--ply` does for the pair it runs on).
     #[command(after_help = limits::help())]
@@ -71,6 +76,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::Synth(s) => synth::run(s),
         Command::Color(a) => color::run(a),
+        Command::Models(a) => models::run(a),
         Command::Depth(a) => depth::run(a),
         Command::Rectify(a) => rectify::run(a),
     };

@@ -12,6 +12,7 @@ pub mod depth;
 pub mod eval;
 pub mod export;
 pub mod infer;
+pub mod models;
 pub mod rectify;
 pub mod synth;
 

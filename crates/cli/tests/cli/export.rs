@@ -581,3 +581,86 @@ fn phasor_export_and_the_alias_write_the_same_bytes_and_say_their_version() {
         }
     }
 }
+
+fn models(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_phasor"))
+        .arg("models")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn models_lists_each_checkpoint_with_its_variant_size_and_label() {
+    let o = models(&["--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let listed: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let [default, lite] = &listed[..] else {
+        panic!("{listed:?}")
+    };
+    for (l, c, variant) in [
+        (default, &phasornet::shipped::CHECKPOINTS[0], "default"),
+        (lite, &phasornet::shipped::CHECKPOINTS[1], "lite"),
+    ] {
+        assert_eq!(l["name"], c.name);
+        assert_eq!(l["variant"], variant);
+        assert_eq!(l["default"], true);
+        assert_eq!(l["source"], "built in");
+        assert_eq!(l["bytes"], c.safetensors.len());
+        let numbers: usize = tensors(c.safetensors).values().map(Vec::len).sum();
+        assert_eq!(l["parameters"], numbers, "{}", c.name);
+        assert!(
+            l["summary"].as_str().unwrap().starts_with("trained by"),
+            "{l}"
+        );
+    }
+    // the export says the same count
+    let dir = scratch();
+    let out = dir.path().join("m.onnx");
+    let e = export(&[out.to_str().unwrap()]);
+    assert!(
+        stderr(&e).contains(&format!("({} parameters", default["parameters"])),
+        "{}",
+        stderr(&e)
+    );
+
+    // a folder: its checkpoints after the built-in ones, each named by its file, and a built-in
+    // one's own file listed once
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../graphs/phasornet/weights");
+    let o = models(&["--json", "--dir", weights.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let all: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let files = std::fs::read_dir(&weights)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().unwrap() == "safetensors")
+        .count();
+    assert_eq!(all.len(), files, "{all:?}");
+    assert!(all[2..]
+        .iter()
+        .all(|l| l["default"] == false && l["source"].as_str().unwrap().ends_with(".safetensors")));
+
+    // a file without its label, and a folder that is not there, are named
+    let mine = dir.path().join("mine.safetensors");
+    std::fs::write(&mine, phasornet::shipped::CHECKPOINTS[1].safetensors).unwrap();
+    let o = models(&["--dir", dir.path().to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("mine.safetensors: its label"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::write(
+        dir.path().join("mine.json"),
+        phasornet::shipped::CHECKPOINTS[1].label,
+    )
+    .unwrap();
+    let o = models(&["--dir", dir.path().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        table.contains("mine") && table.contains("lite  "),
+        "{table}"
+    );
+    let o = models(&["--dir", "/no/such/folder"]);
+    assert!(!o.status.success() && stderr(&o).contains("--dir /no/such/folder"));
+}
