@@ -9,8 +9,11 @@ use crate::camera::{self, Camera, CameraArgs};
 
 #[derive(clap::Args)]
 pub struct InferArgs {
+    /// The model: a `phasor export` file (custom ops need the ort or tract backend; a
+    /// `--ops standard` export runs on every backend)
     #[arg(long)]
     model: PathBuf,
+    /// The runtime that runs the model
     #[arg(long, value_enum, default_value = "ort")]
     backend: BackendArg,
     #[command(flatten)]
@@ -18,6 +21,7 @@ pub struct InferArgs {
     /// The left image (with RIGHT and -o)
     #[arg(requires_all = ["right", "output"], conflicts_with_all = ["left_dir", "list"])]
     left: Option<PathBuf>,
+    /// The right image, the same size as the left
     right: Option<PathBuf>,
     /// Output file, or the output folder in batch mode
     #[arg(short = 'o', long = "output")]
@@ -39,6 +43,7 @@ pub struct InferArgs {
     /// per second are reported
     #[arg(long, requires_all = ["right_dir", "output"])]
     left_dir: Option<PathBuf>,
+    /// Batch: the right images, each named as its left image in --left-dir
     #[arg(long)]
     right_dir: Option<PathBuf>,
     /// Batch: a file of lines `LEFT RIGHT OUT`
@@ -47,6 +52,11 @@ pub struct InferArgs {
     /// Batch: the extension of the outputs
     #[arg(long, default_value = "pfm", value_parser = ["pfm", "png", "npy"])]
     format: String,
+    /// Print one JSON object per pair on stdout (its sizes, disparity range and quantiles,
+    /// known share, seconds, files written, and the camera's notes), and for a batch a last one
+    /// with the frames per second; the messages stay on stderr
+    #[arg(long)]
+    json: bool,
     #[command(flatten)]
     camera: CameraArgs,
 }
@@ -62,6 +72,8 @@ struct Extras<'a> {
     targets: &'a camera::Targets,
     /// Whether to say the camera used (once a sequence is enough).
     say: bool,
+    /// Whether to print the pair's JSON report on stdout.
+    json: bool,
 }
 
 /// Writes the disparity, and its colour view, depth and cloud if asked, all or nothing.
@@ -77,7 +89,10 @@ fn write_output(
         camera,
         targets,
         say,
+        json,
     } = extras;
+    let started = std::time::Instant::now();
+    let model_before = stereo.model_seconds;
     let (d, left_image, swapped) = stereo.run_files_keeping_left(left, right)?;
     if swapped {
         eprintln!(
@@ -108,13 +123,49 @@ fn write_output(
         files.push((c, &v.png));
     }
     crate::write_all_or_nothing(&files)?;
-    if let (Some(c), Some(v)) = (colour, view) {
+    if let (Some(c), Some(v)) = (colour, &view) {
         eprintln!("{}", v.describe(c));
     }
     for n in geometry.iter().filter(|_| say).flat_map(|g| &g.notes) {
         eprintln!("{n}");
     }
+    if json {
+        let report = serde_json::json!({
+            "kind": "pair",
+            "left": left,
+            "right": right,
+            "width": d.width,
+            "height": d.height,
+            "swapped": swapped,
+            "disparity": summary(&d.data),
+            "seconds": {
+                "model": stereo.model_seconds - model_before,
+                "total": started.elapsed().as_secs_f64(),
+            },
+            "written": files.iter().map(|(p, _)| p).collect::<Vec<_>>(),
+            "camera": geometry.as_ref().map(|g| &g.notes),
+        });
+        println!("{report}");
+    }
     Ok(())
+}
+
+/// A disparity map's known share, range and quantiles (nearest rank), for `--json`; null
+/// figures where no pixel is known.
+fn summary(values: &[f32]) -> serde_json::Value {
+    let mut known: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    known.sort_by(f32::total_cmp);
+    let at = |q: f64| {
+        (!known.is_empty()).then(|| known[((known.len() - 1) as f64 * q).round() as usize])
+    };
+    serde_json::json!({
+        "known": known.len() as f64 / values.len().max(1) as f64,
+        "min": at(0.0),
+        "p0_5": at(0.005),
+        "median": at(0.5),
+        "p99_5": at(0.995),
+        "max": at(1.0),
+    })
 }
 
 pub fn run(a: InferArgs) -> anyhow::Result<()> {
@@ -266,6 +317,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             camera: camera.as_ref(),
             targets: &targets[0],
             say: true,
+            json: a.json,
         };
         return write_output(&mut stereo, (l, r, o), extras);
     }
@@ -281,6 +333,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             camera: camera.as_ref(),
             targets: t,
             say: i == 0,
+            json: a.json,
         };
         bar.suspend(|| write_output(&mut stereo, (l, r, o), extras))?;
         bar.inc(1);
@@ -297,5 +350,15 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         n / stereo.model_seconds.max(1e-9),
         stereo.model_seconds / n
     );
+    if a.json {
+        let report = serde_json::json!({
+            "kind": "summary",
+            "frames": jobs.len(),
+            "seconds": wall,
+            "model_seconds": stereo.model_seconds,
+            "frames_per_second": n / wall,
+        });
+        println!("{report}");
+    }
     Ok(())
 }

@@ -454,8 +454,10 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
         "tract",
         "--list",
         list.to_str().unwrap(),
+        "--json",
     ]);
-    assert!(o.status.success(), "{}", text(&o).1);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{err}");
     for (stem, _, _) in frames {
         assert_eq!(
             std::fs::read(dir.join(format!("listed-{stem}.npy"))).unwrap(),
@@ -463,6 +465,38 @@ fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
             "{stem}: listed"
         );
     }
+    // --json: a line per pair in the list's order, its figures those of the file it wrote, then
+    // the summary; stdout holds nothing else
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "{out}");
+    for (line, stem) in lines.iter().zip(["c", "a", "b"]) {
+        let written = dir.join(format!("listed-{stem}.npy"));
+        assert_eq!(line["kind"], "pair");
+        assert_eq!(line["written"], serde_json::json!([written]));
+        assert_eq!(
+            (line["width"].as_u64(), line["height"].as_u64()),
+            (Some(80), Some(64))
+        );
+        let mut d = phasor_eval::read_disparity(&written).unwrap().data;
+        d.sort_by(f32::total_cmp);
+        let figures = &line["disparity"];
+        assert_eq!(figures["known"], 1.0, "{stem}");
+        assert_eq!(figures["min"].as_f64(), Some(d[0] as f64), "{stem}");
+        assert_eq!(
+            figures["max"].as_f64(),
+            Some(d[d.len() - 1] as f64),
+            "{stem}"
+        );
+        let median = d[((d.len() - 1) as f64 * 0.5).round() as usize];
+        assert_eq!(figures["median"].as_f64(), Some(median as f64), "{stem}");
+        let model = line["seconds"]["model"].as_f64().unwrap();
+        assert!(model > 0.0 && model <= line["seconds"]["total"].as_f64().unwrap());
+    }
+    assert_eq!(lines[3]["kind"], "summary");
+    assert_eq!(lines[3]["frames"], 3);
 }
 
 #[test]
