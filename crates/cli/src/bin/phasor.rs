@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use phasor_cli::commands::{
     bench, check, color, depth, eval, export, infer, models, rectify, synth,
 };
@@ -64,6 +64,24 @@ enum Command {
     /// and summed by op kind and by the paper's modules.
     #[command(after_help = limits::help())]
     Bench(bench::BenchArgs),
+    /// Print a shell's completion script for phasor, to source or to install, e.g.
+    /// `phasor completions bash > ~/.local/share/bash-completion/completions/phasor`
+    Completions {
+        /// The shell the script is for
+        shell: clap_complete::Shell,
+    },
+}
+
+/// Writes to stdout; a reader that has gone (`| head`) ends the output quietly.
+fn write_stdout(bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(bytes).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(anyhow::Error::new(e).context("cannot write to stdout"))
+        }
+        _ => Ok(()),
+    }
 }
 
 fn main() -> ExitCode {
@@ -79,6 +97,12 @@ fn main() -> ExitCode {
         Command::Models(a) => models::run(a),
         Command::Depth(a) => depth::run(a),
         Command::Rectify(a) => rectify::run(a),
+        Command::Completions { shell } => {
+            // into memory first: clap_complete panics on a failed write, such as a closed pipe
+            let mut script = Vec::new();
+            clap_complete::generate(shell, &mut Cli::command(), "phasor", &mut script);
+            write_stdout(&script)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

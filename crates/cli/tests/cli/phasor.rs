@@ -985,3 +985,35 @@ fn openvino_runs_the_standard_export_and_refuses_the_custom_one() {
         "{out}"
     );
 }
+
+#[test]
+fn completions_complete_subcommands_and_flags_in_bash() {
+    let o = phasor(&["completions", "bash"]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let dir = scratch();
+    let script = dir.path().join("phasor.bash");
+    std::fs::write(&script, &o.stdout).unwrap();
+    // bash's completion protocol: the words so far, the index of the one being completed, then
+    // the function the script registers for `phasor`
+    let complete = |words: &str| {
+        let n = words.split(' ').count() - 1;
+        let line = format!(
+            "source {}; COMP_WORDS=({words}); COMP_CWORD={n}; COMP_LINE='{words}'; \
+             COMP_POINT=${{#COMP_LINE}}; _phasor phasor \"${{COMP_WORDS[$COMP_CWORD]}}\" \
+             \"${{COMP_WORDS[$COMP_CWORD-1]}}\"; echo \"${{COMPREPLY[@]}}\"",
+            script.display()
+        );
+        let o = Command::new("bash").arg("-c").arg(line).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).trim().to_string()
+    };
+    assert_eq!(complete("phasor inf"), "infer");
+    assert_eq!(complete("phasor infer --calib-u"), "--calib-unit");
+    assert_eq!(complete("phasor models --j"), "--json");
+    for shell in ["zsh", "fish", "powershell", "elvish"] {
+        let o = phasor(&["completions", shell]);
+        assert!(o.status.success() && o.stdout.len() > 1000, "{shell}");
+    }
+    let o = phasor(&["completions", "tcsh"]);
+    assert!(!o.status.success() && text(&o).1.contains("possible values: bash"));
+}
