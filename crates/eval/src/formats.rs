@@ -4,8 +4,8 @@
 //!   and height, then a scale whose sign is the byte order (negative: little-endian); rows are
 //!   stored bottom to top. Infinity marks an unknown disparity.
 //! - KITTI 16-bit PNG: disparity = value / 256; 0 marks an unknown disparity.
-//! - `.npy`: float32 or float64, C order, shape (H, W), (1, H, W) or (1, 1, H, W); NaN and
-//!   infinity mark unknown values.
+//! - `.npy` (through ndarray-npy): float32 or float64, C or Fortran order, shape (H, W),
+//!   (1, H, W) or (1, 1, H, W); NaN and infinity mark unknown values.
 //!
 //! Writers are atomic (temporary file, then rename). The encoders are public so that depth maps
 //! (`phasor_geometry::cloud::encode_depth`) are written in the same formats.
@@ -331,62 +331,38 @@ pub fn encode_png16(
     Ok(bytes)
 }
 
+/// Reads a float32 or float64 `.npy` (either byte order, C or Fortran order) of shape (H, W),
+/// (1, H, W) or (1, 1, H, W), through ndarray-npy. The magic is checked before the file is read,
+/// and the header's shape against the pixel limit and the file's length before the data is
+/// allocated.
 pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
+    use ndarray_npy::npy::header::{Header, ReadHeaderError};
+    use ndarray_npy::{ReadNpyError, ReadNpyExt};
     let bad = |m: String| invalid(path, format!("not a supported .npy file: {m}"));
     // the magic first: a large file of something else is refused before it is read
     if read_head(path, 6)? != b"\x93NUMPY" {
         return Err(bad("missing the \\x93NUMPY magic".into()));
     }
     let bytes = read_bytes(path)?;
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(bad("missing the \\x93NUMPY magic".into()));
-    }
-    let (hlen, hstart) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => return Err(bad(format!("format version {v}"))),
+    let mut cursor = std::io::Cursor::new(&bytes[..]);
+    let header = Header::from_reader(&mut cursor).map_err(|e| match e {
+        ReadHeaderError::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => bad(format!(
+            "the header is cut short (the file has {} bytes)",
+            bytes.len()
+        )),
+        e => bad(e.to_string()),
+    })?;
+    let start = cursor.position() as usize;
+    let descr = match &header.type_descriptor {
+        py_literal::Value::String(d) => d.as_str(),
+        other => return Err(bad(format!("dtype {other}; float32 or float64 is read"))),
     };
-    let header = std::str::from_utf8(
-        bytes
-            .get(hstart..hstart + hlen)
-            .ok_or_else(|| bad("truncated header".into()))?,
-    )
-    .map_err(|_| bad("header is not text".into()))?;
-    let field = |key: &str| -> Option<&str> {
-        let i = header.find(&format!("'{key}'"))? + key.len() + 2;
-        Some(header[i..].trim_start_matches([' ', ':']).trim_start())
+    let size = match descr {
+        "<f4" | ">f4" => 4,
+        "<f8" | ">f8" => 8,
+        d => return Err(bad(format!("dtype '{d}'; float32 or float64 is read"))),
     };
-    let descr = field("descr").ok_or_else(|| bad("no descr".into()))?;
-    let size = if descr.starts_with("'<f4'") {
-        4
-    } else if descr.starts_with("'<f8'") {
-        8
-    } else {
-        return Err(bad(format!(
-            "dtype {}; float32 or float64 little-endian is read",
-            descr.split(',').next().unwrap_or("")
-        )));
-    };
-    if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
-        return Err(bad("Fortran order".into()));
-    }
-    let shape_text = field("shape").ok_or_else(|| bad("no shape".into()))?;
-    let inner = shape_text
-        .trim_start_matches('(')
-        .split(')')
-        .next()
-        .unwrap_or("");
-    let dims: Vec<usize> = inner
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse())
-        .collect::<Result<_, _>>()
-        .map_err(|_| bad("bad shape".into()))?;
-    let (h, w) = match dims.as_slice() {
+    let (h, w) = match header.shape.as_slice() {
         [h, w] | [1, h, w] | [1, 1, h, w] => (*h, *w),
         other => {
             return Err(bad(format!(
@@ -394,30 +370,24 @@ pub fn read_npy(path: &Path) -> Result<Disparity, FormatError> {
             )))
         }
     };
-    let start = hstart + hlen;
+    // before ndarray-npy allocates the shape the header declares
     let need = checked_pixels(path, w, h)? * size;
-    let body = bytes
-        .get(start..)
-        .and_then(|b| b.get(..need))
-        .ok_or_else(|| {
-            invalid(
-                path,
-                format!(
-                    "{h}x{w} needs {need} data bytes, the file has {}",
-                    bytes.len().saturating_sub(start)
-                ),
-            )
-        })?;
-    let data = if size == 4 {
-        body.chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect::<Vec<f32>>()
+    let have = bytes.len() - start;
+    if have < need {
+        return Err(invalid(
+            path,
+            format!("{h}x{w} needs {need} data bytes, the file has {have}"),
+        ));
+    }
+    let read_err = |e: ReadNpyError| bad(e.to_string());
+    let values: Vec<f32> = if size == 4 {
+        let a = ndarray::ArrayD::<f32>::read_npy(&bytes[..]).map_err(read_err)?;
+        a.iter().copied().collect()
     } else {
-        body.chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-            .collect()
+        let a = ndarray::ArrayD::<f64>::read_npy(&bytes[..]).map_err(read_err)?;
+        a.iter().map(|&v| v as f32).collect()
     };
-    let data = data
+    let data = values
         .into_iter()
         .map(|v| if v.is_nan() { f32::INFINITY } else { v })
         .collect();
@@ -435,21 +405,13 @@ pub fn write_npy(path: &Path, d: &Disparity) -> Result<(), FormatError> {
 
 /// The bytes [`write_npy`] writes.
 pub fn encode_npy(d: &Disparity) -> Vec<u8> {
-    let mut header = format!(
-        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
-        d.height, d.width
-    );
-    // magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    for v in &d.data {
-        out.extend_from_slice(&v.to_le_bytes());
-    }
+    use ndarray_npy::WriteNpyExt;
+    let array = ndarray::ArrayView2::from_shape((d.height, d.width), &d.data)
+        .expect("a disparity's data fills its size");
+    let mut out = Vec::with_capacity(128 + 4 * d.data.len());
+    array
+        .write_npy(&mut out)
+        .expect("writing to memory does not fail");
     out
 }
 

@@ -98,7 +98,7 @@ fn kitti_png_is_value_over_256_with_0_unknown() {
 }
 
 #[test]
-fn npy_header_is_what_numpy_writes() {
+fn npy_header_is_a_numpy_header_aligned_to_64_bytes() {
     let tmp = scratch();
     let p = tmp.path().join("h.npy");
     write_npy(&p, &Disparity::new(2, 1, vec![1.0, 2.0])).unwrap();
@@ -108,7 +108,7 @@ fn npy_header_is_what_numpy_writes() {
     assert_eq!((10 + hlen) % 64, 0);
     let header = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
     assert!(
-        header.starts_with("{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2), }"),
+        header.starts_with("{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2)}"),
         "{header}"
     );
     assert!(header.ends_with('\n'));
@@ -245,13 +245,70 @@ fn npy_versions_2_and_3_carry_a_four_byte_header_length() {
             Disparity::new(2, 1, vec![1.5, -2.0]),
             "version {version}"
         );
-        // ten bytes: a version-1 header of length 0, which has no fields
+        // ten bytes: a version-1 header of length 0, which has no fields and no newline
         if version == 2 {
             let e = refusal(&p, b"\x93NUMPY\x01\x00\x00\x00", read_npy);
-            assert!(e.contains("no descr"), "{e}");
+            assert!(e.contains("newline missing at end of header"), "{e}");
         }
         // cut inside the header length
         let e = refusal(&p, &bytes[..11], read_npy);
-        assert!(e.contains(&format!("format version {version}")), "{e}");
+        assert!(
+            e.contains("the header is cut short (the file has 11 bytes)"),
+            "{e}"
+        );
     }
+}
+
+/// A version-1 `.npy` of `header` (padded with spaces and a newline to 64 bytes, as numpy
+/// pads) and `data`.
+fn npy_bytes(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut header = header.to_string();
+    while !(10 + header.len() + 1).is_multiple_of(64) {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend((header.len() as u16).to_le_bytes());
+    bytes.extend(header.as_bytes());
+    bytes.extend(data);
+    bytes
+}
+
+#[test]
+fn npy_in_fortran_order_or_big_endian_reads_as_numpy_does() {
+    let tmp = scratch();
+    let p = tmp.path().join("f.npy");
+    // a 2x3 map 1 2 3 / 4 5 6 stored column by column, as big-endian float64
+    let columns: Vec<u8> = [1.0f64, 4.0, 2.0, 5.0, 3.0, 6.0]
+        .iter()
+        .flat_map(|v| v.to_be_bytes())
+        .collect();
+    let header = "{'descr': '>f8', 'fortran_order': True, 'shape': (2, 3), }";
+    std::fs::write(&p, npy_bytes(header, &columns)).unwrap();
+    assert_eq!(
+        read_npy(&p).unwrap(),
+        Disparity::new(3, 2, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    );
+    // the keys in another order, and a structured dtype whose field is named `shape`: the
+    // header is read as Python reads it, not by searching its text for a key
+    let rows: Vec<u8> = [1.0f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let header = "{'shape': (1, 2), 'fortran_order': False, 'descr': '<f4'}";
+    std::fs::write(&p, npy_bytes(header, &rows)).unwrap();
+    assert_eq!(read_npy(&p).unwrap(), Disparity::new(2, 1, vec![1.0, 2.0]));
+    let header = "{'descr': [('shape', '<f4')], 'fortran_order': False, 'shape': (1, 2), }";
+    std::fs::write(&p, npy_bytes(header, &rows)).unwrap();
+    let e = read_npy(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("dtype [('shape', '<f4')]; float32 or float64 is read"),
+        "{e}"
+    );
+    // data beyond the declared shape is not taken silently
+    let extra: Vec<u8> = [1.0f32, 2.0, 3.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (1, 2), }";
+    std::fs::write(&p, npy_bytes(header, &extra)).unwrap();
+    let e = read_npy(&p).unwrap_err().to_string();
+    assert!(e.contains("extra bytes"), "{e}");
 }
