@@ -311,4 +311,13 @@ fn npy_in_fortran_order_or_big_endian_reads_as_numpy_does() {
     std::fs::write(&p, npy_bytes(header, &extra)).unwrap();
     let e = read_npy(&p).unwrap_err().to_string();
     assert!(e.contains("extra bytes"), "{e}");
+    // a header that declares 2 GiB in a file of none: refused by its own numbers before
+    // ndarray-npy allocates the shape
+    let header = "{'descr': '<f8', 'fortran_order': False, 'shape': (16384, 16384), }";
+    std::fs::write(&p, npy_bytes(header, &[])).unwrap();
+    let e = read_npy(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("16384x16384 needs 2147483648 data bytes, the file has 0"),
+        "{e}"
+    );
 }
