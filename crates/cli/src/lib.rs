@@ -45,6 +45,22 @@ pub fn read_colours(path: &Path) -> anyhow::Result<Array4<f32>> {
     })
 }
 
+/// A bar over `len` items on stderr (where stderr is a terminal; indicatif draws nothing
+/// otherwise), or none with `quiet`.
+pub fn progress(len: usize, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} {msg} [{elapsed_precise}, {eta} left]",
+        )
+        .expect("template"),
+    );
+    bar
+}
+
 /// An image file's size (width, height) from its header alone, where it is a regular file whose
 /// format the image crate knows; None otherwise, and reading it later gives the error.
 pub fn image_size(path: &Path) -> Option<(usize, usize)> {

@@ -44,6 +44,9 @@ pub struct EvalArgs {
     /// Datasets: also write per-image metrics as CSV to this file
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Datasets: no progress bar (it is drawn only where stderr is a terminal)
+    #[arg(long)]
+    quiet: bool,
 }
 
 const HEADER: [&str; 11] = [
@@ -150,13 +153,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         (None, Some(_)) => None,
         (None, None) => bail!("give --model or --pred-dir with --dataset and --root"),
     };
-    let bar = indicatif::ProgressBar::new(samples.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} {msg} [{elapsed_precise}, {eta} left]",
-        )
-        .expect("template"),
-    );
+    let bar = crate::progress(samples.len(), a.quiet);
     let mut results = Vec::new();
     for s in &samples {
         bar.set_message(s.name.clone());

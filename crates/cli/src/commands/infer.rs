@@ -57,6 +57,9 @@ pub struct InferArgs {
     /// with the frames per second; the messages stay on stderr
     #[arg(long)]
     json: bool,
+    /// Batch: no progress bar (it is drawn only where stderr is a terminal)
+    #[arg(long)]
+    quiet: bool,
     #[command(flatten)]
     camera: CameraArgs,
 }
@@ -321,7 +324,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         };
         return write_output(&mut stereo, (l, r, o), extras);
     }
-    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    let bar = crate::progress(jobs.len(), a.quiet);
     let started = std::time::Instant::now();
     for (i, ((l, r, o), t)) in jobs.iter().zip(&targets).enumerate() {
         bar.set_message(l.display().to_string());

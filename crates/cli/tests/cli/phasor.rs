@@ -204,12 +204,31 @@ fn another_methods_predictions_are_scored_over_a_dataset() {
         json.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o).1);
+    // no terminal here, so no bar was drawn into the output
+    assert!(!text(&o).1.contains("2/2"), "{}", text(&o).1);
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let images = doc["images"].as_array().unwrap();
     assert_eq!(images[0]["epe"].as_f64().unwrap(), 1.0);
     assert_eq!(images[1]["epe"].as_f64().unwrap(), 0.0);
     // pixel-weighted: both scenes have the same valid pixels, so the total is the mean
     assert!((doc["total"]["epe"].as_f64().unwrap() - 0.5).abs() < 1e-6);
+    // on a terminal (util-linux's `script` gives the run one) the bar counts the samples, and
+    // --quiet leaves it out
+    let line = format!(
+        "{} eval --pred-dir {} --dataset middlebury --root {}",
+        env!("CARGO_BIN_EXE_phasor"),
+        preds.display(),
+        root.display()
+    );
+    for (quiet, drawn) in [("", true), (" --quiet", false)] {
+        let o = Command::new("script")
+            .args(["-qec", &format!("{line}{quiet}"), "/dev/null"])
+            .output()
+            .unwrap();
+        let screen = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{screen}");
+        assert_eq!(screen.contains("2/2"), drawn, "{quiet:?}: {screen}");
+    }
     std::fs::remove_file(preds.join("scene_001.npy")).unwrap();
     let o = phasor(&[
         "eval",
