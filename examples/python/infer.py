@@ -1,12 +1,15 @@
 #!/usr/bin/env python3
-"""Run a PhasorNet export on an image pair with Python onnxruntime and the PhasorNet plugin.
+"""Run a PhasorNet export on an image pair with Python onnxruntime and the PhasorNet operators.
 
-    python infer.py --model model.onnx --plugin libphasornet_ops.so LEFT.png RIGHT.png -o OUT.npy
+    pip install phasornet_ops-*.whl      # scripts/build_wheel.sh builds it
+    python infer.py --model model.onnx LEFT.png RIGHT.png -o OUT.npy
 
-Images: 8-bit gray, RGB or RGBA, or 16-bit gray PNG/JPEG, as `phasor infer` reads them (RGB in
-0..255, gray replicated, alpha dropped, 16 bit scaled by 255/65535). The disparity in pixels is
-written as an [H, W] float32 .npy, or as a .pfm (bottom-to-top rows, little-endian scale -1).
-A standard-op export (`phasor-export --ops standard`) needs no --plugin.
+The operators come from the `phasornet_ops` package (`get_library_path()`), or from `--plugin
+libphasornet_ops.so` where it is not installed; a standard-op export (`phasor export --ops
+standard`) needs neither. Images: PNG or JPEG through Pillow (8-bit gray, RGB or RGBA, or 16-bit
+gray, read as `phasor infer` reads them: RGB in 0..255, gray replicated, alpha dropped, 16 bit
+scaled by 255/65535), or .npy arrays (H x W or H x W x 3) without Pillow. The disparity in pixels
+is written as an [H, W] float32 .npy, or as a .pfm (bottom-to-top rows, little-endian scale -1).
 """
 
 import argparse
@@ -15,11 +18,25 @@ import sys
 
 import numpy as np
 import onnxruntime as ort
-from PIL import Image
 
 
 def read_rgb(path):
     """[1, 3, H, W] float32, RGB in 0..255."""
+    if path.endswith(".npy"):
+        a = np.load(path)
+        if a.ndim == 2:
+            a = np.repeat(a[:, :, None], 3, axis=2)
+        if a.ndim != 3 or a.shape[2] not in (3, 4):
+            raise SystemExit(f"error: {path}: expected an H x W or H x W x 3 array, got {a.shape}")
+        scale = 255.0 / 65535.0 if a.dtype == np.uint16 else 1.0
+        rgb = a[:, :, :3].astype(np.float64) * scale
+        return np.ascontiguousarray(rgb.transpose(2, 0, 1)[None].astype(np.float32))
+    try:
+        from PIL import Image
+    except ImportError:
+        raise SystemExit(
+            f"error: {path}: reading images needs Pillow (pip install pillow), or give .npy arrays"
+        ) from None
     with Image.open(path) as img:
         if img.mode in ("I;16", "I;16B", "I;16L", "I"):
             gray = np.asarray(img, dtype=np.float64) * (255.0 / 65535.0)
@@ -46,7 +63,9 @@ def write_disparity(path, d):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", required=True)
-    p.add_argument("--plugin", help="libphasornet_ops.so (needed by custom-op exports)")
+    p.add_argument(
+        "--plugin", help="libphasornet_ops.so, where the phasornet_ops package is not installed (custom-op exports)"
+    )
     p.add_argument("--threads", type=int, default=0, help="intra-op threads (0: default)")
     p.add_argument(
         "--mem-pattern",
@@ -57,6 +76,13 @@ def main():
     p.add_argument("right")
     p.add_argument("-o", "--output", required=True)
     a = p.parse_args()
+    if a.plugin is None:
+        try:
+            import phasornet_ops
+
+            a.plugin = phasornet_ops.get_library_path()
+        except ImportError:
+            pass
 
     for f in (a.model, a.left, a.right) + ((a.plugin,) if a.plugin else ()):
         if not os.path.isfile(f):
@@ -71,7 +97,7 @@ def main():
     try:
         session = ort.InferenceSession(a.model, opts, providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own exception types
-        hint = "" if a.plugin else " (a custom-op export needs --plugin libphasornet_ops.so)"
+        hint = "" if a.plugin else " (a custom-op export needs the phasornet_ops package or --plugin)"
         raise SystemExit(f"error: cannot load {a.model}: {e}{hint}") from None
     names = [i.name for i in session.get_inputs()]
     if names != ["left", "right"]:

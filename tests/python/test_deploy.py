@@ -81,7 +81,7 @@ def test_a_custom_op_model_without_the_plugin_fails_clearly(setup):
     out = d / "none.npy"
     o = run([sys.executable, EXAMPLE, "--model", d / "model.onnx", scene / "im0.png", scene / "im1.png", "-o", out])
     assert o.returncode != 0
-    assert "needs --plugin" in o.stderr and "Traceback" not in o.stderr, o.stderr
+    assert "needs the phasornet_ops package or --plugin" in o.stderr and "Traceback" not in o.stderr, o.stderr
     assert not out.exists()
 
 
