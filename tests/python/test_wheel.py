@@ -3,7 +3,6 @@ gets it: pip-installed into a fresh venv that holds only onnxruntime, numpy and 
 gives the path of its library, and its helper and examples/python/infer.py (on .npy images, as
 there is no Pillow there) give `phasor infer`'s disparity."""
 
-import subprocess
 import sys
 
 import numpy as np
@@ -12,14 +11,8 @@ import pytest
 from conftest import PLUGIN, RELEASE, ROOT
 from PIL import Image
 
-# as tests/python/test_deploy.py: the Rust CLI reads 8-bit images through f32 division and
-# multiplication by 255, a rounding of 1 ulp on the inputs, which the network carries to a few
-# 1e-7 of the disparities' scale
-TOLERANCE = 1e-5
-
-
-def run(args, **kw):
-    return subprocess.run([str(a) for a in args], capture_output=True, text=True, **kw)
+# the example's tolerance against `phasor infer`, and its way of running a command
+from test_deploy import TOLERANCE, run
 
 
 @pytest.fixture(scope="module")

@@ -47,49 +47,29 @@ enum Form {
 
 /// `r` as a file of `form`; `{}` prints the shortest text that reads back as the same f64.
 fn write(r: &Drawn, form: Form) -> String {
-    let (w, h) = r.size;
-    let cx1 = r.cx + r.doffs;
+    let Drawn {
+        fx,
+        fy,
+        cx,
+        cy,
+        baseline,
+        doffs,
+        size: (w, h),
+    } = *r;
+    let (cx1, tx, baseline_mm) = (cx + doffs, -fx * baseline, baseline * 1000.0);
     match form {
         Form::Middlebury => format!(
-            "cam0=[{} 0 {}; 0 {} {}; 0 0 1]\ncam1=[{} 0 {}; 0 {} {}; 0 0 1]\ndoffs={}\n\
-             baseline={}\nwidth={w}\nheight={h}\nndisp=290\n",
-            r.fx,
-            r.cx,
-            r.fy,
-            r.cy,
-            r.fx,
-            cx1,
-            r.fy,
-            r.cy,
-            r.doffs,
-            r.baseline * 1000.0
+            "cam0=[{fx} 0 {cx}; 0 {fy} {cy}; 0 0 1]\ncam1=[{fx} 0 {cx1}; 0 {fy} {cy}; 0 0 1]\n\
+             doffs={doffs}\nbaseline={baseline_mm}\nwidth={w}\nheight={h}\nndisp=290\n"
         ),
         Form::Kitti => format!(
             "calib_time: 09-Jan-2012 13:57:47\nS_rect_02: {w} {h}\n\
-             P_rect_02: {} 0 {} 0 0 {} {} 0 0 0 1 0\nP_rect_03: {} 0 {} {} 0 {} {} 0 0 0 1 0\n",
-            r.fx,
-            r.cx,
-            r.fy,
-            r.cy,
-            r.fx,
-            cx1,
-            -r.fx * r.baseline,
-            r.fy,
-            r.cy
+             P_rect_02: {fx} 0 {cx} 0 0 {fy} {cy} 0 0 0 1 0\n\
+             P_rect_03: {fx} 0 {cx1} {tx} 0 {fy} {cy} 0 0 0 1 0\n"
         ),
         Form::Yaml | Form::Xml => {
-            let p1 = format!(
-                "{}, 0, {}, 0, 0, {}, {}, 0, 0, 0, 1, 0",
-                r.fx, r.cx, r.fy, r.cy
-            );
-            let p2 = format!(
-                "{}, 0, {}, {}, 0, {}, {}, 0, 0, 0, 1, 0",
-                r.fx,
-                cx1,
-                -r.fx * r.baseline,
-                r.fy,
-                r.cy
-            );
+            let p1 = format!("{fx}, 0, {cx}, 0, 0, {fy}, {cy}, 0, 0, 0, 1, 0");
+            let p2 = format!("{fx}, 0, {cx1}, {tx}, 0, {fy}, {cy}, 0, 0, 0, 1, 0");
             if let Form::Yaml = form {
                 let m = |name: &str, data: &str| {
                     format!(
