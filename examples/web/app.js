@@ -106,7 +106,16 @@ async function run(left, right, width, height) {
   if (width < 64 || height < 64) throw new Error(`the pair is ${width}x${height}; the model needs at least 64x64`);
   const feeds = { left: planes(left, width, height), right: planes(right, width, height) };
   const started = performance.now();
-  const out = await model.session.run(feeds);
+  // onnxruntime-web reports no progress inside a run: the time so far says it is working
+  const ticker = setInterval(() => {
+    say(`running ${width}x${height}… ${((performance.now() - started) / 1000).toFixed(1)} s`);
+  }, 200);
+  let out;
+  try {
+    out = await model.session.run(feeds);
+  } finally {
+    clearInterval(ticker);
+  }
   const ms = performance.now() - started;
   const disparity = out.disparity.data;
   const [lo, hi] = draw(disparity, width, height);
@@ -115,7 +124,8 @@ async function run(left, right, width, height) {
   input.height = height;
   input.getContext("2d").putImageData(new ImageData(new Uint8ClampedArray(left), width, height), 0, 0);
   say(`${width}x${height} in ${ms.toFixed(0)} ms (${model.provider}); disparity ${lo.toFixed(2)} to ${hi.toFixed(2)} px`);
-  return { disparity: Array.from(disparity), ms, provider: model.provider };
+  window.phasor.last = { disparity: Array.from(disparity), ms, provider: model.provider };
+  return window.phasor.last;
 }
 
 // The image's own bytes: no colour management, no premultiplied alpha, as a decoder outside a
@@ -137,6 +147,17 @@ async function runUrls(leftUrl, rightUrl) {
 
 const inputs = ["left", "right"].map((id) => document.getElementById(id));
 const button = document.getElementById("run");
+const sample = document.getElementById("sample");
+sample.addEventListener("click", async () => {
+  try {
+    sample.disabled = true;
+    await runUrls("sample/left.png", "sample/right.png");
+  } catch (e) {
+    say(`error: ${e.message}`);
+  } finally {
+    sample.disabled = false;
+  }
+});
 inputs.forEach((i) => i.addEventListener("change", () => { button.disabled = !inputs.every((x) => x.files.length); }));
 button.addEventListener("click", async () => {
   try {
@@ -155,7 +176,8 @@ button.addEventListener("click", async () => {
 window.phasor = { ready: (async () => {
   try {
     model = await open("model.onnx");
-    say(`model loaded (${model.provider}); pick a pair`);
+    sample.disabled = false;
+    say(`model loaded (${model.provider}); run the sample pair, or pick a pair`);
   } catch (e) {
     say(`error: cannot load model.onnx: ${e.message}`);
     throw e;

@@ -1,5 +1,6 @@
 // Drives the demo page in headless Chromium (Debian's, through playwright-core): loads it, runs
-// one pair given by URL, and writes what the page computed and a screenshot.
+// one pair given by URL (or, for LEFT_URL "sample", clicks the page's sample button), and writes
+// what the page computed and a screenshot.
 //
 //   node examples/web/drive.mjs URL LEFT_URL RIGHT_URL OUT.json SHOT.png [CHROMIUM]
 import { writeFileSync } from "node:fs";
@@ -23,10 +24,19 @@ try {
   page.on("pageerror", (e) => messages.push(`pageerror: ${e.message}`));
   await page.goto(url);
   await page.waitForFunction(() => window.phasor !== undefined);
-  const result = await page.evaluate(async ([l, r]) => {
-    await window.phasor.ready;
-    return window.phasor.runUrls(l, r);
-  }, [left, right]).catch((e) => ({ error: String(e) }));
+  // LEFT_URL "sample": the page's own button, as a visitor runs the sample pair
+  const result = left === "sample"
+    ? await (async () => {
+      await page.evaluate(() => window.phasor.ready);
+      await page.click("#sample");
+      await page.waitForFunction(() => /^\d+x\d+ in \d+ ms|^error/.test(document.getElementById("status").textContent),
+        null, { timeout: 240000 });
+      return page.evaluate(() => window.phasor.last ?? { error: document.getElementById("status").textContent });
+    })().catch((e) => ({ error: String(e) }))
+    : await page.evaluate(async ([l, r]) => {
+      await window.phasor.ready;
+      return window.phasor.runUrls(l, r);
+    }, [left, right]).catch((e) => ({ error: String(e) }));
   result.isolated = await page.evaluate(() => self.crossOriginIsolated);
   result.status = await page.textContent("#status");
   result.messages = messages;

@@ -1,5 +1,7 @@
 """The browser demo (examples/web): the standard-ops `lite` export in onnxruntime-web, in headless
-Chromium, gives onnxruntime's disparity on a synthetic pair. scripts/setup.sh --dev installs
+Chromium, gives onnxruntime's disparity on its sample pair, run by the page's own button. The
+sample is `phasor synth --count 1 --size 128x256 --seed 5`'s scene, which the fixture makes again
+to check that the shipped files are that scene. scripts/setup.sh --dev installs
 Debian's chromium and the page's npm packages (onnxruntime-web, playwright-core)."""
 
 import json
@@ -34,13 +36,16 @@ def served(tmp_path_factory):
     d = tmp_path_factory.mktemp("web")
     o = subprocess.run([RELEASE / "phasor", "synth", d / "scenes", "--count", "1", "--size", "128x256", "--seed", "5"])
     assert o.returncode == 0
+    for ours, shipped in (("im0", "left"), ("im1", "right")):
+        made = np.asarray(Image.open(d / "scenes" / "scene_000" / f"{ours}.png"))
+        assert np.array_equal(made, np.asarray(Image.open(WEB / "sample" / f"{shipped}.png"))), shipped
     model = d / "lite-standard.onnx"
     export = [RELEASE / "phasor-export", "--variant", "lite", "--ops", "standard", model]
     o = subprocess.run(export, capture_output=True)
     assert o.returncode == 0, o.stderr
     port = free_port()
     server = subprocess.Popen(
-        [sys.executable, WEB / "serve.py", "--model", model, "--port", str(port), "--extra", d / "scenes"],
+        [sys.executable, WEB / "serve.py", "--model", model, "--port", str(port)],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -55,7 +60,7 @@ def test_the_page_gives_onnxruntimes_disparity(served):
     out, shot = d / "page.json", d / "page.png"
     started = time.monotonic()
     o = subprocess.run(
-        ["node", WEB / "drive.mjs", url, "/extra/scene_000/im0.png", "/extra/scene_000/im1.png", out, shot, CHROMIUM],
+        ["node", WEB / "drive.mjs", url, "sample", "-", out, shot, CHROMIUM],
         capture_output=True,
         text=True,
         timeout=300,
@@ -70,7 +75,7 @@ def test_the_page_gives_onnxruntimes_disparity(served):
     assert re.match(r"256x128 in \d+ ms \((wasm|webgpu)\); disparity ", page["status"]), page["status"]
     assert not [m for m in page["messages"] if m.startswith(("error", "pageerror"))], page["messages"]
 
-    left, right = (np.asarray(Image.open(d / "scenes" / "scene_000" / f"im{i}.png").convert("RGB")) for i in (0, 1))
+    left, right = (np.asarray(Image.open(WEB / "sample" / f"{v}.png").convert("RGB")) for v in ("left", "right"))
     feed = {
         "left": left.transpose(2, 0, 1)[None].astype(np.float32),
         "right": right.transpose(2, 0, 1)[None].astype(np.float32),
