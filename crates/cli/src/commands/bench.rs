@@ -32,10 +32,12 @@ pub struct BenchArgs {
     /// Untimed runs first, 0 to 1000
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=MAX_RUNS))]
     warmup: u32,
-    /// Skip the per-node profile
+    /// Skip the per-node profile: one more run after the timed ones, with every node timed and so
+    /// slower than a plain run. With a small --runs it is most of the time bench takes
     #[arg(long)]
     no_profile: bool,
-    /// Skip the reference conv stack (the yardstick of the throughput target)
+    /// Skip the reference conv stack (the yardstick of the throughput target), which is timed
+    /// in the same process right after the model
     #[arg(long)]
     no_reference: bool,
     /// List this many of the profiled run's slowest nodes
