@@ -25,15 +25,50 @@ pub const MAX_PIXELS_VAR: &str = "PHASOR_MAX_PIXELS";
 
 /// The limits, for `--help`, from the constants that enforce them.
 pub fn help() -> String {
+    help_for(&[
+        Limit::Images,
+        Limit::Threads,
+        Limit::Tolerance,
+        Limit::DisparityFiles,
+        Limit::Synth,
+    ])
+}
+
+/// The limits one subcommand checks, for its `--help`.
+#[derive(Clone, Copy)]
+pub enum Limit {
+    /// The model's inputs (images and --size).
+    Images,
+    Threads,
+    Tolerance,
+    DisparityFiles,
+    Synth,
+}
+
+/// [`help`] with only `limits`' clauses.
+pub fn help_for(limits: &[Limit]) -> String {
+    let clause = |l: &Limit| match l {
+        Limit::Images => format!(
+            "images and --size at least {} and at most {MAX_SIDE} on each side, and at most \
+             MemAvailable / {MODEL_BYTES_PER_PIXEL} bytes pixels (the model's peak per pixel; \
+             {MAX_PIXELS_VAR}=N sets the limit)",
+            phasornet::MIN_SIZE
+        ),
+        Limit::Threads => {
+            format!("--threads at most {THREADS_PER_CORE} per core unless --force-threads")
+        }
+        Limit::Tolerance => "--tolerance finite and >= 0".to_string(),
+        Limit::DisparityFiles => format!(
+            "disparity files (PFM, npy, KITTI PNG) at most {} pixels, and images at most \
+             {MAX_SIDE} on each side",
+            phasor_eval::formats::MAX_PIXELS
+        ),
+        Limit::Synth => format!("synthetic scenes at most {SYNTH_MAX_PIXELS} pixels"),
+    };
+    let clauses: Vec<String> = limits.iter().map(clause).collect();
     format!(
-        "Limits (checked before anything is allocated): images and --size at least {} and at \
-         most {MAX_SIDE} on each side, and at most MemAvailable / {MODEL_BYTES_PER_PIXEL} bytes \
-         pixels (the model's peak per pixel; {MAX_PIXELS_VAR}=N sets the limit); --threads at \
-         most {THREADS_PER_CORE} per core unless --force-threads; --tolerance finite and >= 0; \
-         disparity files (PFM, npy, KITTI PNG) at most {} pixels; synthetic scenes at most \
-         {SYNTH_MAX_PIXELS} pixels.",
-        phasornet::MIN_SIZE,
-        phasor_eval::formats::MAX_PIXELS,
+        "Limits (checked before anything is allocated): {}.",
+        clauses.join("; ")
     )
 }
 

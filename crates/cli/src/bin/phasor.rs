@@ -7,7 +7,7 @@ use clap::{CommandFactory, Parser, Subcommand};
 use phasor_cli::commands::{
     bench, check, color, depth, eval, export, infer, models, rectify, synth,
 };
-use phasor_cli::limits;
+use phasor_cli::limits::{self, Limit};
 
 #[derive(Parser)]
 #[command(
@@ -30,20 +30,20 @@ enum Command {
     ///
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
     /// KITTI: disparity*256) or .npy. Images: PNG, JPEG, BMP, TIFF or WebP, 8 or 16 bit, gray, RGB or RGBA.
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads]))]
     Infer(infer::InferArgs),
     /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads, Limit::Tolerance]))]
     Check(check::CheckArgs),
     /// Score disparities: one prediction against its ground truth, or a model over a dataset.
     ///
     /// Metrics over valid ground-truth pixels: EPE (AvgErr), RMS, Bad 0.5/1/2/3/4 (% with
     /// error > t px), D1 (% with error > 3 px and > 5% of the truth), and D1 within 3 px of
     /// ground-truth disparity edges (jumps > 1 px between 4-neighbours).
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads, Limit::DisparityFiles]))]
     Eval(eval::EvalArgs),
     /// Write synthetic stereo pairs with exact ground truth in the Middlebury layout.
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::Images, Limit::Synth]))]
     Synth(synth::SynthArgs),
     /// Colour a disparity file (a prediction or a ground truth) with `infer --color`'s turbo map.
     Color(color::ColorArgs),
@@ -52,7 +52,7 @@ enum Command {
     Models(models::ModelsArgs),
     /// Turn a disparity file into depth in metres and a coloured point cloud (as `infer --calib
     /// ... --depth/--ply` does for the pair it runs on).
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::DisparityFiles]))]
     Depth(depth::DepthArgs),
     /// Rectify a pair from a calibrated rig (OpenCV's stereoCalibrate output): undistortion and
     /// Bouguet's rectification, as OpenCV's stereoRectify and remap, so that rows match.
@@ -62,7 +62,7 @@ enum Command {
     /// Each backend runs in its own process, so that its peak RSS is its own. After the timed
     /// runs, one more run is profiled per node (onnxruntime's profiler, tract's per-node timer)
     /// and summed by op kind and by the paper's modules.
-    #[command(after_help = limits::help())]
+    #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads]))]
     Bench(bench::BenchArgs),
     /// Print a shell's completion script for phasor, to source or to install, e.g.
     /// `phasor completions bash > ~/.local/share/bash-completion/completions/phasor`

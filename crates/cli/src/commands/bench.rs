@@ -16,6 +16,7 @@ const MAX_RUNS: i64 = 1000;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
+    /// The model to measure: a `phasor export` file
     #[arg(long)]
     model: PathBuf,
     /// Input size, HxW

@@ -1036,3 +1036,57 @@ fn completions_complete_subcommands_and_flags_in_bash() {
     let o = phasor(&["completions", "tcsh"]);
     assert!(!o.status.success() && text(&o).1.contains("possible values: bash"));
 }
+
+#[test]
+fn every_flag_has_help_and_each_subcommand_its_own_limits() {
+    let subcommands = [
+        "export",
+        "infer",
+        "check",
+        "eval",
+        "synth",
+        "color",
+        "models",
+        "depth",
+        "rectify",
+        "bench",
+        "completions",
+    ];
+    for sub in subcommands {
+        let o = phasor(&[sub, "-h"]);
+        let (out, _) = text(&o);
+        assert!(o.status.success(), "{sub}");
+        // in the short help, an option or argument without a description stands alone on its line
+        for line in out.lines() {
+            let t = line.trim();
+            let bare = (t.starts_with('-') || t.starts_with('<') || t.starts_with('['))
+                && !t.contains("  ")
+                && !t.starts_with("-h, --help");
+            assert!(!bare, "{sub}: {line:?} has no help text");
+        }
+    }
+    // the limits a subcommand checks, and not the others'
+    let limits = |sub: &str| {
+        let (out, _) = text(&phasor(&[sub, "--help"]));
+        out.lines()
+            .find(|l| l.starts_with("Limits"))
+            .unwrap_or("")
+            .to_string()
+    };
+    let depth = limits("depth");
+    assert!(
+        depth.contains("disparity files") && !depth.contains("--threads"),
+        "{depth}"
+    );
+    let check = limits("check");
+    assert!(
+        check.contains("--tolerance") && !check.contains("synthetic"),
+        "{check}"
+    );
+    let infer = limits("infer");
+    assert!(
+        infer.contains("MemAvailable") && !infer.contains("--tolerance"),
+        "{infer}"
+    );
+    assert!(limits("synth").contains("synthetic scenes at most"));
+}
