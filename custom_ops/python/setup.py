@@ -3,8 +3,8 @@ py3-none-<platform>, so pip installs it on this platform's every Python and nowh
 scripts/build_wheel.sh puts libphasornet_ops.so beside __init__.py before building."""
 
 from setuptools import setup
+from setuptools.command.bdist_wheel import bdist_wheel
 from setuptools.dist import Distribution
-from wheel.bdist_wheel import bdist_wheel
 
 
 class PlatformWheel(bdist_wheel):
