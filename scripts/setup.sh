@@ -45,10 +45,11 @@ RUNTIME="onnxruntime==1.32.0 numpy==2.4.6"
 # torch.onnx's dynamo exporter, for graphs/phasornet/python/tools/torch_onnx_report.py. OpenVINO
 # runs the standard-op export in tests/python/test_twin.py. scikit-image segments the photos the
 # training scenes are made from, and it and scikit-learn carry some of those photos (and
-# Middlebury's Motorcycle, a test pair). plyfile reads the point clouds in the tests.
+# Middlebury's Motorcycle, a test pair). plyfile reads the point clouds in the tests. Ray runs
+# the cluster batch job (examples/ray) in tests/python/test_ray.py, on a local cluster.
 DEV="onnx==1.23.2 PyWavelets==1.9.0 pytest==9.2.0 pillow==12.0.0 torch==2.15.0 safetensors==0.8.0 \
 tqdm==4.70.1 opencv-python-headless==5.1.0.95 onnxscript==0.7.2 openvino==2026.5.0 \
-scikit-image==0.26.0 scikit-learn==1.9.1 plyfile==1.1.5"
+scikit-image==0.26.0 scikit-learn==1.9.1 plyfile==1.1.5 ray==2.61.0"
 
 if [ "$dev" = 1 ]; then
   # shellcheck disable=SC2086 # the lists are words
