@@ -342,24 +342,36 @@ mod tests {
     #[test]
     fn depth_files_hold_metres_or_millimetres() {
         let dir = tempfile::tempdir().unwrap();
-        let depth = [Some(1.25), None, Some(70.0), Some(0.0004)];
+        // 3 wide and 2 high, so that a width and a height swapped show; 1 mm and 65.535 m are
+        // the PNG's own ends
+        let depth = [
+            Some(1.25),
+            None,
+            Some(70.0),
+            Some(0.0004),
+            Some(0.001),
+            Some(65.535),
+        ];
         for name in ["d.pfm", "d.npy"] {
             let path = dir.path().join(name);
-            let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
+            let (bytes, lost) = encode_depth(&path, 3, 2, &depth).unwrap();
             assert_eq!(lost, 0);
             std::fs::write(&path, bytes).unwrap();
             let back = phasor_eval::formats::read_disparity(&path).unwrap();
-            assert_eq!(back.data, [1.25, f32::INFINITY, 70.0, 0.0004], "{name}");
+            assert_eq!((back.width, back.height), (3, 2), "{name}");
+            let want = [1.25, f32::INFINITY, 70.0, 0.0004, 0.001, 65.535];
+            assert_eq!(back.data, want, "{name}");
         }
         let path = dir.path().join("d.png");
-        let (bytes, lost) = encode_depth(&path, 2, 2, &depth).unwrap();
+        let (bytes, lost) = encode_depth(&path, 3, 2, &depth).unwrap();
         assert_eq!(lost, 2, "70 m and 0.4 mm do not fit in 1..65535 mm");
         std::fs::write(&path, &bytes).unwrap();
         let img = phasor_eval::formats::open_image(&path)
             .unwrap()
             .into_luma16();
-        assert_eq!(img.into_raw(), [1250, 0, 0, 0]);
-        let e = encode_depth(Path::new("d.tiff"), 2, 2, &depth).unwrap_err();
+        assert_eq!(img.dimensions(), (3, 2));
+        assert_eq!(img.into_raw(), [1250, 0, 0, 0, 1, 65535]);
+        let e = encode_depth(Path::new("d.tiff"), 3, 2, &depth).unwrap_err();
         assert!(
             e.to_string().starts_with("d.tiff: unknown depth format"),
             "{e}"

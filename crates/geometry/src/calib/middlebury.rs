@@ -220,11 +220,27 @@ dymax=0.000
                 ADIRONDACK.replace("cam1=[4161.221 0", "cam1=[0 0"),
                 "calib.txt: cam1: the focal lengths must be positive, got fx 0 and fy",
             ),
+            (
+                ADIRONDACK.replace(
+                    "0 4161.221 984.686; 0 0 1]\ncam1",
+                    "0 0 984.686; 0 0 1]\ncam1",
+                ),
+                "calib.txt: cam0: the focal lengths must be positive, got fx 4161.221 and fy 0 px",
+            ),
         ];
         for (text, want) in cases {
             let e = parse("calib.txt", &text).unwrap_err().to_string();
             assert!(e.starts_with(want), "{e}\n  wanted {want}");
         }
+    }
+
+    #[test]
+    fn a_focal_length_below_one_pixel_is_still_a_camera() {
+        // positive is the rule, not "a plausible size": 0.5 px reads (a thumbnail's rescaled
+        // calibration may hold such numbers), and the rig keeps it
+        let text = ADIRONDACK.replace("4161.221", "0.5");
+        let r = parse("calib.txt", &text).unwrap();
+        assert_eq!((r.fx, r.fy), (0.5, 0.5));
     }
 
     #[test]
