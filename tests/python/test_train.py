@@ -256,7 +256,8 @@ def test_crop_sizes_on_each_side_of_their_rules():
     "args,message",
     [
         (["--batch", "1"], "argument --batch: 1: must be at least 2"),
-        (["--crop", "60x64"], "multiples of 32"),
+        (["--crop", "96x100"], "--crop: 96x100: W is 100, not a multiple of 32"),
+        (["--crop", "32x64"], "--crop: 32x64: H is 32, outside 64 to 16384"),
         (["--data-max-disp", "40"], "below the model's max_disp 32"),
         (["--device", "cuda:99"], "CUDA device(s) here"),
         (["--device", "tpu"], "--device tpu"),
