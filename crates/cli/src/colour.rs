@@ -90,16 +90,29 @@ impl View {
     }
 }
 
+/// A map's finite values, sorted: what [`quantile`] reads.
+pub fn known_sorted(values: &[f32]) -> Vec<f32> {
+    let mut finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    finite.sort_by(f32::total_cmp);
+    finite
+}
+
+/// The `q` quantile (nearest rank) of [`known_sorted`]'s values, or None with none.
+pub fn quantile(sorted: &[f32], q: f64) -> Option<f32> {
+    (!sorted.is_empty()).then(|| sorted[((sorted.len() - 1) as f64 * q).round() as usize])
+}
+
 /// The range a map gets without a given one: its finite values' [`CLIP_SHARE`] and
 /// 1 - [`CLIP_SHARE`] quantiles (nearest rank), or 0..0 with none.
 pub fn own_range(values: &[f32]) -> (f32, f32) {
-    let mut finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    if finite.is_empty() {
-        return (0.0, 0.0);
+    let finite = known_sorted(values);
+    match (
+        quantile(&finite, CLIP_SHARE),
+        quantile(&finite, 1.0 - CLIP_SHARE),
+    ) {
+        (Some(lo), Some(hi)) => (lo, hi),
+        _ => (0.0, 0.0),
     }
-    finite.sort_by(f32::total_cmp);
-    let at = |q: f64| finite[((finite.len() - 1) as f64 * q).round() as usize];
-    (at(CLIP_SHARE), at(1.0 - CLIP_SHARE))
 }
 
 /// The turbo view of `d` over `range` (default [`own_range`]), unknown pixels black, with a

@@ -34,15 +34,7 @@ pub fn read_rgb(path: &Path) -> anyhow::Result<Array4<f32>> {
 /// colours): any size up to [`limits::MAX_SIDE`] a side, converted as the model's inputs are, so
 /// that a cloud gets the colours `infer --ply` gives it.
 pub fn read_colours(path: &Path) -> anyhow::Result<Array4<f32>> {
-    read_rgb_within(path, |what, h, w| {
-        if h > limits::MAX_SIDE || w > limits::MAX_SIDE {
-            bail!(
-                "{what} is {h}x{w} (HxW); the longest side the tools accept is {}",
-                limits::MAX_SIDE
-            );
-        }
-        Ok(())
-    })
+    read_rgb_within(path, limits::check_sides)
 }
 
 /// A bar over `len` items on stderr (where stderr is a terminal; indicatif draws nothing

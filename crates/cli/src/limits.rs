@@ -110,6 +110,15 @@ pub fn model_pixel_limit() -> anyhow::Result<(usize, String)> {
     }
 }
 
+/// Checks that an `h` x `w` image (named by `what`) is within [`MAX_SIDE`] on each side: the
+/// bound of every image a tool reads, model input or not.
+pub fn check_sides(what: &str, h: usize, w: usize) -> anyhow::Result<()> {
+    if h > MAX_SIDE || w > MAX_SIDE {
+        bail!("{what} is {h}x{w} (HxW); the longest side the tools accept is {MAX_SIDE}");
+    }
+    Ok(())
+}
+
 /// Checks that an `h` x `w` input (named by `what`) can be run by the model here.
 pub fn check_model_input(what: &str, h: usize, w: usize) -> anyhow::Result<()> {
     let min = phasornet::MIN_SIZE;
@@ -118,9 +127,7 @@ pub fn check_model_input(what: &str, h: usize, w: usize) -> anyhow::Result<()> {
             "{what} is {h}x{w} (HxW); the model needs at least {min} on each side: pad or upscale it first"
         );
     }
-    if h > MAX_SIDE || w > MAX_SIDE {
-        bail!("{what} is {h}x{w} (HxW); the longest side the tools accept is {MAX_SIDE}");
-    }
+    check_sides(what, h, w)?;
     let (limit, why) = model_pixel_limit()?;
     let pixels = h as u128 * w as u128;
     if pixels > limit as u128 {

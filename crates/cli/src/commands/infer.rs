@@ -156,11 +156,8 @@ fn write_output(
 /// A disparity map's known share, range and quantiles (nearest rank), for `--json`; null
 /// figures where no pixel is known.
 fn summary(values: &[f32]) -> serde_json::Value {
-    let mut known: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    known.sort_by(f32::total_cmp);
-    let at = |q: f64| {
-        (!known.is_empty()).then(|| known[((known.len() - 1) as f64 * q).round() as usize])
-    };
+    let known = crate::colour::known_sorted(values);
+    let at = |q: f64| crate::colour::quantile(&known, q);
     serde_json::json!({
         "known": known.len() as f64 / values.len().max(1) as f64,
         "min": at(0.0),
