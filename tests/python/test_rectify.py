@@ -285,7 +285,7 @@ def test_the_camera_chain_runs_on_the_chessboard_as_deploy_md_writes_it(chessboa
     gl, gr = (cv2.imread(str(v), cv2.IMREAD_GRAYSCALE) for v in (left, right))
     cl, cr = corners(gl), corners(gr)
     # a precondition, not the check: rows left apart by the calibration's own residual (0.47 px
-    # RMS a view, so about 0.7 px between two views at the worst of 54 corners; the rows test
+    # RMS a view, so about 0.66 px RMS between the two views; the rows test
     # above measured 0.34 to 0.78 px on all but one pair, and the figures are deterministic, not
     # the host's), where a failed rectification leaves them pixels apart (over 2 px before it)
     assert np.abs(cl[:, 1] - cr[:, 1]).max() < 1.0, "the rectified rows of the corners differ"
