@@ -98,3 +98,39 @@ def test_members_that_do_not_match_are_named(members, capsys):
     assert average_weights.main(args(members)) == 2
     assert "b.safetensors: not a readable safetensors file" in capsys.readouterr().err
     assert not (members / "soup").exists()
+
+
+def test_a_shipped_label_stands_for_the_stages_it_records(members):
+    """A checkpoint trained on from a shipped one: its label keeps the shipped lineage, then the
+    new stages, and the summary counts every step."""
+    from conftest import RELEASE
+
+    d = members
+    assert average_weights.main(args(d)) == 0
+    shipped = {"name": "shipped", "stages": [{"trained_by": "phasor-train", "steps": 700}, {"steps": 75}]}
+    (d / "shipped.json").write_text(json.dumps(shipped))
+    (d / "ft").mkdir()
+    (d / "ft" / "weights.json").write_text(json.dumps({"trained_by": "phasor-train", "steps": 50}))
+    scores = {"total": {"epe": 0.5, "d1": 2.5, "bad": {"2": 3.0}, "d1_edge": 9.0}}
+    (d / "eval.json").write_text(json.dumps(scores))
+    import subprocess
+
+    run = subprocess.run(
+        [RELEASE / "phasor", "synth", d / "subset", "--count", "1", "--size", "64x96"], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    common = [
+        "--eval", str(d / "eval.json"), "--sgbm", str(d / "eval.json"), "--heldout", "phasor synth ...",
+        "--hours", "1", "--machine", "m", "--subset-eval", str(d / "eval.json"),
+        "--subset-root", str(d / "subset"), "--subset-synth", "--count 1", "--data-note", "scenes",
+        "--out", str(d / "out" / "next"),
+    ]  # fmt: skip
+    runs = [str(d / "shipped.json"), str(d / "ft"), str(d / "soup")]
+    assert ship_checkpoint.main(runs + common) == 0
+    label = json.loads((d / "out" / "next.json").read_text())
+    soup = json.loads((d / "soup" / "weights.json").read_text())
+    assert label["stages"] == shipped["stages"] + [{"trained_by": "phasor-train", "steps": 50}, soup]
+    assert "825 steps on a CPU, then averaged: 0.75 x shipped A" in label["summary"]
+    # the last run is what ships: a label there has no weights
+    with pytest.raises(SystemExit):
+        ship_checkpoint.main([str(d / "soup"), str(d / "shipped.json")] + common)

@@ -166,16 +166,17 @@ def test_the_model_gives_back_the_plane(scene, model, tmp_path):
     seen[:, 32:] = True
     err = np.abs(pred - truth)[seen]
     # the disparity first, so that what follows is about a plane that was found: the shipped
-    # default (phasornet-real-v5) measured a median of 0.18 px and a 95th percentile of 0.59 px
-    # here (phasornet-real-v4: 0.25 and 0.72; phasornet-real-v3: 0.27 and 0.73; phasornet-real-v2:
-    # 0.26 and 0.79; phasornet-real-v1: 0.25 and 0.83; the procedural checkpoint: 0.65 and 1.68);
+    # default (phasornet-real-v6) measured a median of 0.19 px and a 95th percentile of 0.60 px
+    # here (phasornet-real-v5: 0.18 and 0.59; phasornet-real-v4: 0.25 and 0.72; phasornet-real-v3:
+    # 0.27 and 0.73; phasornet-real-v2: 0.26 and 0.79; phasornet-real-v1: 0.25 and 0.83; the
+    # procedural checkpoint: 0.65 and 1.68);
     # the bounds leave room for another checkpoint, and a lost plane is off by many pixels
     assert np.median(err) < 1.0 and np.percentile(err, 95) < 2.5, (np.median(err), np.percentile(err, 95))
     # the depth file is the depth of the model's own disparity (float32 rounding), unknown where
     # d + doffs is below --min-disparity's 1 px. In the strip the right view does not see, a model
-    # may guess below that (phasornet-real-v5: none, d + doffs at least 5.4 px; phasornet-real-v4:
-    # 2 pixels in the first 2 columns, d + doffs down to 0.12 px; phasornet-real-v3: 6 pixels in
-    # the first 4 columns)
+    # may guess below that (phasornet-real-v6: none, d + doffs at least 8.2 px; phasornet-real-v5:
+    # none, 5.4 px; phasornet-real-v4: 2 pixels in the first 2 columns, d + doffs down to 0.12
+    # px; phasornet-real-v3: 6 pixels in the first 4 columns)
     z = read_pfm(tmp_path / "z.pfm")
     kept = pred.astype(np.float64) + DOFFS >= 1.0
     assert kept[seen].all() and kept.sum() > 0.99 * H * W, kept.sum()

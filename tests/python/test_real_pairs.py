@@ -168,9 +168,10 @@ def test_a_real_point_cloud(pairs, tmp_path):
     # the truth's depths: 2.1 m to 5.0 m, as the scene (a motorcycle before a workshop wall) is
     assert 2.0 < truth_z[known].min() and truth_z[known].max() < 5.5
     # relative depth error is about the disparity's error over d + doffs: the shipped default's
-    # (phasornet-real-v5) median is 0.48 px of a median 35.5 px here (1.4%), measured 1.5% in
-    # depth (phasornet-real-v4: 0.48 px, 1.5%; phasornet-real-v3: 0.49 px, 1.5%; phasornet-real-v2:
-    # 0.50 px, 1.5%; phasornet-real-v1: 0.52 px, 1.6%; the procedural checkpoint: 0.76 px, 2.4%);
+    # (phasornet-real-v6) median is 0.48 px of a median 35.5 px here (1.4%), measured 1.5% in
+    # depth (phasornet-real-v5 and -v4: 0.48 px, 1.5%; phasornet-real-v3: 0.49 px, 1.5%;
+    # phasornet-real-v2: 0.50 px, 1.5%; phasornet-real-v1: 0.52 px, 1.6%; the procedural
+    # checkpoint: 0.76 px, 2.4%);
     # 4% bounds it with room for another checkpoint, and a wrong focal length, baseline or doffs
     # moves it by far more (measured: doffs left out, 84%; a baseline 10% long, 12%)
     relative = np.abs(z - truth_z)[known] / truth_z[known]
@@ -207,3 +208,77 @@ def test_check_on_motorcycle_holds_every_pixel_given_one_volume(pairs, tmp_path)
     assert max(given.values()) <= 1e-5, given
     if "flipped at" in o.stdout:
         assert "end to end differs beyond the tolerance" in o.stdout, o.stdout
+
+
+def test_the_measures_without_truth_read_the_right_view_at_x_minus_d():
+    # a right view that is a ramp r(x) = x: the left pixel at x with disparity d reads x - d
+    h, w = 2, 8
+    right = np.tile(np.arange(w, dtype=np.float64), (h, 1))
+    d = np.full((h, w), 1.5)
+    got, inside = real_pairs.at_x_minus_d(right, d)
+    assert inside[:, 2:].all() and not inside[:, :2].any()
+    np.testing.assert_array_equal(got[:, 2:], np.broadcast_to(np.arange(2, w) - 1.5, (h, w - 2)))
+    # a whole x reads its own pixel: an unknown neighbour leaves it known
+    r = np.ones((1, 4))
+    r[0, 2] = np.nan
+    v, inside = real_pairs.at_x_minus_d(r, np.ones((1, 4)))
+    assert v[0, 2] == 1.0 and inside[0, 1:].all()
+    # consistent: a plane at 2 px seen at 2 px by both views, apart from the 2 columns the right
+    # view does not see; a right map 1.5 px off is consistent nowhere
+    plane = np.full((4, 10), 2.0)
+    assert real_pairs.left_right_consistent(plane, plane) == pytest.approx(0.8)
+    assert real_pairs.left_right_consistent(plane, plane + 1.5) == 0.0
+    assert real_pairs.left_right_consistent(plane, plane + 1.0) == pytest.approx(0.8)
+    # photometric: a right view that is the left moved by 3 px warps back exactly at d = 3, and a
+    # grey step is seen where d is wrong
+    rng = np.random.default_rng(0)
+    left_image = rng.uniform(0, 255, (6, 40))
+    right_image = np.roll(left_image, -3, axis=1)
+    mean, above = real_pairs.photometric(left_image, right_image, np.full((6, 40), 3.0))
+    assert mean == pytest.approx(0.0, abs=1e-12) and above == 0.0
+    mean, above = real_pairs.photometric(left_image, right_image, np.full((6, 40), 5.0))
+    assert mean > 20 and above > 0.5
+
+
+def test_the_chessboard_room_is_scored_without_truth(pairs, tmp_path):
+    """The chessboard room calibrated and rectified (`rectify-chessboard`), then `consistency` on
+    one of its pairs at half size: both methods' measures within their ranges, and a model that
+    agrees with SGBM on most of SGBM's own matches."""
+    (tmp_path / "chessboard").symlink_to(pairs / "chessboard")
+    assert real_pairs.main(["rectify-chessboard", str(tmp_path)]) == 0
+    rectified = sorted(p.name for p in (tmp_path / "chessboard-rectified").iterdir())
+    # opencv-doc ships 13 pairs, numbered 01 to 14 without 10
+    assert rectified == [f"{n:02d}" for n in range(1, 15) if n != 10], rectified
+    one = tmp_path / "pairs" / "06"
+    one.mkdir(parents=True)
+    for name in ("im0.png", "im1.png"):
+        image = real_pairs.Image.open(tmp_path / "chessboard-rectified" / "06" / name)
+        assert image.size == (640, 480)
+        image.resize((320, 240), real_pairs.Image.Resampling.BOX).save(one / name)
+    o = run([RELEASE / "phasor-export", tmp_path / "model.onnx"])
+    assert o.returncode == 0, o.stderr
+    assert (
+        real_pairs.main(
+            [
+                "consistency",
+                str(tmp_path / "pairs"),
+                "--model",
+                str(tmp_path / "model.onnx"),
+                "--num-disp",
+                "96",
+                "--json",
+                str(tmp_path / "c.json"),
+            ]
+        )  # fmt: skip
+        == 0
+    )
+    table = json.loads((tmp_path / "c.json").read_text())
+    row = table["06"]
+    for method in ("phasornet", "sgbm"):
+        m = row[method]
+        assert 0 < m["lr_1px"] <= 1 and 0 <= m["photometric_over_10"] <= 1, (method, m)
+        assert 0 < m["photometric"] < 255, (method, m)
+    assert 0 < row["sgbm"]["matched"] < 1
+    # rectified, the two methods agree on most of SGBM's matches (the board is a repeated
+    # structure, so not on all)
+    assert row["phasornet"]["sgbm_agree_3px"] > 0.5, row

@@ -20,7 +20,7 @@ from safetensors import safe_open
 
 WEIGHTS = ROOT / "graphs" / "phasornet" / "weights"
 # each checkpoint, and the phasor-export arguments whose architecture it was trained for
-CHECKPOINTS = {"phasornet-real-v5": [], "phasornet-lite-real-v2": ["--variant", "lite"]}
+CHECKPOINTS = {"phasornet-real-v6": [], "phasornet-lite-real-v2": ["--variant", "lite"]}
 EPE_TOLERANCE = 0.005
 D1_TOLERANCE = 0.02
 

@@ -25,6 +25,7 @@ fn build(form: OpForm, weights: &mut Weights) -> phasor_graph::Graph {
             ops: form,
             size: None,
             probes: false,
+            peak: false,
         },
         weights,
     )
@@ -148,6 +149,7 @@ fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
         ops: OpForm::Custom,
         size: None,
         probes: true,
+        peak: false,
     };
     let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
     let path = save_temp(&g, "phasornet_lite");
@@ -213,6 +215,58 @@ fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
     assert!(
         (median - 3.0).abs() < 0.25 && within_1px > 0.9,
         "median {median} px, {within_1px:.3} within 1 px of the 3 px shift"
+    );
+}
+
+#[test]
+fn the_peak_is_the_finest_volumes_largest_softmax_weight() {
+    // `--peak`'s output after the four disparities, against exp(max - logsumexp) of the finest
+    // volume (the `c2f.cvr1` probe, at the padded size) in f64, cropped to the odd input.
+    // Tolerance: ReduceLogSumExp in float32 rounds the exponent by about
+    // (|max| + |lse|) * 2^-24 and sums D = 192 terms with about D * 2^-24 relative error: some
+    // 2e-5 of the value for exponents up to 100; 1e-4 leaves 5x. A wrong axis, crop or sign
+    // moves it by far more.
+    let shipped = &phasornet::shipped::CHECKPOINTS[1];
+    let opts = ExportOptions {
+        config: shipped.config().unwrap(),
+        ops: OpForm::Custom,
+        size: None,
+        probes: true,
+        peak: true,
+    };
+    let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
+    let path = save_temp(&g, "phasornet_peak");
+    let (h, w) = (35, 69);
+    let (l, r) = pair(&[1, 3, h, w], 5);
+    let mut s = Session::load(&path, Backend::Ort, &Options::default()).unwrap();
+    let out = s.run(&[l.view(), r.view()]).unwrap();
+    assert_eq!(out[4].0, "peak");
+    assert!(out[5..].iter().all(|(n, _)| n.starts_with("probe.")));
+    let peak = &out[4].1;
+    assert_eq!(peak.shape(), &[1, 1, h, w]);
+    let volume = &out.iter().find(|(n, _)| n == "probe.c2f.cvr1").unwrap().1;
+    let d = volume.shape()[1];
+    assert_eq!(d, shipped.config().unwrap().max_disp);
+    let mut worst = 0f64;
+    for y in 0..h {
+        for x in 0..w {
+            let v: Vec<f64> = (0..d).map(|k| volume[[0, k, y, x]] as f64).collect();
+            let m = v.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let want = 1.0 / v.iter().map(|x| (x - m).exp()).sum::<f64>();
+            let got = peak[[0, 0, y, x]] as f64;
+            worst = worst.max((got - want).abs() / want);
+        }
+    }
+    assert!(
+        worst < 1e-4,
+        "peak off exp(max - logsumexp) by {worst:e} of its value"
+    );
+    let values: Vec<f32> = peak.iter().copied().collect();
+    let spread =
+        values.iter().cloned().fold(0f32, f32::max) - values.iter().cloned().fold(1f32, f32::min);
+    assert!(
+        spread > 0.05,
+        "a peak that does not vary ({spread}) says nothing"
     );
 }
 

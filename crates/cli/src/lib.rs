@@ -132,11 +132,24 @@ pub fn save_model(g: &phasor_graph::Graph, path: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// What [`Stereo::run_files_keeping_left`] gives back.
+pub struct Ran {
+    pub disparity: Disparity,
+    /// The left image as the model read it.
+    pub left: Array4<f32>,
+    /// Whether the views look swapped.
+    pub swapped: bool,
+    /// Each pixel's confidence, 0 to 1, where asked for.
+    pub confidence: Option<Vec<f32>>,
+}
+
 /// A PhasorNet export loaded in one runtime, run on image pairs.
 pub struct Stereo {
     session: Session,
     model: PathBuf,
     output: usize,
+    /// The `peak` output's index, in an export made with `--peak`.
+    peak: Option<usize>,
     /// Seconds spent in the runtime so far, decoding and writing excluded.
     pub model_seconds: f64,
 }
@@ -153,10 +166,12 @@ impl Stereo {
         )
         .with_context(|| format!("loading {} with {backend}", model.display()))?;
         let output = Self::disparity_output(&session, model)?;
+        let peak = session.output_names().iter().position(|n| n == "peak");
         Ok(Stereo {
             session,
             model: model.to_path_buf(),
             output,
+            peak,
             model_seconds: 0.0,
         })
     }
@@ -201,16 +216,18 @@ impl Stereo {
 
     /// The full-resolution disparity of a pair of images.
     pub fn run_files(&mut self, left: &Path, right: &Path) -> anyhow::Result<Disparity> {
-        Ok(self.run_files_keeping_left(left, right)?.0)
+        Ok(self.run_files_keeping_left(left, right, false)?.disparity)
     }
 
-    /// [`Stereo::run_files`], also giving back the left image as the model read it, and whether
-    /// the views look swapped ([`pairs::looks_swapped`]).
+    /// [`Stereo::run_files`], also giving back the left image as the model read it, whether
+    /// the views look swapped ([`pairs::looks_swapped`]), and with `confidence` each pixel's
+    /// confidence (a second, mirrored run; the model needs its `peak` output).
     pub fn run_files_keeping_left(
         &mut self,
         left: &Path,
         right: &Path,
-    ) -> anyhow::Result<(Disparity, Array4<f32>, bool)> {
+        confidence: bool,
+    ) -> anyhow::Result<Ran> {
         let (l, r) = (read_rgb(left)?, read_rgb(right)?);
         if l.shape() != r.shape() {
             bail!(
@@ -224,14 +241,70 @@ impl Stereo {
             );
         }
         let swapped = pairs::looks_swapped(&l, &r).0;
-        let l = l.into_dyn();
-        let d = self.run(&l, &r.into_dyn())?;
-        let l = l.into_dimensionality().expect("read_rgb gives a 4-D array");
-        Ok((d, l, swapped))
+        let (l, r) = (l.into_dyn(), r.into_dyn());
+        let (disparity, peak) = self.run_with_peak(&l, &r)?;
+        let confidence = match (confidence, peak) {
+            (false, _) => None,
+            (true, Some(peak)) => Some(self.confidence(&l, &r, &disparity, &peak)?),
+            (true, None) => bail!("{}", self.no_peak()),
+        };
+        Ok(Ran {
+            disparity,
+            left: l.into_dimensionality().expect("read_rgb gives a 4-D array"),
+            swapped,
+            confidence,
+        })
+    }
+
+    /// Why a model without the `peak` output gives no confidence.
+    pub fn no_peak(&self) -> String {
+        format!(
+            "{}: has no `peak` output, which a confidence needs; export the model again with \
+             `phasor export --peak`",
+            self.model.display()
+        )
     }
 
     /// The disparity of one pair given as [1, 3, H, W] arrays.
     pub fn run(&mut self, left: &ArrayD<f32>, right: &ArrayD<f32>) -> anyhow::Result<Disparity> {
+        Ok(self.run_with_peak(left, right)?.0)
+    }
+
+    /// Whether the model has the `peak` output that [`Stereo::confidence`] needs.
+    pub fn has_peak(&self) -> bool {
+        self.peak.is_some()
+    }
+
+    /// Each pixel's confidence in `left_disparity`, the disparity of `left` and `right` (see
+    /// [`phasor_eval::confidence`]): runs the mirrored pair (both views flipped and swapped)
+    /// for the right view's disparity, and takes the peak from the pair's own run, `peak`.
+    pub fn confidence(
+        &mut self,
+        left: &ArrayD<f32>,
+        right: &ArrayD<f32>,
+        left_disparity: &Disparity,
+        peak: &[f32],
+    ) -> anyhow::Result<Vec<f32>> {
+        let flip = |a: &ArrayD<f32>| {
+            let mut a = a.clone();
+            a.invert_axis(ndarray::Axis(3));
+            a.as_standard_layout().into_owned()
+        };
+        let mut right_disparity = self
+            .run(&flip(right), &flip(left))
+            .context("the mirrored pair, for the left-right check")?;
+        phasor_eval::confidence::mirror(&mut right_disparity);
+        let diff = phasor_eval::confidence::left_right_difference(left_disparity, &right_disparity);
+        Ok(phasor_eval::confidence::confidence(Some(peak), &diff))
+    }
+
+    /// [`Stereo::run`], also giving back the `peak` output at the disparity's size where the
+    /// model has one.
+    pub fn run_with_peak(
+        &mut self,
+        left: &ArrayD<f32>,
+        right: &ArrayD<f32>,
+    ) -> anyhow::Result<(Disparity, Option<Vec<f32>>)> {
         let shape = left.shape().to_vec();
         if shape.len() != 4 || shape[0] != 1 || shape[1] != 3 || right.shape() != shape {
             bail!(
@@ -243,17 +316,43 @@ impl Stereo {
         let started = std::time::Instant::now();
         let out = self.session.run(&[left.view(), right.view()]);
         self.model_seconds += started.elapsed().as_secs_f64();
-        let mut out = out.with_context(|| {
+        let out = out.with_context(|| {
             format!(
                 "running {} with {}",
                 self.model.display(),
                 self.session.backend()
             )
         })?;
-        let d = out.swap_remove(self.output).1;
+        let d = &out[self.output].1;
         Self::check_disparity_shape(&self.model, &shape, d.shape())?;
         let (h, w) = (d.shape()[2], d.shape()[3]);
-        Ok(Disparity::new(w, h, d.iter().copied().collect()))
+        let peak = match self.peak {
+            Some(i) => Some(self.peak_at(&out[i].1, w, h)?),
+            None => None,
+        };
+        Ok((Disparity::new(w, h, d.iter().copied().collect()), peak))
+    }
+
+    /// The `peak` output as one value per disparity pixel: GCFRM at 1/2 (`refine_scale` 2) gives
+    /// it at half size, and each value then covers its 2x2 pixels.
+    fn peak_at(&self, p: &ArrayD<f32>, w: usize, h: usize) -> anyhow::Result<Vec<f32>> {
+        let s = p.shape();
+        let scale = (s.len() == 4 && s[0] == 1 && s[1] == 1 && s[3] > 0)
+            .then(|| w.div_ceil(s[3]))
+            .filter(|&k| k > 0 && h.div_ceil(k) == s[2] && w.div_ceil(k) == s[3]);
+        let Some(k) = scale else {
+            bail!(
+                "{}: its `peak` output has shape {s:?} for a {w}x{h} disparity; [1, 1, H, W] at \
+                 the disparity's size or a fraction of it is expected",
+                self.model.display()
+            );
+        };
+        let p = p.as_standard_layout();
+        let p = p.as_slice().expect("standard layout");
+        let pw = s[3];
+        Ok((0..h * w)
+            .map(|i| p[(i / w / k) * pw + (i % w) / k])
+            .collect())
     }
 }
 

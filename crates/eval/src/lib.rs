@@ -2,6 +2,7 @@
 //! ([`formats`]), their folder layouts ([`datasets`]), and synthetic pairs with exact ground
 //! truth ([`synth`]).
 
+pub mod confidence;
 pub mod datasets;
 pub mod formats;
 pub mod metrics;

@@ -48,6 +48,9 @@ pub struct ExportOptions {
     /// Also output internal tensors (features, volumes, both GCFRM streams) under their
     /// [`PROBES`] names, at the padded size, for checks against the PyTorch twin.
     pub probes: bool,
+    /// Also output `peak`: the finest cost volume's largest softmax weight at each pixel, 1/D
+    /// to 1, which `phasor infer --confidence` combines with a left-right check.
+    pub peak: bool,
 }
 
 /// The internal tensors `probes` adds as outputs, prefixed `probe.`; the twin returns the
@@ -98,7 +101,7 @@ pub fn build(opts: &ExportOptions, weights: &mut Weights) -> std::result::Result
     if opts.probes {
         net.probes = Some(Vec::new());
     }
-    net.phasornet(opts.size)?;
+    net.phasornet(opts.size, opts.peak)?;
     Ok(net.g)
 }
 
@@ -201,7 +204,21 @@ impl Net<'_> {
             .slice(x, &[(2, Dim::from(0i64), hc), (3, Dim::from(0i64), wc)])
     }
 
-    pub fn phasornet(&mut self, size: Option<(usize, usize)>) -> Result<()> {
+    /// The largest softmax weight over a volume's hypotheses, `exp(max - logsumexp)`: standard
+    /// ops that read the volume twice and write one value per position (C2FCVR's cost, in
+    /// `phasor bench`).
+    fn peak(&mut self, cv: Value) -> Result<Value> {
+        self.scoped("c2f", |n| {
+            n.scoped("peak", |n| {
+                let m = n.g.reduce_max(cv, &[1], true)?;
+                let lse = n.g.reduce_log_sum_exp(cv, &[1], true)?;
+                let x = n.g.sub(m, lse)?;
+                n.g.exp(x)
+            })
+        })
+    }
+
+    pub fn phasornet(&mut self, size: Option<(usize, usize)>, peak: bool) -> Result<()> {
         let (h, w) = match size {
             Some((h, w)) => (Dim::from(h), Dim::from(w)),
             None => (Dim::sym("H"), Dim::sym("W")),
@@ -223,6 +240,7 @@ impl Net<'_> {
             _ => self.average_pool_2(feats[0].0)?,
         };
         let (cv1, [d4, d2, d1]) = self.c2f(cv4, [finest, feats[1].0, feats[2].0])?;
+        let peak = peak.then(|| self.peak(cv1)).transpose()?;
         let d = self.refine(cv1, finest, d1)?;
         let out = self.crop(d, &h, &w, 1)?;
         self.g.output(out, "disparity")?;
@@ -233,6 +251,10 @@ impl Net<'_> {
         ] {
             let c = self.crop(v, &h, &w, s)?;
             self.g.output(c, name)?;
+        }
+        if let Some(p) = peak {
+            let c = self.crop(p, &h, &w, scale)?;
+            self.g.output(c, "peak")?;
         }
         for (name, v) in self.probes.take().unwrap_or_default() {
             self.g.output(v, &format!("probe.{name}"))?;

@@ -30,7 +30,7 @@ macro_rules! shipped {
 
 /// The default architecture's checkpoint, then `lite`'s.
 pub static CHECKPOINTS: [Shipped; 2] = [
-    shipped!("phasornet-real-v5"),
+    shipped!("phasornet-real-v6"),
     shipped!("phasornet-lite-real-v2"),
 ];
 

@@ -15,6 +15,14 @@ pub struct DepthArgs {
     /// The left image, for the point cloud's colours (its size must be the disparity's)
     #[arg(long, value_name = "IMAGE")]
     left: Option<PathBuf>,
+    /// A confidence map of the disparity (`phasor infer --confidence`: 16-bit .png, .npy or
+    /// .pfm), with --min-confidence
+    #[arg(long, value_name = "FILE", requires = "min_confidence")]
+    confidence: Option<PathBuf>,
+    /// Pixels whose confidence is below T (0 to 1) get no depth and no point
+    #[arg(long, value_name = "T", requires = "confidence",
+          value_parser = crate::commands::infer::parse_threshold)]
+    min_confidence: Option<f32>,
     #[command(flatten)]
     camera: CameraArgs,
 }
@@ -29,11 +37,27 @@ pub fn run(a: DepthArgs) -> anyhow::Result<()> {
     }
     let mut inputs: Vec<&Path> = vec![&a.disparity];
     inputs.extend(a.left.as_deref());
+    inputs.extend(a.confidence.as_deref());
     inputs.extend(a.camera.inputs());
     let targets = a.camera.targets(None);
     crate::refuse_overwriting(&inputs, &targets.paths().collect::<Vec<_>>())?;
     let camera = a.camera.load()?;
-    let d = phasor_eval::formats::read_disparity(&a.disparity)?;
+    let mut d = phasor_eval::formats::read_disparity(&a.disparity)?;
+    if let (Some(path), Some(t)) = (&a.confidence, a.min_confidence) {
+        let c = phasor_eval::confidence::read(path)?;
+        if (c.width, c.height) != (d.width, d.height) {
+            bail!(
+                "--confidence {} is {}x{} but the disparity {} is {}x{}",
+                path.display(),
+                c.width,
+                c.height,
+                a.disparity.display(),
+                d.width,
+                d.height
+            );
+        }
+        phasor_eval::confidence::mask_below(&mut d, &c.data, t);
+    }
     let rgb = match (&a.left, a.camera.wants_colours()) {
         (Some(left), true) => {
             let image = crate::read_colours(left)?;

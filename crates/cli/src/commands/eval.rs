@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use phasor_eval::{datasets, formats, metrics, Metrics};
+use phasor_eval::{confidence, datasets, formats, metrics, Metrics};
 
 use super::{BackendArg, ThreadArgs};
 
@@ -47,7 +47,28 @@ pub struct EvalArgs {
     /// Datasets: no progress bar (it is drawn only where stderr is a terminal)
     #[arg(long)]
     quiet: bool,
+    /// Datasets: also the sparsification curve, D1 over the most confident 100%, 95%, ... 5%
+    /// of the pixels. With --model each pair runs twice (the mirrored pair's left-right check)
+    /// and the model needs its `peak` output; with --pred-dir the maps come from
+    /// --confidence-dir
+    #[arg(long, requires = "dataset")]
+    sparsification: bool,
+    /// With --sparsification: also D1 and the share kept over the pixels whose confidence is at
+    /// least T (0 to 1)
+    #[arg(long, value_name = "T", requires = "sparsification",
+          value_parser = crate::commands::infer::parse_threshold)]
+    min_confidence: Option<f32>,
+    /// With --pred-dir and --sparsification: DIR/<sample>.png (16-bit), .npy or .pfm, each
+    /// prediction's confidence
+    #[arg(long, value_name = "DIR", requires_all = ["pred_dir", "sparsification"])]
+    confidence_dir: Option<PathBuf>,
 }
+
+/// The shares of the sparsification curve: 100% to 5% in steps of 5%.
+const KEPT: [f64; 20] = [
+    1.0, 0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2,
+    0.15, 0.1, 0.05,
+];
 
 const HEADER: [&str; 11] = [
     "image", "pixels", "EPE", "RMS", "Bad0.5", "Bad1", "Bad2", "Bad3", "Bad4", "D1", "D1-edge",
@@ -153,19 +174,48 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         (None, Some(_)) => None,
         (None, None) => bail!("give --model or --pred-dir with --dataset and --root"),
     };
+    if a.sparsification {
+        match &stereo {
+            Some(st) if !st.has_peak() => bail!("--sparsification: {}", st.no_peak()),
+            None if a.confidence_dir.is_none() => {
+                bail!("--sparsification with --pred-dir needs --confidence-dir")
+            }
+            _ => {}
+        }
+    }
     let bar = crate::progress(samples.len(), a.quiet);
     let mut results = Vec::new();
+    let mut scored = Vec::new();
     for s in &samples {
         bar.set_message(s.name.clone());
-        let pred = match (&mut stereo, &a.pred_dir) {
-            (Some(stereo), _) => stereo
-                .run_files(&s.left, &s.right)
-                .with_context(|| format!("sample {}", s.name))?,
-            (None, Some(dir)) => read_prediction(dir, &s.name)?,
+        let (pred, confidence) = match (&mut stereo, &a.pred_dir) {
+            (Some(stereo), _) => {
+                let ran = stereo
+                    .run_files_keeping_left(&s.left, &s.right, a.sparsification)
+                    .with_context(|| format!("sample {}", s.name))?;
+                (ran.disparity, ran.confidence)
+            }
+            (None, Some(dir)) => {
+                let pred = read_prediction(dir, &s.name)?;
+                let c = match &a.confidence_dir {
+                    Some(cd) => Some(read_confidence(cd, &s.name, &pred)?),
+                    None => None,
+                };
+                (pred, c)
+            }
             (None, None) => unreachable!("checked above"),
         };
         let m = score(&pred, &s.gt, s.mask.as_deref())
             .with_context(|| format!("scoring {}", s.name))?;
+        if let Some(c) = &confidence {
+            let g = formats::read_disparity(&s.gt)?;
+            let mask = s
+                .mask
+                .as_deref()
+                .map(|m| mask_of(m, g.width, g.height))
+                .transpose()?;
+            scored.extend(confidence::scored_pixels(&pred, &g, mask.as_deref(), c));
+        }
         results.push((s.name.clone(), m));
         bar.inc(1);
     }
@@ -182,10 +232,37 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         results.len(),
         dataset.headline()
     );
+    let curve = a
+        .sparsification
+        .then(|| confidence::sparsification(&scored, &KEPT));
+    let at_threshold = a.min_confidence.map(|t| confidence::above(&scored, t));
+    if let Some(curve) = &curve {
+        println!("sparsification (the most confident pixels kept):");
+        println!("{:>6}  {:>10}  {:>6}", "kept", "confidence", "D1");
+        for p in curve {
+            println!(
+                "{:>5.1}%  {:>10.4}  {:>5.2}%",
+                100.0 * p.kept,
+                p.threshold,
+                p.d1
+            );
+        }
+    }
+    match (a.min_confidence, &at_threshold) {
+        (Some(t), Some(Some(p))) => println!(
+            "confidence at least {t}: {:.2}% of the pixels kept, D1 {:.2}% over them",
+            100.0 * p.kept,
+            p.d1
+        ),
+        (Some(t), Some(None)) => println!("confidence at least {t}: no pixel kept"),
+        _ => {}
+    }
     if let Some(p) = a.json.as_ref().filter(|p| p.as_os_str() != "-") {
         let doc = serde_json::json!({
             "dataset": ds, "root": root, "split": a.split.clone().unwrap_or_else(|| dataset.splits()[0].to_string()),
             "model": a.model, "predictions": a.pred_dir, "images": results.iter().map(|(n, m)| json_of(n, m)).collect::<Vec<_>>(), "total": json_of("total", &total),
+            "sparsification": curve,
+            "min_confidence": at_threshold.map(|p| serde_json::json!({"threshold": a.min_confidence, "kept": p})),
         });
         phasor_io::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())
             .with_context(|| format!("cannot write {}", p.display()))?;
@@ -218,4 +295,39 @@ fn read_prediction(dir: &Path, name: &str) -> anyhow::Result<phasor_eval::Dispar
                 .join(", ")
         ),
     }
+}
+
+/// The confidence of sample `name`'s prediction in `dir`: the first of `name`.png, .npy and .pfm,
+/// at the prediction's size.
+fn read_confidence(
+    dir: &Path,
+    name: &str,
+    pred: &phasor_eval::Disparity,
+) -> anyhow::Result<Vec<f32>> {
+    let tried: Vec<PathBuf> = ["png", "npy", "pfm"]
+        .iter()
+        .map(|e| dir.join(format!("{name}.{e}")))
+        .collect();
+    let Some(p) = tried.iter().find(|p| p.is_file()) else {
+        bail!(
+            "--confidence-dir: no confidence for sample {name} (looked for {})",
+            tried
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    };
+    let c = confidence::read(p)?;
+    if (c.width, c.height) != (pred.width, pred.height) {
+        bail!(
+            "{} is {}x{} but its prediction is {}x{}",
+            p.display(),
+            c.width,
+            c.height,
+            pred.width,
+            pred.height
+        );
+    }
+    Ok(c.data)
 }

@@ -78,6 +78,10 @@ pub struct ExportArgs {
     /// the padded size, to compare with the PyTorch twin (see docs/training.md)
     #[arg(long)]
     probes: bool,
+    /// Also output `peak`: the finest cost volume's largest softmax weight per pixel (1/D to 1),
+    /// which `phasor infer --confidence` needs; it costs two more reads of that volume
+    #[arg(long)]
+    peak: bool,
 }
 
 fn print_summary(
@@ -170,6 +174,7 @@ pub fn run(args: ExportArgs, prog: &str) -> anyhow::Result<()> {
         ops: form,
         size,
         probes: args.probes,
+        peak: args.peak,
     };
     let mut g = phasornet::build(&opts, &mut weights).map_err(anyhow::Error::msg)?;
     let used = weights.finish().map_err(|e| match args.list_mismatches {

@@ -60,8 +60,28 @@ pub struct InferArgs {
     /// Batch: no progress bar (it is drawn only where stderr is a terminal)
     #[arg(long)]
     quiet: bool,
+    /// Also write each pixel's confidence, 0 to 1, as a 16-bit PNG (65535 is 1), .npy or .pfm:
+    /// the finest cost volume's peak times a left-right check against the mirrored pair, which
+    /// runs the model a second time. The model needs its `peak` output (`phasor export
+    /// --peak`); one pair only
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["left_dir", "list"])]
+    confidence: Option<PathBuf>,
+    /// Make the pixels whose confidence is below T (0 to 1) unknown in every output: NaN in PFM
+    /// and npy, 0 in a KITTI PNG, black in --color, no point in the PLY and no depth. Runs the
+    /// second pass, as --confidence does
+    #[arg(long, value_name = "T", value_parser = parse_threshold)]
+    min_confidence: Option<f32>,
     #[command(flatten)]
     camera: CameraArgs,
+}
+
+/// A confidence threshold: a number from 0 to 1.
+pub fn parse_threshold(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(t) if (0.0..=1.0).contains(&t) => Ok(t),
+        Ok(t) => Err(format!("a confidence is from 0 to 1, got {t}")),
+        Err(_) => Err(format!("expected a number from 0 to 1, got `{s}`")),
+    }
 }
 
 /// What one pair writes besides its disparity.
@@ -77,6 +97,10 @@ struct Extras<'a> {
     say: bool,
     /// Whether to print the pair's JSON report on stdout.
     json: bool,
+    /// Where to write the confidence map.
+    confidence: Option<&'a Path>,
+    /// Pixels below this confidence become unknown.
+    min_confidence: Option<f32>,
 }
 
 /// Writes the disparity, and its colour view, depth and cloud if asked, all or nothing.
@@ -93,10 +117,18 @@ fn write_output(
         targets,
         say,
         json,
+        confidence,
+        min_confidence,
     } = extras;
     let started = std::time::Instant::now();
     let model_before = stereo.model_seconds;
-    let (d, left_image, swapped) = stereo.run_files_keeping_left(left, right)?;
+    let wants_confidence = confidence.is_some() || min_confidence.is_some();
+    let ran = stereo.run_files_keeping_left(left, right, wants_confidence)?;
+    let (mut d, left_image, swapped) = (ran.disparity, ran.left, ran.swapped);
+    let unknown_below = match (&ran.confidence, min_confidence) {
+        (Some(c), Some(t)) => Some(phasor_eval::confidence::mask_below(&mut d, c, t)),
+        _ => None,
+    };
     if swapped {
         eprintln!(
             "phasor: warning: {} and {} look swapped: the right view's content lies to the right \
@@ -108,6 +140,13 @@ fn write_output(
     }
     let bytes = phasor_eval::formats::encode_disparity(out, &d)?;
     let mut files: Vec<(&Path, &[u8])> = vec![(out, &bytes)];
+    let confidence_bytes = match (confidence, &ran.confidence) {
+        (Some(p), Some(c)) => Some(phasor_eval::confidence::encode(p, d.width, d.height, c)?),
+        _ => None,
+    };
+    if let (Some(p), Some(b)) = (confidence, &confidence_bytes) {
+        files.push((p, b));
+    }
     let geometry = camera
         .map(|camera| {
             let rgb = camera
@@ -141,6 +180,11 @@ fn write_output(
             "height": d.height,
             "swapped": swapped,
             "disparity": summary(&d.data),
+            "confidence": ran.confidence.as_ref().map(|c| serde_json::json!({
+                "mean": c.iter().map(|&v| v as f64).sum::<f64>() / c.len().max(1) as f64,
+                "min_confidence": min_confidence,
+                "unknown_below": unknown_below,
+            })),
             "seconds": {
                 "model": stereo.model_seconds - model_before,
                 "total": started.elapsed().as_secs_f64(),
@@ -241,6 +285,19 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     if let Some(c) = &a.color {
         outputs.push(c);
     }
+    if let Some(c) = &a.confidence {
+        outputs.push(c);
+        if !matches!(
+            phasor_eval::formats::extension(c).as_str(),
+            "png" | "npy" | "pfm"
+        ) {
+            bail!(
+                "--confidence {}: a confidence map is written as .png (16-bit), .npy or .pfm; \
+                 give one of those names",
+                c.display()
+            );
+        }
+    }
     // each pair's depth and cloud, named as its disparity in batch mode
     let targets: Vec<camera::Targets> = jobs
         .iter()
@@ -305,6 +362,12 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             return Err(e);
         }
     };
+    if (a.confidence.is_some() || a.min_confidence.is_some()) && !stereo.has_peak() {
+        if let Some(d) = new_folder {
+            let _ = std::fs::remove_dir(d);
+        }
+        bail!("{}", stereo.no_peak());
+    }
     if batch {
         a.camera.create_folders()?;
     }
@@ -318,6 +381,8 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             targets: &targets[0],
             say: true,
             json: a.json,
+            confidence: a.confidence.as_deref(),
+            min_confidence: a.min_confidence,
         };
         return write_output(&mut stereo, (l, r, o), extras);
     }
@@ -334,6 +399,8 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             targets: t,
             say: i == 0,
             json: a.json,
+            confidence: None,
+            min_confidence: a.min_confidence,
         };
         bar.suspend(|| write_output(&mut stereo, (l, r, o), extras))?;
         bar.inc(1);

@@ -86,7 +86,7 @@ fn the_default_export_is_symbolic_and_carries_its_metadata() {
     assert_eq!(m.metadata("ai.phasornet.version"), Some("1"));
     let weights = m.metadata("phasornet.weights").unwrap();
     assert!(
-        weights.starts_with("shipped:phasornet-real-v5 (trained by phasor-train"),
+        weights.starts_with("shipped:phasornet-real-v6 (trained by phasor-train"),
         "{weights}"
     );
     // the per-pixel FLOPs that `phasor bench` reads, at 384x1248, equal the --summary total
@@ -419,7 +419,7 @@ fn the_default_weights_are_the_shipped_checkpoints_and_seed_or_variant_opt_out()
     let o = export(&[other.to_str().unwrap(), "--variant", "no-pac"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(
-        "warning: no shipped checkpoint (phasornet-real-v5, phasornet-lite-real-v2) was trained for this architecture"
+        "warning: no shipped checkpoint (phasornet-real-v6, phasornet-lite-real-v2) was trained for this architecture"
     ), "{}", stderr(&o));
     assert_eq!(load(&other).metadata("phasornet.weights"), Some("seeded:0"));
     let o = export(&[
@@ -575,7 +575,7 @@ fn phasor_export_and_the_alias_write_the_same_bytes_and_say_their_version() {
         for part in [
             "ONNX opset 20",
             "ai.phasornet version 1",
-            "phasornet-real-v5 (the `default`",
+            "phasornet-real-v6 (the `default`",
         ] {
             assert!(text.contains(part), "{name}: {part:?} in {text}");
         }

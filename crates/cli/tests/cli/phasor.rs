@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-fn phasor(args: &[&str]) -> Output {
+pub(crate) fn phasor(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_phasor"))
         .args(args)
         .output()
@@ -11,7 +11,7 @@ fn phasor(args: &[&str]) -> Output {
 }
 
 /// A folder for one test's files, removed when the test ends.
-fn scratch() -> tempfile::TempDir {
+pub(crate) fn scratch() -> tempfile::TempDir {
     tempfile::Builder::new()
         .prefix("phasor-cli-tests-")
         .tempdir()
@@ -38,7 +38,7 @@ fn eval_dataset(
     phasor(&args)
 }
 
-fn text(o: &Output) -> (String, String) {
+pub(crate) fn text(o: &Output) -> (String, String) {
     (
         String::from_utf8_lossy(&o.stdout).into_owned(),
         String::from_utf8_lossy(&o.stderr).into_owned(),
@@ -86,7 +86,7 @@ fn single_files_print_a_table_or_json() {
 }
 
 /// Two 64x96 synthetic scenes (foreground disparities up to 24 px) in `dir/synth`.
-fn two_scenes(dir: &std::path::Path) -> PathBuf {
+pub(crate) fn two_scenes(dir: &std::path::Path) -> PathBuf {
     let root = dir.join("synth");
     let o = phasor(&[
         "synth",
@@ -255,7 +255,7 @@ fn missing_inputs_are_clear_errors() {
     assert!(!text(&o).1.contains("panicked"));
 }
 
-fn exported(dir: &std::path::Path, name: &str, extra: &[&str]) -> PathBuf {
+pub(crate) fn exported(dir: &std::path::Path, name: &str, extra: &[&str]) -> PathBuf {
     let model = dir.join(name);
     let mut args = vec![model.to_str().unwrap()];
     args.extend_from_slice(extra);
@@ -325,7 +325,12 @@ fn infer_writes_every_format_for_any_image_kind() {
 /// A textured left view and its right view with the texture moved `shift` px to the left, each
 /// frame of a sequence its own pair (so a frame read from the wrong folder or the wrong index
 /// gives another disparity).
-fn shifted_pair(w: u32, h: u32, shift: u32, seed: u32) -> (image::RgbImage, image::RgbImage) {
+pub(crate) fn shifted_pair(
+    w: u32,
+    h: u32,
+    shift: u32,
+    seed: u32,
+) -> (image::RgbImage, image::RgbImage) {
     // random 3x3 blocks: features at every scale the network matches at, none periodic
     let texture = |x: u32, y: u32| {
         let (bx, by) = (x / 3, y / 3);

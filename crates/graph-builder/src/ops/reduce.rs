@@ -96,6 +96,10 @@ impl Graph {
     pub fn reduce_max(&mut self, x: Value, axes: &[i64], keepdims: bool) -> Result<Value> {
         self.reduce("ReduceMax", x, axes, keepdims)
     }
+    /// `log(sum(exp(x)))` over `axes`, which runtimes compute without overflow.
+    pub fn reduce_log_sum_exp(&mut self, x: Value, axes: &[i64], keepdims: bool) -> Result<Value> {
+        self.reduce("ReduceLogSumExp", x, axes, keepdims)
+    }
 
     /// `ArgMax` along `axis`: the first index of the largest value, int64.
     pub fn argmax(&mut self, x: Value, axis: i64, keepdims: bool) -> Result<Value> {

@@ -3,6 +3,8 @@ on them: a PhasorNet export against OpenCV SGBM on the same pairs.
 
     .venv/bin/python graphs/phasornet/python/tools/real_pairs.py fetch DEST
     .venv/bin/python graphs/phasornet/python/tools/real_pairs.py score DEST --model M.onnx [--json F] [--markdown F]
+    .venv/bin/python graphs/phasornet/python/tools/real_pairs.py rectify-chessboard DEST
+    .venv/bin/python graphs/phasornet/python/tools/real_pairs.py consistency DIR --model M.onnx [--json F]
 
 The pairs are TEST DATA ONLY: never textures, never training data, never used to choose a
 checkpoint or a setting.
@@ -25,6 +27,19 @@ they span at most k px: a block across a depth edge has no single disparity.
 `score` runs `phasor eval` on the model at each size, and SGBM (tools/sgbm_baseline.py, the
 row-filled baseline, numDisparities the next multiple of 16 above each size's largest truth)
 scored the same way.
+
+Pairs without truth (a camera's own) are scored by what the views say of each other, for the
+model and for SGBM (row-filled, as above) alike (`consistency`, over DIR/<pair>/im0.png, im1.png):
+- left-right consistent: the share of the left view's pixels whose disparity d agrees within 1 px
+  with the right view's disparity at x - d (read by linear interpolation), the right view's map
+  coming from the mirrored pair (both views flipped and swapped, the result flipped back); a
+  pixel whose x - d leaves the right view is not consistent;
+- photometric error: the mean |left - right warped by d| in grey levels (0-255, luminance), and
+  the share above 10, over the pixels whose x - d lies in the right view;
+- agreement with SGBM: on the pixels SGBM itself matched (before the fill), the share the model
+  puts within 3 px of SGBM.
+`rectify-chessboard` calibrates DEST/chessboard (tools/calibrate.py, 9x6 corners) and rectifies its
+13 pairs with `phasor rectify --alpha 0` into DEST/chessboard-rectified/<pair>/, for `consistency`.
 """
 
 from __future__ import annotations
@@ -208,6 +223,158 @@ def score(dest: Path, model: Path, backend: str, threads: int) -> dict:
     return table
 
 
+def grey(path: Path) -> np.ndarray:
+    """An image's luminance in 0..255 as float64 (a grey image as it is)."""
+    return np.asarray(Image.open(path).convert("L"), dtype=np.float64)
+
+
+def at_x_minus_d(values: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`values[y, x - d[y, x]]` by linear interpolation along the row, and where x - d lies in
+    the row (its first to its last pixel's centre) with a finite d."""
+    h, w = d.shape
+    xr = np.arange(w)[None, :] - d
+    inside = np.isfinite(xr) & (xr >= 0) & (xr <= w - 1)
+    xr = np.where(inside, xr, 0.0)
+    i = np.floor(xr).astype(np.int64)
+    t = xr - i
+    j = np.minimum(i + 1, w - 1)
+    rows = np.arange(h)[:, None]
+    a, b = values[rows, i], values[rows, j]
+    # a whole x reads its own pixel alone, so an unknown neighbour does not void it
+    out = np.where(t > 0, a * (1 - t) + b * t, a)
+    return out, inside
+
+
+def left_right_consistent(left: np.ndarray, right: np.ndarray) -> float:
+    """The share of the left map's pixels within 1 px of the right map at x - d."""
+    r, inside = at_x_minus_d(right, left)
+    with np.errstate(invalid="ignore"):
+        ok = inside & np.isfinite(r) & (np.abs(left - r) <= 1.0)
+    return float(ok.mean())
+
+
+def photometric(left_image: np.ndarray, right_image: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """The mean |left - right warped by d| and the share above 10 grey levels, where x - d is in
+    the right view."""
+    warped, inside = at_x_minus_d(right_image, d)
+    if not inside.any():
+        return math.nan, math.nan
+    err = np.abs(left_image - warped)[inside]
+    return float(err.mean()), float((err > 10).mean())
+
+
+def model_maps(model: Path, left: Path, right: Path, threads: int) -> tuple[np.ndarray, np.ndarray]:
+    """The model's left disparity, and its right view's from the mirrored pair."""
+    with tempfile.TemporaryDirectory() as t:
+        t = Path(t)
+        flipped = []
+        for name, src in (("fr.png", right), ("fl.png", left)):
+            Image.open(src).transpose(Image.Transpose.FLIP_LEFT_RIGHT).save(t / name)
+            flipped.append(t / name)
+        maps = []
+        for pair, out in (((left, right), t / "l.pfm"), (tuple(flipped), t / "r.pfm")):
+            run = subprocess.run(
+                [str(PHASOR), "infer", "--model", str(model), str(pair[0]), str(pair[1]), "-o", str(out),
+                 "--threads", str(threads)],
+                capture_output=True, text=True,
+            )  # fmt: skip
+            if run.returncode != 0:
+                raise PhotoError(f"phasor infer {pair[0]}: {run.stderr.strip()}")
+            maps.append(read_pfm(out))
+    return maps[0], maps[1][:, ::-1].copy()
+
+
+def sgbm_maps(left: Path, right: Path, num_disp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SGBM's row-filled left and right maps (the right from the mirrored pair), and the pixels it
+    matched in the left view."""
+    import importlib.util
+
+    import cv2
+
+    # the baseline's own settings, from this folder (no package: loaded by its path)
+    spec = importlib.util.spec_from_file_location("sgbm_baseline", Path(__file__).with_name("sgbm_baseline.py"))
+    baseline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(baseline)
+    fill_background, sgbm = baseline.fill_background, baseline.sgbm
+
+    lv, rv = cv2.imread(str(left)), cv2.imread(str(right))
+    if lv is None or rv is None:
+        raise PhotoError(f"{left.parent}: cannot read its images")
+    matcher = sgbm(num_disp)
+    dl = matcher.compute(lv, rv).astype(np.float32) / 16.0  # fixed point, 4 fraction bits
+    dr = matcher.compute(rv[:, ::-1].copy(), lv[:, ::-1].copy()).astype(np.float32) / 16.0
+    return fill_background(dl), fill_background(dr)[:, ::-1].copy(), dl >= 0
+
+
+def consistency(root: Path, model: Path, num_disp: int, threads: int) -> dict:
+    """The measures without truth, per pair of ROOT, for the model and for SGBM."""
+    pairs = sorted(p for p in root.iterdir() if (p / "im0.png").exists()) if root.is_dir() else []
+    if not pairs:
+        raise PhotoError(f"{root}: no <pair>/im0.png")
+    table = {}
+    for p in pairs:
+        left, right = p / "im0.png", p / "im1.png"
+        gl, gr = grey(left), grey(right)
+        ml, mr = model_maps(model, left, right, threads)
+        sl, sr, matched = sgbm_maps(left, right, num_disp)
+        row = {}
+        for name, (dl, dr) in (("phasornet", (ml, mr)), ("sgbm", (sl, sr))):
+            mean, above = photometric(gl, gr, dl)
+            row[name] = {"lr_1px": left_right_consistent(dl, dr), "photometric": mean, "photometric_over_10": above}
+        with np.errstate(invalid="ignore"):
+            near = np.abs(ml - sl) <= 3.0
+        row["phasornet"]["sgbm_agree_3px"] = float(near[matched].mean()) if matched.any() else math.nan
+        row["sgbm"]["matched"] = float(matched.mean())
+        table[p.name] = row
+    return table
+
+
+def consistency_markdown(table: dict, model: str) -> str:
+    lines = [
+        f"| pair | {model}: left-right within 1 px | photometric error | share > 10 | within 3 px of SGBM's "
+        "matches | SGBM: left-right within 1 px | photometric error | share > 10 |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    rows = list(table.items())
+    mean = {k: {m: float(np.mean([r[k][m] for _, r in rows])) for m in rows[0][1][k]} for k in ("phasornet", "sgbm")}
+    for name, r in rows + [("mean", mean)]:
+        m, s = r["phasornet"], r["sgbm"]
+        lines.append(
+            f"| {name} | {100 * m['lr_1px']:.1f}% | {m['photometric']:.2f} | {100 * m['photometric_over_10']:.1f}% | "
+            f"{100 * m['sgbm_agree_3px']:.1f}% | {100 * s['lr_1px']:.1f}% | {s['photometric']:.2f} | "
+            f"{100 * s['photometric_over_10']:.1f}% |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def rectify_chessboard(dest: Path) -> Path:
+    """Calibrates DEST/chessboard once and rectifies each of its pairs into
+    DEST/chessboard-rectified/<NN>/im0.png, im1.png."""
+    board = dest / "chessboard"
+    rig, out = dest / "chessboard-rig", dest / "chessboard-rectified"
+    rig.mkdir(parents=True, exist_ok=True)
+    run = subprocess.run(
+        [sys.executable, str(Path(__file__).with_name("calibrate.py")), str(board / "left*.jpg"),
+         str(board / "right*.jpg"), "--board", "9x6", "--square", "25", "--unit", "mm", "-o", str(rig)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    if run.returncode != 0:
+        raise PhotoError(f"calibrate.py {board}: {run.stderr.strip()}")
+    for left in sorted(board.glob("left*.jpg")):
+        n = left.stem.removeprefix("left")
+        pair = out / n
+        pair.mkdir(parents=True, exist_ok=True)
+        run = subprocess.run(
+            [str(PHASOR), "rectify", "--calib", str(rig / "intrinsics.yml"), "--calib", str(rig / "extrinsics.yml"),
+             str(left), str(board / f"right{n}.jpg"), "-o", str(pair / "im0.png"), str(pair / "im1.png"),
+             "--alpha", "0"],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        if run.returncode != 0:
+            raise PhotoError(f"phasor rectify {left}: {run.stderr.strip()}")
+    return out
+
+
 def markdown(table: dict, model: str) -> str:
     lines = [
         f"| pair | size | {model}: EPE (px) | D1 (%) | Bad 2 (%) | SGBM: EPE (px) | D1 (%) | Bad 2 (%) |",
@@ -235,17 +402,35 @@ def main(argv=None) -> int:
     s.add_argument("--threads", type=int, default=2)
     s.add_argument("--json", type=Path)
     s.add_argument("--markdown", type=Path)
+    r = sub.add_parser("rectify-chessboard")
+    r.add_argument("dest", type=Path)
+    c = sub.add_parser("consistency")
+    c.add_argument("dest", type=Path, help="a folder of rectified pairs, <pair>/im0.png and im1.png")
+    c.add_argument("--model", type=Path, required=True)
+    c.add_argument("--num-disp", type=int, default=192, help="SGBM's numDisparities, a multiple of 16")
+    c.add_argument("--threads", type=int, default=2)
+    c.add_argument("--json", type=Path)
+    c.add_argument("--markdown", type=Path)
     a = p.parse_args(argv)
+    if a.command == "consistency" and (a.num_disp <= 0 or a.num_disp % 16):
+        p.error(f"--num-disp {a.num_disp}: a positive multiple of 16")
     try:
         if a.command == "fetch":
             fetch(a.dest)
             print(f"real_pairs: wrote {', '.join(SIZES)} sizes to {a.dest}")
             return 0
-        table = score(a.dest, a.model, a.backend, a.threads)
+        if a.command == "rectify-chessboard":
+            print(f"real_pairs: rectified pairs in {rectify_chessboard(a.dest)}")
+            return 0
+        if a.command == "consistency":
+            table = consistency(a.dest, a.model, a.num_disp, a.threads)
+            text = consistency_markdown(table, a.model.stem)
+        else:
+            table = score(a.dest, a.model, a.backend, a.threads)
+            text = markdown(table, a.model.stem)
     except (PhotoError, OSError, subprocess.CalledProcessError) as e:
         print(f"real_pairs: {e}", file=sys.stderr)
         return 1
-    text = markdown(table, a.model.stem)
     if a.json:
         atomic_write_bytes(a.json, (json.dumps(table, indent=1) + "\n").encode())
     if a.markdown:

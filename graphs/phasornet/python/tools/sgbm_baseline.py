@@ -8,7 +8,10 @@ numDisparities --num-disp, blockSize 5, P1 = 8 * 3 * 5^2, P2 = 32 * 3 * 5^2, dis
 uniquenessRatio 10, speckleWindowSize 100, speckleRange 32, MODE_SGBM_3WAY. SGBM marks pixels it
 cannot match (occlusions, the left border, failed checks) as invalid; they are filled as the KITTI
 devkit fills sparse results: along the row, with the smaller of the nearest valid values to the
-left and right (the background), so every pixel is scored.
+left and right (the background), so every pixel is scored. `--confidence DIR` also writes which
+pixels SGBM itself found, as the confidence maps `phasor eval --sparsification --confidence-dir`
+reads (16-bit PNG: 65535 found, 0 filled), so that its D1 over its own pixels and their share can
+be set beside a model's.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from phasornet.training.datasets import write_pfm
+from phasornet.training.files import atomic_write_bytes
 
 BLOCK = 5
 
@@ -64,6 +68,7 @@ def main():
     p.add_argument("root", type=Path)
     p.add_argument("out", type=Path)
     p.add_argument("--num-disp", type=int, default=64, help="a multiple of 16 above the largest disparity")
+    p.add_argument("--confidence", type=Path, help="also write <scene>.png: 1 where SGBM found a match, 0 where filled")
     a = p.parse_args()
     if a.num_disp <= 0 or a.num_disp % 16:
         p.error(f"--num-disp {a.num_disp}: a positive multiple of 16")
@@ -71,6 +76,8 @@ def main():
     if not scenes:
         p.error(f"{a.root}: no <scene>/im0.png")
     a.out.mkdir(parents=True, exist_ok=True)
+    if a.confidence:
+        a.confidence.mkdir(parents=True, exist_ok=True)
     matcher = sgbm(a.num_disp)
     for s in scenes:
         left, right = cv2.imread(str(s / "im0.png")), cv2.imread(str(s / "im1.png"))
@@ -78,6 +85,11 @@ def main():
             p.error(f"{s}: cannot read im0.png / im1.png")
         d = matcher.compute(left, right).astype(np.float32) / 16.0  # fixed point, 4 fraction bits
         write_pfm(a.out / f"{s.name}.pfm", fill_background(d))
+        if a.confidence:
+            ok, png = cv2.imencode(".png", np.where(d >= 0, 65535, 0).astype(np.uint16))
+            if not ok:
+                p.error(f"{s.name}: cannot encode its confidence PNG")
+            atomic_write_bytes(a.confidence / f"{s.name}.png", png.tobytes())
     print(f"wrote {len(scenes)} SGBM disparities to {a.out}")
 
 

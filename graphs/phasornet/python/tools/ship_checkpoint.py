@@ -7,14 +7,15 @@ label saying how it was trained and what it scored.
         --hours H --machine "..." --out graphs/phasornet/weights/NAME
 
 RUN_DIR: each stage's output folder in training order (their weights.json are kept); the last one's
-weights.safetensors is shipped. The last may be tools/average_weights.py's folder, whose members
-the summary names. EVAL.json and SGBM.json: `phasor eval --json` on the held-out set,
-of the float16 export and of the SGBM baseline. The subset (the first scenes of the same set) is
-what tests/python/test_shipped.py re-scores; its flat EPE is that of predicting each scene's mean
-ground-truth disparity everywhere. float16 keeps 11 significant bits; the largest
-relative change it makes to any tensor is printed and recorded (null for weights that were
-already float16 when scored). The safetensors metadata records the architecture, every field
-resolved, under `phasornet.config`.
+weights.safetensors is shipped. A shipped checkpoint's label (NAME.json) in their place stands for
+all the stages it records, so that a checkpoint trained on from a shipped one keeps its lineage. The
+last may be tools/average_weights.py's folder, whose members the summary names. EVAL.json and
+SGBM.json: `phasor eval --json` on the held-out set, of the float16 export and of the SGBM baseline.
+The subset (the first scenes of the same set) is what tests/python/test_shipped.py re-scores; its
+flat EPE is that of predicting each scene's mean ground-truth disparity everywhere. float16 keeps 11
+significant bits; the largest relative change it makes to any tensor is printed and recorded (null
+for weights that were already float16 when scored). The safetensors metadata records the
+architecture, every field resolved, under `phasornet.config`.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def summary(stages: list[dict], data_note: str, model: dict, sgbm: dict) -> str:
     )
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("runs", type=Path, nargs="+")
     p.add_argument("--eval", type=Path, required=True)
@@ -83,7 +84,9 @@ def main() -> int:
     p.add_argument("--real", type=Path, help="tools/real_pairs.py score --json of the float16 export (test data)")
     p.add_argument("--selection", type=Path, help="a JSON object: how the step (or average) was chosen")
     p.add_argument("--out", type=Path, required=True, help="path without extension")
-    a = p.parse_args()
+    a = p.parse_args(argv)
+    if a.runs[-1].suffix == ".json":
+        p.error(f"{a.runs[-1]}: the last run is the one shipped, a folder with weights.safetensors")
     state = load_file(a.runs[-1] / "weights.safetensors")
     # weights halved before (as they were scored) are kept as they are; what halving changed was
     # measured against the float32 weights, which this tool no longer sees
@@ -98,7 +101,15 @@ def main() -> int:
         scale = t.abs().max().clamp(min=1e-30)
         worst = max(worst, float((h.float() - t).abs().max() / scale))
         halved[name] = h.contiguous()
-    stages = [json.loads((r / "weights.json").read_text()) for r in a.runs]
+    stages = []
+    for r in a.runs:
+        if r.suffix == ".json":
+            try:
+                stages += json.loads(r.read_text())["stages"]
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                p.error(f"{r}: not a shipped checkpoint's label with its stages ({e!r})")
+        else:
+            stages.append(json.loads((r / "weights.json").read_text()))
     model, sgbm = totals(a.eval), totals(a.sgbm)
     label = {
         "name": a.out.name,

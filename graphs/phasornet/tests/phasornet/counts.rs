@@ -15,6 +15,7 @@ fn flops_in_form(h: i64, w: i64, ops: phasor_ops_onnx::OpForm) -> Vec<(String, S
         ops,
         size: None,
         probes: false,
+        peak: false,
     };
     let mut weights = Weights::seeded(0);
     let g = build(&opts, &mut weights).unwrap();

@@ -12,6 +12,7 @@ fn options() -> ExportOptions {
         ops: phasor_ops_onnx::OpForm::Custom,
         size: None,
         probes: false,
+        peak: false,
     }
 }
 
