@@ -137,22 +137,27 @@ fn custom_and_standard_forms_agree_in_tract_and_onnxruntime() {
     );
 }
 
-#[test]
-fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
-    // The graph pads 35x69 to 64x96 at the bottom and right by repeating the last row and
-    // column. The pair padded so outside must give the same maps, cropped to ceil(size/scale).
-    // The trained lite checkpoint, not seeded weights: its output follows the input, so a pad on
-    // the wrong side or a crop of the wrong size moves it.
+/// The shipped `lite` checkpoint with its probes (and `peak`, if asked), saved as `name`.
+fn shipped_lite(peak: bool, name: &str) -> tempfile::TempPath {
     let shipped = &phasornet::shipped::CHECKPOINTS[1];
     let opts = ExportOptions {
         config: shipped.config().unwrap(),
         ops: OpForm::Custom,
         size: None,
         probes: true,
-        peak: false,
+        peak,
     };
     let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
-    let path = save_temp(&g, "phasornet_lite");
+    save_temp(&g, name)
+}
+
+#[test]
+fn an_odd_sized_pair_gives_the_crop_of_its_edge_padded_run() {
+    // The graph pads 35x69 to 64x96 at the bottom and right by repeating the last row and
+    // column. The pair padded so outside must give the same maps, cropped to ceil(size/scale).
+    // The trained lite checkpoint, not seeded weights: its output follows the input, so a pad on
+    // the wrong side or a crop of the wrong size moves it.
+    let path = shipped_lite(false, "phasornet_lite");
     let (h, w) = (35, 69);
     let (l, r) = pair(&[1, 3, h, w], 4);
     let edge_padded = |a: &ArrayD<f32>| {
@@ -226,16 +231,8 @@ fn the_peak_is_the_finest_volumes_largest_softmax_weight() {
     // (|max| + |lse|) * 2^-24 and sums D = 192 terms with about D * 2^-24 relative error: some
     // 2e-5 of the value for exponents up to 100; 1e-4 leaves 5x. A wrong axis, crop or sign
     // moves it by far more.
+    let path = shipped_lite(true, "phasornet_peak");
     let shipped = &phasornet::shipped::CHECKPOINTS[1];
-    let opts = ExportOptions {
-        config: shipped.config().unwrap(),
-        ops: OpForm::Custom,
-        size: None,
-        probes: true,
-        peak: true,
-    };
-    let g = phasornet::build(&opts, &mut shipped.weights().unwrap()).unwrap();
-    let path = save_temp(&g, "phasornet_peak");
     let (h, w) = (35, 69);
     let (l, r) = pair(&[1, 3, h, w], 5);
     let mut s = Session::load(&path, Backend::Ort, &Options::default()).unwrap();

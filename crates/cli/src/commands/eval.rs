@@ -278,16 +278,23 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The prediction for sample `name` in `dir`: the first of `name`.pfm, .png and .npy.
-fn read_prediction(dir: &Path, name: &str) -> anyhow::Result<phasor_eval::Disparity> {
-    let tried: Vec<PathBuf> = ["pfm", "png", "npy"]
+/// The first of `dir/name.EXT` for `exts` that exists, or an error naming `flag` and every path
+/// tried.
+fn first_of(
+    dir: &Path,
+    name: &str,
+    exts: &[&str],
+    flag: &str,
+    what: &str,
+) -> anyhow::Result<PathBuf> {
+    let tried: Vec<PathBuf> = exts
         .iter()
         .map(|e| dir.join(format!("{name}.{e}")))
         .collect();
     match tried.iter().find(|p| p.is_file()) {
-        Some(p) => Ok(formats::read_disparity(p)?),
+        Some(p) => Ok(p.clone()),
         None => bail!(
-            "--pred-dir: no prediction for sample {name} (looked for {})",
+            "{flag}: no {what} for sample {name} (looked for {})",
             tried
                 .iter()
                 .map(|p| p.display().to_string())
@@ -297,6 +304,18 @@ fn read_prediction(dir: &Path, name: &str) -> anyhow::Result<phasor_eval::Dispar
     }
 }
 
+/// The prediction for sample `name` in `dir`: the first of `name`.pfm, .png and .npy.
+fn read_prediction(dir: &Path, name: &str) -> anyhow::Result<phasor_eval::Disparity> {
+    let p = first_of(
+        dir,
+        name,
+        &["pfm", "png", "npy"],
+        "--pred-dir",
+        "prediction",
+    )?;
+    Ok(formats::read_disparity(&p)?)
+}
+
 /// The confidence of sample `name`'s prediction in `dir`: the first of `name`.png, .npy and .pfm,
 /// at the prediction's size.
 fn read_confidence(
@@ -304,20 +323,13 @@ fn read_confidence(
     name: &str,
     pred: &phasor_eval::Disparity,
 ) -> anyhow::Result<Vec<f32>> {
-    let tried: Vec<PathBuf> = ["png", "npy", "pfm"]
-        .iter()
-        .map(|e| dir.join(format!("{name}.{e}")))
-        .collect();
-    let Some(p) = tried.iter().find(|p| p.is_file()) else {
-        bail!(
-            "--confidence-dir: no confidence for sample {name} (looked for {})",
-            tried
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    };
+    let p = &first_of(
+        dir,
+        name,
+        &["png", "npy", "pfm"],
+        "--confidence-dir",
+        "confidence",
+    )?;
     let c = confidence::read(p)?;
     if (c.width, c.height) != (pred.width, pred.height) {
         bail!(

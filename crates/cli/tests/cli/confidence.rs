@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use super::phasor::{exported, phasor, scratch, shifted_pair, text, two_scenes};
+use super::phasor::{
+    eval_dataset, eval_pred_dir, exported, phasor, scratch, shifted_pair, text, two_scenes,
+};
 
 fn npy(path: &Path) -> Vec<f32> {
     phasor_eval::formats::read_npy(path).unwrap().data
@@ -35,19 +37,12 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
     r.save(&rp).unwrap();
     let m = model.to_str().unwrap();
     let (ls, rs) = (lp.to_str().unwrap(), rp.to_str().unwrap());
+    // `phasor infer --model M L R -o` plus `args`
+    let infer =
+        |args: &[&str]| phasor(&[&["infer", "--model", m, ls, rs, "-o"][..], args].concat());
     let c = dir.join("c.npy");
     let d = dir.join("d.pfm");
-    let o = phasor(&[
-        "infer",
-        "--model",
-        m,
-        ls,
-        rs,
-        "-o",
-        d.to_str().unwrap(),
-        "--confidence",
-        c.to_str().unwrap(),
-    ]);
+    let o = infer(&[d.to_str().unwrap(), "--confidence", c.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o).1);
     let conf = npy(&c);
     assert_eq!(conf.len(), w * h);
@@ -88,13 +83,7 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
         dir.join("z.pfm"),
         dir.join("cloud.ply"),
     );
-    let o = phasor(&[
-        "infer",
-        "--model",
-        m,
-        ls,
-        rs,
-        "-o",
+    let o = infer(&[
         d2.to_str().unwrap(),
         "--min-confidence",
         &t,
@@ -130,17 +119,7 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
         .all(|(v, &b)| !b || !v.is_finite()));
     assert_eq!(ply_vertices(&ply), known_depth);
     assert!(known_depth > 0 && known_depth <= w * h - n_below);
-    let o = phasor(&[
-        "infer",
-        "--model",
-        m,
-        ls,
-        rs,
-        "-o",
-        k.to_str().unwrap(),
-        "--min-confidence",
-        &t,
-    ]);
+    let o = infer(&[k.to_str().unwrap(), "--min-confidence", &t]);
     assert!(o.status.success(), "{}", text(&o).1);
     let kitti = image::open(&k).unwrap().to_luma16();
     for (i, p) in kitti.pixels().enumerate() {
@@ -172,17 +151,7 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
 
     // a 16-bit PNG holds the same map to 1/65535
     let cp = dir.join("c.png");
-    let o = phasor(&[
-        "infer",
-        "--model",
-        m,
-        ls,
-        rs,
-        "-o",
-        d.to_str().unwrap(),
-        "--confidence",
-        cp.to_str().unwrap(),
-    ]);
+    let o = infer(&[d.to_str().unwrap(), "--confidence", cp.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o).1);
     let png = image::open(&cp).unwrap().to_luma16();
     for (p, &v) in png.pixels().zip(&conf) {
@@ -288,22 +257,20 @@ fn the_sparsification_curve_drops_the_least_confident_pixels_first() {
         phasor_eval::formats::write_npy(&confs.join(format!("{scene}.npy")), &conf).unwrap();
     }
     let json = tmp.path().join("s.json");
-    let o = phasor(&[
-        "eval",
-        "--pred-dir",
-        preds.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
+    let with_confidence = [
         "--sparsification",
         "--confidence-dir",
         confs.to_str().unwrap(),
-        "--min-confidence",
-        "0.5",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    ];
+    let o = eval_pred_dir(
+        &preds,
+        &root,
+        &[
+            &with_confidence[..],
+            &["--min-confidence", "0.5", "--json", json.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     let (out, err) = text(&o);
     assert!(o.status.success(), "{err}");
     assert!(out.contains("sparsification"), "{out}");
@@ -329,18 +296,7 @@ fn the_sparsification_curve_drops_the_least_confident_pixels_first() {
     assert!((at["kept"].as_f64().unwrap() - clean).abs() < 1e-9, "{at}");
     // a prediction without its confidence is named
     std::fs::remove_file(confs.join("scene_001.npy")).unwrap();
-    let o = phasor(&[
-        "eval",
-        "--pred-dir",
-        preds.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-        "--sparsification",
-        "--confidence-dir",
-        confs.to_str().unwrap(),
-    ]);
+    let o = eval_pred_dir(&preds, &root, &with_confidence);
     assert!(!o.status.success());
     assert!(
         text(&o).1.contains("no confidence for sample scene_001"),
@@ -355,18 +311,12 @@ fn eval_runs_the_check_for_a_model_with_a_peak_and_refuses_one_without() {
     let root = two_scenes(tmp.path());
     let model = exported(tmp.path(), "m.onnx", &["--max-disp", "32", "--peak"]);
     let json = tmp.path().join("e.json");
-    let o = phasor(&[
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--dataset",
+    let o = eval_dataset(
+        &model,
         "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-        "--sparsification",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+        &root,
+        &["--sparsification", "--json", json.to_str().unwrap()],
+    );
     assert!(o.status.success(), "{}", text(&o).1);
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     let curve = doc["sparsification"].as_array().unwrap();
@@ -376,16 +326,7 @@ fn eval_runs_the_check_for_a_model_with_a_peak_and_refuses_one_without() {
         assert!(pair[0]["threshold"].as_f64() <= pair[1]["threshold"].as_f64());
     }
     let plain = exported(tmp.path(), "plain.onnx", &["--max-disp", "32"]);
-    let o = phasor(&[
-        "eval",
-        "--model",
-        plain.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-        "--sparsification",
-    ]);
+    let o = eval_dataset(&plain, "middlebury", &root, &["--sparsification"]);
     assert!(!o.status.success());
     assert!(
         text(&o).1.contains("has no `peak` output"),

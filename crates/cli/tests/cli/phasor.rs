@@ -18,8 +18,27 @@ pub(crate) fn scratch() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// `phasor eval --pred-dir P --dataset middlebury --root R` plus `extra`.
+pub(crate) fn eval_pred_dir(
+    preds: &std::path::Path,
+    root: &std::path::Path,
+    extra: &[&str],
+) -> Output {
+    let mut args = vec![
+        "eval",
+        "--pred-dir",
+        preds.to_str().unwrap(),
+        "--dataset",
+        "middlebury",
+        "--root",
+        root.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    phasor(&args)
+}
+
 /// `phasor eval --model M --dataset D --root R` plus `extra`.
-fn eval_dataset(
+pub(crate) fn eval_dataset(
     model: &std::path::Path,
     dataset: &str,
     root: &std::path::Path,
@@ -192,17 +211,7 @@ fn another_methods_predictions_are_scored_over_a_dataset() {
     let gt1 = phasor_eval::formats::read_pfm(&root.join("scene_001/disp0GT.pfm")).unwrap();
     phasor_eval::formats::write_npy(&preds.join("scene_001.npy"), &gt1).unwrap();
     let json = dir.path().join("m.json");
-    let o = phasor(&[
-        "eval",
-        "--pred-dir",
-        preds.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let o = eval_pred_dir(&preds, &root, &["--json", json.to_str().unwrap()]);
     assert!(o.status.success(), "{}", text(&o).1);
     // no terminal here, so no bar was drawn into the output
     assert!(!text(&o).1.contains("2/2"), "{}", text(&o).1);
@@ -230,15 +239,7 @@ fn another_methods_predictions_are_scored_over_a_dataset() {
         assert_eq!(screen.contains("2/2"), drawn, "{quiet:?}: {screen}");
     }
     std::fs::remove_file(preds.join("scene_001.npy")).unwrap();
-    let o = phasor(&[
-        "eval",
-        "--pred-dir",
-        preds.to_str().unwrap(),
-        "--dataset",
-        "middlebury",
-        "--root",
-        root.to_str().unwrap(),
-    ]);
+    let o = eval_pred_dir(&preds, &root, &[]);
     let (_, err) = text(&o);
     assert!(!o.status.success());
     assert!(err.contains("no prediction for sample scene_001"), "{err}");
