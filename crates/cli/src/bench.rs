@@ -46,6 +46,13 @@ pub struct Report {
     pub by_op: Vec<(String, f64)>,
     /// The profiled run's slowest nodes: (node, op, ms).
     pub slowest: Vec<(String, String, f64)>,
+    /// The host's STREAM rates with the run's threads, measured after the profile (see
+    /// [`crate::bandwidth`]); empty without a profile.
+    #[serde(default)]
+    pub bandwidth: Vec<crate::bandwidth::Rate>,
+    /// The profiled run's largest memory-bound passes (see [`MEMORY_BOUND`]), slowest first.
+    #[serde(default)]
+    pub memory_bound: Vec<Pass>,
     /// The plain conv stack measured in the same process right after the model; `None` with
     /// `--no-reference`.
     #[serde(default)]
@@ -62,6 +69,47 @@ pub struct Reference {
     pub shape: [usize; 4],
     pub gflops: f64,
     pub median_ms: f64,
+}
+
+/// One node of the profiled run with the bytes it reads and writes.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Pass {
+    pub node: String,
+    pub op: String,
+    pub ms: f64,
+    /// Its inputs and outputs, each counted once, in MB (1e6).
+    pub mb: f64,
+    /// `mb` over `ms`: the bandwidth the pass reached, in GB/s.
+    pub gb_per_s: f64,
+}
+
+/// A node is memory-bound when moving its bytes once at the host's STREAM copy rate takes at
+/// least this share of its time: its arithmetic, whatever it is, is not what it waits on.
+pub const MEMORY_BOUND: f64 = 0.5;
+
+/// The STREAM arrays: 2^25 f32 (128 MiB each, three of them), far beyond any cache.
+const STREAM_ELEMENTS: usize = 1 << 25;
+
+/// The nodes of `times` that are memory-bound at `copy_gb_per_s`, slowest first, at most `top`.
+pub fn memory_bound(times: &[NodeTime], copy_gb_per_s: f64, top: usize) -> Vec<Pass> {
+    let mut passes: Vec<Pass> = times
+        .iter()
+        .filter_map(|t| {
+            let bytes = t.bytes?;
+            let seconds = t.micros / 1e6;
+            let at_bandwidth = bytes / (copy_gb_per_s * 1e9);
+            (seconds > 0.0 && at_bandwidth >= MEMORY_BOUND * seconds).then(|| Pass {
+                node: t.node.clone(),
+                op: t.op.clone(),
+                ms: t.micros / 1e3,
+                mb: bytes / 1e6,
+                gb_per_s: bytes / seconds / 1e9,
+            })
+        })
+        .collect();
+    passes.sort_by(|a, b| b.ms.total_cmp(&a.ms));
+    passes.truncate(top);
+    passes
 }
 
 pub const REFERENCE_LAYERS: usize = 10;
@@ -236,6 +284,19 @@ pub struct Plan<'a> {
 /// Loads the model, warms up, times the runs, then profiles one run.
 pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     anyhow::ensure!(p.runs > 0, "timing needs at least one run");
+    // before any session: a runtime's idle worker threads spin for a while and would halve it
+    let bandwidth = if p.profile && p.backend == phasor_runtime::Backend::Ort {
+        if p.progress {
+            eprintln!("  measuring the memory bandwidth (STREAM)");
+        }
+        let threads = match p.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            t => t,
+        };
+        crate::bandwidth::stream(threads, STREAM_ELEMENTS, 5)
+    } else {
+        Vec::new()
+    };
     let (h, w) = p.size;
     let (l, r) = synthetic_pair(h, w);
     let opts = Options {
@@ -283,6 +344,7 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
     let median_ms = median(&mut sorted);
     let (mut by_kind, mut by_module, mut by_component, mut by_op, mut slowest) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut memory_bound_passes = Vec::new();
     if p.profile && p.backend == phasor_runtime::Backend::OpenVino {
         say("no per-node profile for OpenVINO (the openvino crate does not expose it)".into());
     } else if p.profile {
@@ -311,6 +373,9 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
             .take(p.top)
             .map(|t| (t.node.clone(), t.op.clone(), t.micros / 1e3))
             .collect();
+        if let Some(copy) = bandwidth.first() {
+            memory_bound_passes = memory_bound(&times, copy.gb_per_s, 5);
+        }
     }
     let reference = if p.reference {
         say("timing the reference conv stack".into());
@@ -328,6 +393,8 @@ pub fn measure(p: &Plan) -> anyhow::Result<Report> {
         load_seconds,
         first_run_ms,
         warmup: p.warmup,
+        bandwidth,
+        memory_bound: memory_bound_passes,
         median_ms,
         min_ms: sorted[0],
         max_ms: sorted[sorted.len() - 1],
@@ -408,6 +475,34 @@ pub fn render(r: &Report) -> String {
             s += &format!("    {k:<36} {t:>9.1} ms {:>5.1}%\n", 100.0 * t / total);
         }
     }
+    if let Some(copy) = r.bandwidth.first() {
+        let rates: Vec<String> = r
+            .bandwidth
+            .iter()
+            .map(|b| format!("{} {:.1}", b.kernel, b.gb_per_s))
+            .collect();
+        s += &format!(
+            "  memory bandwidth (STREAM, {} threads): {} GB/s\n",
+            r.threads,
+            rates.join(", ")
+        );
+        s += &format!(
+            "  largest memory-bound passes (moving their bytes once at the copy rate takes at \
+             least {:.0}% of their time):\n",
+            100.0 * MEMORY_BOUND
+        );
+        for m in &r.memory_bound {
+            s += &format!(
+                "    {:>8.1} ms  {:>8.1} MB  {:>5.1} GB/s ({:>3.0}% of copy)  {:<14} {}\n",
+                m.ms,
+                m.mb,
+                m.gb_per_s,
+                100.0 * m.gb_per_s / copy.gb_per_s,
+                m.op,
+                m.node
+            );
+        }
+    }
     if !r.slowest.is_empty() {
         s += "  slowest nodes:\n";
         for (n, op, t) in &r.slowest {
@@ -435,11 +530,42 @@ mod tests {
     }
 
     #[test]
+    fn a_pass_is_memory_bound_when_its_bytes_at_the_copy_rate_take_half_its_time() {
+        let t = |node: &str, micros: f64, bytes: Option<f64>| NodeTime {
+            node: node.into(),
+            op: "Add".into(),
+            micros,
+            bytes,
+        };
+        // at 10 GB/s, 10 MB take 1 ms
+        let times = [
+            t("exactly-half", 2000.0, Some(10e6)),
+            t("below-half", 2100.0, Some(10e6)),
+            t("at-the-rate", 1000.0, Some(10e6)),
+            t("no-shapes", 5000.0, None),
+            t("faster-than-the-rate", 500.0, Some(10e6)),
+        ];
+        let passes = memory_bound(&times, 10.0, 5);
+        let names: Vec<&str> = passes.iter().map(|p| p.node.as_str()).collect();
+        // slowest first; the pass that took 2.1 ms for 1 ms of traffic waits on something else
+        assert_eq!(
+            names,
+            ["exactly-half", "at-the-rate", "faster-than-the-rate"]
+        );
+        assert_eq!(
+            (passes[0].ms, passes[0].mb, passes[0].gb_per_s),
+            (2.0, 10.0, 5.0)
+        );
+        assert_eq!(memory_bound(&times, 10.0, 1).len(), 1);
+    }
+
+    #[test]
     fn totals_sum_per_key_largest_first() {
         let t = |node: &str, op: &str, micros: f64| NodeTime {
             node: node.into(),
             op: op.into(),
             micros,
+            bytes: None,
         };
         let times = [
             t("a.attn/PhaseOnly", "PhaseOnly", 1000.0),

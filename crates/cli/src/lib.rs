@@ -7,6 +7,7 @@ use ndarray::{Array4, ArrayD};
 use phasor_eval::Disparity;
 use phasor_runtime::{Backend, Options, Session};
 
+pub mod bandwidth;
 pub mod bench;
 pub mod camera;
 pub mod certificate;

@@ -80,6 +80,9 @@ pub struct NodeTime {
     /// The kernel's op type as the backend names it (`Conv`, `FusedConv`, `PhaseOnly`, ...).
     pub op: String,
     pub micros: f64,
+    /// The bytes of the node's inputs (parameters included) and outputs, each counted once: the
+    /// least a pass over them moves. onnxruntime's profile gives the shapes; tract's does not.
+    pub bytes: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -269,5 +272,25 @@ mod tests {
         );
         assert_eq!((t[1].node.as_str(), t[1].micros), ("b/PhaseOnly", 50.0));
         assert!(super::ort_backend::parse_profile("{not json").is_err());
+        assert_eq!(t[0].bytes, None, "no shapes in these events");
+    }
+
+    #[test]
+    fn profile_events_give_the_bytes_of_a_nodes_inputs_and_outputs() {
+        let json = r#"[
+            {"cat":"Session","name":"model_run","ts":0,"dur":900},
+            {"cat":"Node","name":"a/Add_kernel_time","ts":10,"dur":5,"args":{"op_name":"Add",
+             "input_type_shape":[{"float":[1,2,3,4]},{"float":[1]}],
+             "output_type_shape":[{"float":[1,2,3,4]}]}},
+            {"cat":"Node","name":"b/ArgMax_kernel_time","ts":20,"dur":5,"args":{"op_name":"ArgMax",
+             "input_type_shape":[{"float":[2,8]}],"output_type_shape":[{"int64":[2,1]}]}},
+            {"cat":"Node","name":"c/X_kernel_time","ts":30,"dur":5,"args":{"op_name":"X",
+             "input_type_shape":[{"string":[4]}],"output_type_shape":[{"float":[4]}]}}
+        ]"#;
+        let t = super::ort_backend::parse_profile(json).unwrap();
+        // 24 + 1 floats in, 24 out; 16 floats in, 2 int64 out; a string's size is not known
+        assert_eq!(t[0].bytes, Some(49.0 * 4.0));
+        assert_eq!(t[1].bytes, Some(16.0 * 4.0 + 2.0 * 8.0));
+        assert_eq!(t[2].bytes, None);
     }
 }

@@ -160,6 +160,28 @@ impl OrtSession {
     }
 }
 
+/// The bytes of a profile event's `[{"float": [1, 32, 120, 160]}, ...]`; `None` where a type
+/// or a dimension is not known.
+fn tensor_bytes(list: &serde_json::Value) -> Option<f64> {
+    let mut total = 0.0;
+    for t in list.as_array()? {
+        let (ty, dims) = t.as_object()?.iter().next()?;
+        let size = match ty.as_str() {
+            "float" | "int32" | "uint32" => 4.0,
+            "double" | "int64" | "uint64" => 8.0,
+            "float16" | "bfloat16" | "int16" | "uint16" => 2.0,
+            "int8" | "uint8" | "bool" => 1.0,
+            _ => return None,
+        };
+        let mut n = 1.0;
+        for d in dims.as_array()? {
+            n *= d.as_f64()?;
+        }
+        total += n * size;
+    }
+    Some(total)
+}
+
 /// The kernel times of the last run in onnxruntime's profiler JSON (Chrome trace events:
 /// a `model_run` event per run, then `<node>_kernel_time` events), summed per node.
 pub(crate) fn parse_profile(text: &str) -> std::result::Result<Vec<NodeTime>, String> {
@@ -183,11 +205,15 @@ pub(crate) fn parse_profile(text: &str) -> std::result::Result<Vec<NodeTime>, St
         };
         let micros = e["dur"].as_f64().unwrap_or(0.0);
         let op = e["args"]["op_name"].as_str().unwrap_or("?");
+        let bytes = tensor_bytes(&e["args"]["input_type_shape"])
+            .zip(tensor_bytes(&e["args"]["output_type_shape"]))
+            .map(|(i, o)| i + o);
         let i = *index.entry(node.to_string()).or_insert_with(|| {
             order.push(NodeTime {
                 node: node.to_string(),
                 op: op.to_string(),
                 micros: 0.0,
+                bytes,
             });
             order.len() - 1
         });

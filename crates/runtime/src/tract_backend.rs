@@ -155,7 +155,12 @@ impl TractSession {
         Ok(times
             .into_iter()
             .filter(|t| t.2 > 0.0)
-            .map(|(node, op, micros)| NodeTime { node, op, micros })
+            .map(|(node, op, micros)| NodeTime {
+                node,
+                op,
+                micros,
+                bytes: None,
+            })
             .collect())
     }
 

@@ -680,6 +680,29 @@ fn bench_reports_latency_memory_and_the_op_breakdown_per_backend() {
         .collect();
     assert_eq!(backends, ["onnxruntime", "tract"]);
     for r in &reports {
+        // onnxruntime's profile has shapes, so its passes are judged against STREAM's rates;
+        // tract's has none, and its report leaves both out
+        let rates = r["bandwidth"].as_array().unwrap();
+        let passes = r["memory_bound"].as_array().unwrap();
+        if r["backend"] == "onnxruntime" {
+            let kernels: Vec<&str> = rates
+                .iter()
+                .map(|k| k["kernel"].as_str().unwrap())
+                .collect();
+            assert_eq!(kernels, ["copy", "scale", "add", "triad"]);
+            let copy = rates[0]["gb_per_s"].as_f64().unwrap();
+            assert!(passes.len() <= 5);
+            for p in passes {
+                let (ms, mb) = (p["ms"].as_f64().unwrap(), p["mb"].as_f64().unwrap());
+                // its bytes at the copy rate take at least half its time
+                assert!(
+                    mb / 1e3 / copy >= 0.5 * ms / 1e3 * (1.0 - 1e-9),
+                    "{p} at {copy} GB/s"
+                );
+            }
+        } else {
+            assert!(rates.is_empty() && passes.is_empty(), "{r}");
+        }
         let runs: Vec<f64> = r["runs_ms"]
             .as_array()
             .unwrap()
