@@ -46,8 +46,8 @@ pub struct Report {
     pub by_op: Vec<(String, f64)>,
     /// The profiled run's slowest nodes: (node, op, ms).
     pub slowest: Vec<(String, String, f64)>,
-    /// The host's STREAM rates with the run's threads, measured after the profile (see
-    /// [`crate::bandwidth`]); empty without a profile.
+    /// The host's STREAM rates with the run's threads, measured before any session (see
+    /// [`crate::bandwidth`]); empty without an onnxruntime profile.
     #[serde(default)]
     pub bandwidth: Vec<crate::bandwidth::Rate>,
     /// The profiled run's largest memory-bound passes (see [`MEMORY_BOUND`]), slowest first.

@@ -268,7 +268,7 @@ impl Stereo {
 
     /// The disparity of one pair given as [1, 3, H, W] arrays.
     pub fn run(&mut self, left: &ArrayD<f32>, right: &ArrayD<f32>) -> anyhow::Result<Disparity> {
-        Ok(self.run_with_peak(left, right)?.0)
+        Ok(self.run_outputs(left, right)?.0)
     }
 
     /// Whether the model has the `peak` output that [`Stereo::confidence`] needs.
@@ -286,10 +286,13 @@ impl Stereo {
         left_disparity: &Disparity,
         peak: &[f32],
     ) -> anyhow::Result<Vec<f32>> {
+        // one copy each, into row-major order (a reversed view's own copy would keep its
+        // negative stride, and the runtimes would copy it again)
         let flip = |a: &ArrayD<f32>| {
-            let mut a = a.clone();
-            a.invert_axis(ndarray::Axis(3));
-            a.as_standard_layout().into_owned()
+            a.slice(ndarray::s![.., .., .., ..;-1])
+                .as_standard_layout()
+                .into_owned()
+                .into_dyn()
         };
         let mut right_disparity = self
             .run(&flip(right), &flip(left))
@@ -306,6 +309,20 @@ impl Stereo {
         left: &ArrayD<f32>,
         right: &ArrayD<f32>,
     ) -> anyhow::Result<(Disparity, Option<Vec<f32>>)> {
+        let (d, out) = self.run_outputs(left, right)?;
+        let peak = match self.peak {
+            Some(i) => Some(self.peak_at(&out[i].1, d.width, d.height)?),
+            None => None,
+        };
+        Ok((d, peak))
+    }
+
+    /// One run: the disparity, checked, and every output as the runtime gave it.
+    fn run_outputs(
+        &mut self,
+        left: &ArrayD<f32>,
+        right: &ArrayD<f32>,
+    ) -> anyhow::Result<(Disparity, phasor_runtime::Outputs)> {
         let shape = left.shape().to_vec();
         if shape.len() != 4 || shape[0] != 1 || shape[1] != 3 || right.shape() != shape {
             bail!(
@@ -327,11 +344,8 @@ impl Stereo {
         let d = &out[self.output].1;
         Self::check_disparity_shape(&self.model, &shape, d.shape())?;
         let (h, w) = (d.shape()[2], d.shape()[3]);
-        let peak = match self.peak {
-            Some(i) => Some(self.peak_at(&out[i].1, w, h)?),
-            None => None,
-        };
-        Ok((Disparity::new(w, h, d.iter().copied().collect()), peak))
+        let d = Disparity::new(w, h, d.iter().copied().collect());
+        Ok((d, out))
     }
 
     /// The `peak` output as one value per disparity pixel: GCFRM at 1/2 (`refine_scale` 2) gives

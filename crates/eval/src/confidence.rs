@@ -13,6 +13,7 @@
 use std::path::Path;
 
 use crate::formats::{self, FormatError};
+use crate::metrics;
 use crate::Disparity;
 
 /// The bytes of a confidence file in the format `path`'s extension names: a 16-bit grey PNG
@@ -190,13 +191,10 @@ pub fn scored_pixels(
     (0..gt.data.len())
         .filter(|&i| gt.data[i].is_finite() && mask.is_none_or(|m| m[i]))
         .map(|i| {
-            let (p, g) = (pred.data[i], gt.data[i]);
-            // as metrics::evaluate decides D1: the difference in f32, the tests in f64
-            let e = (p - g).abs() as f64;
-            let outlier = !p.is_finite() || (e > 3.0 && e > 0.05 * g.abs() as f64);
+            let g = gt.data[i];
             Scored {
                 confidence: confidence[i],
-                outlier,
+                outlier: metrics::is_d1(metrics::pixel_error(pred.data[i], g), g),
             }
         })
         .collect()

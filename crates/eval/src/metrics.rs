@@ -81,6 +81,21 @@ pub fn edge_region(gt: &Disparity) -> Vec<bool> {
     out
 }
 
+/// A pixel's error against a known truth `g`: infinite where the prediction is unknown, so that
+/// it fails every threshold. The difference is taken in f32, the thresholds in f64.
+pub fn pixel_error(p: f32, g: f32) -> f64 {
+    if p.is_finite() {
+        (p - g).abs() as f64
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Whether an error `e` against truth `g` is a D1 outlier: over 3 px and over 5% of `g`.
+pub fn is_d1(e: f64, g: f32) -> bool {
+    e > 3.0 && e > 0.05 * g.abs() as f64
+}
+
 /// Scores `pred` against `gt` over valid ground-truth pixels where `mask` (if any) is true.
 pub fn evaluate(
     pred: &Disparity,
@@ -112,12 +127,7 @@ pub fn evaluate(
         if !g.is_finite() || mask.is_some_and(|m| !m[i]) {
             continue;
         }
-        let p = pred.data[i];
-        let e = if p.is_finite() {
-            (p - g).abs() as f64
-        } else {
-            f64::INFINITY
-        };
+        let e = pixel_error(pred.data[i], g);
         n += 1;
         sum += e;
         sq += e * e;
@@ -126,11 +136,11 @@ pub fn evaluate(
                 bad[k] += 1;
             }
         }
-        let is_d1 = e > 3.0 && e > 0.05 * g.abs() as f64;
-        d1 += is_d1 as usize;
+        let outlier = is_d1(e, g);
+        d1 += outlier as usize;
         if edges[i] {
             en += 1;
-            ed1 += is_d1 as usize;
+            ed1 += outlier as usize;
         }
     }
     if n == 0 {

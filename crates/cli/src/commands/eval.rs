@@ -141,18 +141,30 @@ fn mask_of(path: &Path, w: usize, h: usize) -> anyhow::Result<Vec<bool>> {
     Ok(m)
 }
 
-/// Scores `pred` against the ground-truth file, restricted to a mask file's 255 pixels if given.
-fn score(pred: &phasor_eval::Disparity, gt: &Path, mask: Option<&Path>) -> anyhow::Result<Metrics> {
+/// The ground-truth file, and a mask file's 255 pixels if given, read once for every measure.
+fn truth(
+    gt: &Path,
+    mask: Option<&Path>,
+) -> anyhow::Result<(phasor_eval::Disparity, Option<Vec<bool>>)> {
     let g = formats::read_disparity(gt)?;
     let mask = mask.map(|m| mask_of(m, g.width, g.height)).transpose()?;
-    metrics::evaluate(pred, &g, mask.as_deref())
-        .with_context(|| format!("against {}", gt.display()))
+    Ok((g, mask))
+}
+
+/// Scores `pred` against the truth of `gt` (read by [`truth`]).
+fn score(
+    pred: &phasor_eval::Disparity,
+    (g, mask): &(phasor_eval::Disparity, Option<Vec<bool>>),
+    gt: &Path,
+) -> anyhow::Result<Metrics> {
+    metrics::evaluate(pred, g, mask.as_deref()).with_context(|| format!("against {}", gt.display()))
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if let (Some(pred), Some(gt)) = (&a.pred, &a.gt) {
         let p = formats::read_disparity(pred)?;
-        let m = score(&p, gt, a.mask.as_deref())
+        let m = truth(gt, a.mask.as_deref())
+            .and_then(|t| score(&p, &t, gt))
             .with_context(|| format!("scoring {}", pred.display()))?;
         let name = pred.display().to_string();
         if a.json.is_some() {
@@ -205,16 +217,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             }
             (None, None) => unreachable!("checked above"),
         };
-        let m = score(&pred, &s.gt, s.mask.as_deref())
-            .with_context(|| format!("scoring {}", s.name))?;
+        let t = truth(&s.gt, s.mask.as_deref()).with_context(|| format!("scoring {}", s.name))?;
+        let m = score(&pred, &t, &s.gt).with_context(|| format!("scoring {}", s.name))?;
         if let Some(c) = &confidence {
-            let g = formats::read_disparity(&s.gt)?;
-            let mask = s
-                .mask
-                .as_deref()
-                .map(|m| mask_of(m, g.width, g.height))
-                .transpose()?;
-            scored.extend(confidence::scored_pixels(&pred, &g, mask.as_deref(), c));
+            scored.extend(confidence::scored_pixels(&pred, &t.0, t.1.as_deref(), c));
         }
         results.push((s.name.clone(), m));
         bar.inc(1);

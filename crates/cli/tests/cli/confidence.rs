@@ -83,20 +83,23 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
         dir.join("z.pfm"),
         dir.join("cloud.ply"),
     );
-    let o = infer(&[
-        d2.to_str().unwrap(),
-        "--min-confidence",
-        &t,
-        "--focal",
-        "100",
-        "--baseline",
-        "0.1",
+    // a camera for depth and the cloud, the same for infer and depth
+    let camera = ["--focal", "100", "--baseline", "0.1"];
+    let outputs = [
         "--depth",
         z.to_str().unwrap(),
         "--ply",
         ply.to_str().unwrap(),
         "--json",
-    ]);
+    ];
+    let o = infer(
+        &[
+            &[d2.to_str().unwrap(), "--min-confidence", &t][..],
+            &camera,
+            &outputs,
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", text(&o).1);
     let below: Vec<bool> = conf.iter().map(|&v| v < median).collect();
     let masked = phasor_eval::read_disparity(&d2).unwrap();
@@ -128,20 +131,20 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
 
     // `phasor depth` applies the same map to the disparity file
     let z2 = dir.join("z2.npy");
-    let o = phasor(&[
-        "depth",
-        d.to_str().unwrap(),
-        "--confidence",
-        c.to_str().unwrap(),
-        "--min-confidence",
-        &t,
-        "--focal",
-        "100",
-        "--baseline",
-        "0.1",
-        "--depth",
-        z2.to_str().unwrap(),
-    ]);
+    let o = phasor(
+        &[
+            &[
+                "depth",
+                d.to_str().unwrap(),
+                "--confidence",
+                c.to_str().unwrap(),
+            ][..],
+            &["--min-confidence", &t],
+            &camera,
+            &["--depth", z2.to_str().unwrap()],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", text(&o).1);
     let z2 = npy(&z2);
     assert_eq!(

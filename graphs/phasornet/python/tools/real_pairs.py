@@ -45,6 +45,7 @@ model and for SGBM (row-filled, as above) alike (`consistency`, over DIR/<pair>/
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import subprocess
@@ -284,26 +285,31 @@ def model_maps(model: Path, left: Path, right: Path, threads: int) -> tuple[np.n
     return maps[0], maps[1][:, ::-1].copy()
 
 
-def sgbm_maps(left: Path, right: Path, num_disp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SGBM's row-filled left and right maps (the right from the mirrored pair), and the pixels it
-    matched in the left view."""
+@functools.cache
+def sgbm_baseline():
+    """tools/sgbm_baseline.py, loaded once by its path (the folder is no package): its settings and
+    its row fill are the baseline's own."""
     import importlib.util
 
-    import cv2
-
-    # the baseline's own settings, from this folder (no package: loaded by its path)
     spec = importlib.util.spec_from_file_location("sgbm_baseline", Path(__file__).with_name("sgbm_baseline.py"))
     baseline = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(baseline)
-    fill_background, sgbm = baseline.fill_background, baseline.sgbm
+    return baseline
 
+
+def sgbm_maps(left: Path, right: Path, num_disp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SGBM's row-filled left and right maps (the right from the mirrored pair), and the pixels it
+    matched in the left view."""
+    import cv2
+
+    baseline = sgbm_baseline()
     lv, rv = cv2.imread(str(left)), cv2.imread(str(right))
     if lv is None or rv is None:
         raise PhotoError(f"{left.parent}: cannot read its images")
-    matcher = sgbm(num_disp)
+    matcher = baseline.sgbm(num_disp)
     dl = matcher.compute(lv, rv).astype(np.float32) / 16.0  # fixed point, 4 fraction bits
     dr = matcher.compute(rv[:, ::-1].copy(), lv[:, ::-1].copy()).astype(np.float32) / 16.0
-    return fill_background(dl), fill_background(dr)[:, ::-1].copy(), dl >= 0
+    return baseline.fill_background(dl), baseline.fill_background(dr)[:, ::-1].copy(), dl >= 0
 
 
 def consistency(root: Path, model: Path, num_disp: int, threads: int) -> dict:
