@@ -280,5 +280,7 @@ def test_the_chessboard_room_is_scored_without_truth(pairs, tmp_path):
         assert 0 < m["photometric"] < 255, (method, m)
     assert 0 < row["sgbm"]["matched"] < 1
     # rectified, the two methods agree on most of SGBM's matches (the board is a repeated
-    # structure, so not on all)
+    # structure, so not on all). Measured on this pair at 320x240: 74.8% (SGBM with 112
+    # disparities, `consistency` over all 13 pairs). Half is the bound: a model that takes the
+    # wrong squares agrees on far fewer (pairs 03 and 05 at 640x480: 7.8% and 6.3%)
     assert row["phasornet"]["sgbm_agree_3px"] > 0.5, row

@@ -58,7 +58,10 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
         "the right border is refused"
     );
     // where the views agree the check passes and the peak is what is left: the mirrored pair
-    // run unswapped (or not flipped back) would disagree by the whole shift
+    // run unswapped (or not flipped back) would disagree by the whole 6 px shift, past the 3 px
+    // refusal, and give 0. The bound is on behaviour, not rounding: a passing check leaves the
+    // peak, which is at least 1/D and whose 50% point on the held-out photo scenes is 0.28
+    // (docs/training.md's curve); 0.1 is about a third of that, and runtimes differ by ~1e-6
     let mut inner: Vec<f32> = (0..h)
         .flat_map(|y| conf[y * w + 16..y * w + w - 16].to_vec())
         .collect();
