@@ -20,17 +20,18 @@ def pool(tmp_path_factory):
     return photos.load(fake_photos(tmp_path_factory.mktemp("photos")), "train")
 
 
-def rooms(pool, count=12, seed=0, scale=0.8):
+def rooms(pool, count=12, seed=0, scale=0.8, near=False):
     rng = np.random.default_rng(seed)
     for _ in range(count):
-        layers, walls = indoor.layout(rng, pool, H, W, 160.0, scale)
+        layers, walls = indoor.layout(rng, pool, H, W, 160.0, scale, near)
         yield layers, walls, render(layers, W)
 
 
-def test_each_right_pixel_shows_the_nearest_surface_at_its_left_point(pool):
+@pytest.mark.parametrize("near", [False, True])
+def test_each_right_pixel_shows_the_nearest_surface_at_its_left_point(pool, near):
     # the right view at x' is the texture of the layer it names, sampled at the left point x with
     # x - d(x) = x', and no nearer layer covers that point: exact warps and z-order occlusions
-    for layers, _, v in rooms(pool, count=6):
+    for layers, _, v in rooms(pool, count=6, near=near):
         ys, xs = np.nonzero(~v.hole)
         for y, xr in list(zip(ys, xs, strict=True))[:: max(1, len(ys) // 400)]:
             i = v.right_layer[y, xr]
@@ -46,8 +47,13 @@ def test_each_right_pixel_shows_the_nearest_surface_at_its_left_point(pool):
                     assert other.disparity(np.float64(xo), np.float64(y)) <= d + 1e-6
             x0 = int(np.floor(x))
             t = x - x0
-            want = (1 - t) * layer.texture[y, x0] + t * layer.texture[y, min(x0 + 1, layer.texture.shape[1] - 1)]
-            np.testing.assert_allclose(v.right[y, xr], want, atol=1e-3)
+            a, b = layer.texture[y, x0], layer.texture[y, min(x0 + 1, layer.texture.shape[1] - 1)]
+            want = (1 - t) * a + t * b
+            # the source x is kept in float32, off by up to x 2^-24, which moves the blend by
+            # that times the step between the two texels (a door's frame: 70 levels); 1e-3 is
+            # the float32 views' own rounding with room to spare
+            tol = 1e-3 + np.abs(b - a) * x * 2.0**-24
+            assert (np.abs(v.right[y, xr] - want) <= tol).all(), (v.right[y, xr], want, tol)
 
 
 def test_rooms_keep_a_short_baseline_s_disparities(pool):
@@ -63,16 +69,77 @@ def test_rooms_keep_a_short_baseline_s_disparities(pool):
             assert all(abs(layer.b) <= MAX_SLOPE for layer in layers)
 
 
-def test_walls_meet_at_creases_without_a_step(pool):
+def test_near_rooms_fill_the_range_of_a_camera_a_step_from_its_walls(pool):
+    # the chessboard room's scale (#45): the back wall at 20-110 px at VGA, the objects in front
+    # of it up to 190, nothing past the top anywhere on the canvas (fit_under), which the right
+    # view reads beyond the left's width
+    tops, fars, lifted = [], [], 0
+    for scale in (0.5, 1.0):
+        top = indoor.room_top(W, 160.0, scale, near=True)
+        for layers, walls, v in rooms(pool, count=12, seed=7, scale=scale, near=True):
+            ys, xs = np.mgrid[0:H, 0 : layers[0].mask.shape[1]].astype(np.float64)
+            for layer in layers:
+                d = layer.disparity(xs[layer.mask], ys[layer.mask])
+                assert d.min(initial=0.0) >= 0 and d.max(initial=0.0) <= top + 1e-9
+            back = layers[0].disparity(np.float64(W / 2), np.float64(H / 2))
+            # drawn in NEAR_WALL x scale, at most 0.8 of the top; fit_under may scale it down
+            assert back <= min(indoor.NEAR_WALL[1] * scale, 0.8 * top) + 1e-3
+            lifted += back < indoor.NEAR_WALL[0] * scale - 1e-3
+            # every object stands in front of the back wall where it shows
+            obj = v.left_layer >= walls
+            assert (v.disparity[obj] > back - 0.05 * W * indoor.MAX_SLOPE).all()
+            tops.append(v.disparity.max() / top)
+            fars.append(back / top)
+    # the range is used: in most rooms a near object passes 0.6 of the top, the far rooms'
+    # ceiling for everything but a hand, and the walls sit far above the far rooms' 5-10 px
+    assert np.median(tops) > 0.6 and np.median(fars) > 2 * indoor.FAR_WALL[1] / indoor.HAND[1], (tops, fars)
+    assert lifted <= len(fars) // 4  # fit_under is a guard, not the usual case
+
+
+def test_a_hand_stands_before_a_near_room_s_wall_and_a_room_is_scaled_under_its_top():
+    rng = np.random.default_rng(9)
+    for far in (20.0, 90.0, 120.0):
+        hands = [indoor.hand_at(rng, 0.8, far, 140.0, near=True) for _ in range(50)]
+        assert min(hands) >= min(far + 2, 140.0) and max(hands) <= 140.0
+    # a far room's hand keeps HAND x scale, wherever the wall is
+    far_hands = [indoor.hand_at(rng, 0.8, 90.0, 140.0, near=False) for _ in range(50)]
+    assert min(far_hands) >= indoor.HAND[0] * 0.8 and min(far_hands) < 90.0
+    # fit_under: one factor for every layer, so the highest point lands on the top and the
+    # planes keep their ratios; a room already under its top is left as it is
+    from phasornet.training.render import Layer
+
+    mask = np.ones((4, 10), bool)
+    tex = np.zeros((4, 10, 3), np.float32)
+    layers = [Layer(mask, tex, 10.0, 0.0, 0.0), Layer(mask, tex, 20.0, 3.0, 1.0)]  # 50 at (9, 3)
+    indoor.fit_under(layers, 4, 10, 25.0)
+    assert (layers[0].a, layers[1].a, layers[1].b, layers[1].c) == pytest.approx((5.0, 10.0, 1.5, 0.5))
+    indoor.fit_under(layers, 4, 10, 25.0)
+    assert layers[1].a == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("near", [False, True])
+def test_walls_meet_at_creases_without_a_step(pool, near):
     # along a row, between two neighbouring pixels that show the room's own planes, the
     # disparity moves by at most the steepest slope: the planes meet where they are equal
     checked = 0
-    for _, walls, v in rooms(pool, count=20, seed=2):
+    for layers, walls, v in rooms(pool, count=20, seed=2, near=near):
         room = v.left_layer < walls
         both = room[:, 1:] & room[:, :-1]
         crease = both & (v.left_layer[:, 1:] != v.left_layer[:, :-1])
         step = np.abs(np.diff(v.disparity, axis=1))
         assert (step[both] <= MAX_SLOPE + 0.05).all(), step[both].max()
+        if near:
+            # a near room's walls take the back wall's tilt and meet it exactly: along a row or
+            # a column a step is at most the steeper of the two planes' slopes across one pixel,
+            # plus the float32 rounding of two disparities under 190 (2^-16 each)
+            ids = np.where(room, v.left_layer, walls)
+            for axis, slope in ((1, "b"), (0, "c")):
+                slopes = np.array([abs(getattr(layer, slope)) for layer in layers[:walls]] + [0.0])
+                first, second = (ids[:, 1:], ids[:, :-1]) if axis else (ids[1:], ids[:-1])
+                pair = room[:, 1:] & room[:, :-1] if axis else room[1:] & room[:-1]
+                moved = np.abs(np.diff(v.disparity, axis=axis))
+                bound = np.maximum(slopes[first], slopes[second]) + 2 * 2.0**-16
+                assert (moved[pair] <= bound[pair]).all(), (slope, (moved - bound)[pair].max())
         checked += int(crease.sum())
     assert checked > 0, "no crease in 20 rooms"
 

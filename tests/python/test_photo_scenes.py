@@ -230,7 +230,7 @@ def photo_train(out, config, photo_root, *extra):
         "--batch",
         "2",
         "--data",
-        f"photo-layered:{photo_root},photo-warp:{photo_root},indoor:{photo_root}",
+        f"photo-layered:{photo_root},photo-warp:{photo_root},indoor:{photo_root},indoor-near:{photo_root}",
         "--photo-max-disp",
         "24",
         "--data-max-disp",

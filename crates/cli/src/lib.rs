@@ -133,6 +133,36 @@ pub fn save_model(g: &phasor_graph::Graph, path: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// A pair read from its files and checked, ready for [`Stereo::run_pair`].
+pub struct Pair {
+    pub left: Array4<f32>,
+    pub right: Array4<f32>,
+    /// Whether the views look swapped ([`pairs::looks_swapped`]).
+    pub swapped: bool,
+}
+
+/// Reads two images as the model's inputs and checks that they are one size.
+pub fn read_pair(left: &Path, right: &Path) -> anyhow::Result<Pair> {
+    let (l, r) = (read_rgb(left)?, read_rgb(right)?);
+    if l.shape() != r.shape() {
+        bail!(
+            "left {} is {}x{} but right {} is {}x{}",
+            left.display(),
+            l.shape()[3],
+            l.shape()[2],
+            right.display(),
+            r.shape()[3],
+            r.shape()[2]
+        );
+    }
+    let swapped = pairs::looks_swapped(&l, &r).0;
+    Ok(Pair {
+        left: l,
+        right: r,
+        swapped,
+    })
+}
+
 /// What [`Stereo::run_files_keeping_left`] gives back.
 pub struct Ran {
     pub disparity: Disparity,
@@ -229,19 +259,17 @@ impl Stereo {
         right: &Path,
         confidence: bool,
     ) -> anyhow::Result<Ran> {
-        let (l, r) = (read_rgb(left)?, read_rgb(right)?);
-        if l.shape() != r.shape() {
-            bail!(
-                "left {} is {}x{} but right {} is {}x{}",
-                left.display(),
-                l.shape()[3],
-                l.shape()[2],
-                right.display(),
-                r.shape()[3],
-                r.shape()[2]
-            );
-        }
-        let swapped = pairs::looks_swapped(&l, &r).0;
+        self.run_pair(read_pair(left, right)?, confidence)
+    }
+
+    /// [`Stereo::run_files_keeping_left`] on a pair already read: a batch decodes the next pair
+    /// while the model runs this one.
+    pub fn run_pair(&mut self, pair: Pair, confidence: bool) -> anyhow::Result<Ran> {
+        let Pair {
+            left: l,
+            right: r,
+            swapped,
+        } = pair;
         let (l, r) = (l.into_dyn(), r.into_dyn());
         let (disparity, peak) = self.run_with_peak(&l, &r)?;
         let confidence = match (confidence, peak) {

@@ -103,11 +103,32 @@ struct Extras<'a> {
     min_confidence: Option<f32>,
 }
 
-/// Writes the disparity, and its colour view, depth and cloud if asked, all or nothing.
+/// Runs one pair, then writes what [`finish`] writes.
 fn write_output(
     stereo: &mut crate::Stereo,
+    paths: (&Path, &Path, &Path),
+    extras: Extras,
+) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let model_before = stereo.model_seconds;
+    let ran = stereo.run_files_keeping_left(paths.0, paths.1, extras.wants_confidence())?;
+    let model = stereo.model_seconds - model_before;
+    finish(ran, paths, extras, (model, started))
+}
+
+impl Extras<'_> {
+    fn wants_confidence(&self) -> bool {
+        self.confidence.is_some() || self.min_confidence.is_some()
+    }
+}
+
+/// Writes a run's disparity, and its colour view, depth and cloud if asked, all or nothing.
+/// `seconds`: the model's seconds for the pair, and when its decoding began.
+fn finish(
+    ran: crate::Ran,
     (left, right, out): (&Path, &Path, &Path),
     extras: Extras,
+    (model_seconds, started): (f64, std::time::Instant),
 ) -> anyhow::Result<()> {
     let Extras {
         colour,
@@ -120,10 +141,6 @@ fn write_output(
         confidence,
         min_confidence,
     } = extras;
-    let started = std::time::Instant::now();
-    let model_before = stereo.model_seconds;
-    let wants_confidence = confidence.is_some() || min_confidence.is_some();
-    let ran = stereo.run_files_keeping_left(left, right, wants_confidence)?;
     let (mut d, left_image, swapped) = (ran.disparity, ran.left, ran.swapped);
     let unknown_below = match (&ran.confidence, min_confidence) {
         (Some(c), Some(t)) => Some(phasor_eval::confidence::mask_below(&mut d, c, t)),
@@ -186,7 +203,7 @@ fn write_output(
                 "unknown_below": unknown_below,
             })),
             "seconds": {
-                "model": stereo.model_seconds - model_before,
+                "model": model_seconds,
                 "total": started.elapsed().as_secs_f64(),
             },
             "written": files.iter().map(|(p, _)| p).collect::<Vec<_>>(),
@@ -388,30 +405,77 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     }
     let bar = crate::progress(jobs.len(), a.quiet);
     let started = std::time::Instant::now();
-    for (i, ((l, r, o), t)) in jobs.iter().zip(&targets).enumerate() {
-        bar.set_message(l.display().to_string());
+    let wants_confidence = a.min_confidence.is_some();
+    let extras = |i: usize| Extras {
+        colour: None,
+        colour_range: None,
+        legend: false,
+        camera: camera.as_ref(),
+        targets: &targets[i],
         // the camera is said once, for the first pair
-        let extras = Extras {
-            colour: None,
-            colour_range: None,
-            legend: false,
-            camera: camera.as_ref(),
-            targets: t,
-            say: i == 0,
-            json: a.json,
-            confidence: None,
-            min_confidence: a.min_confidence,
-        };
-        bar.suspend(|| write_output(&mut stereo, (l, r, o), extras))?;
-        bar.inc(1);
-    }
+        say: i == 0,
+        json: a.json,
+        confidence: None,
+        min_confidence: a.min_confidence,
+    };
+    // Three stages, one pair in each: the next pair is decoded and the last one written while
+    // the model runs. The first error stops every stage; the pairs before it are written.
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let (decoded_tx, decoded) = std::sync::mpsc::sync_channel(1);
+        let (ran_tx, ran) = std::sync::mpsc::sync_channel::<(usize, crate::Ran, f64, _)>(1);
+        let jobs = &jobs;
+        scope.spawn(move || {
+            for (i, (l, r, _)) in jobs.iter().enumerate() {
+                let begun = std::time::Instant::now();
+                let pair = crate::read_pair(l, r);
+                let failed = pair.is_err();
+                if decoded_tx.send((i, pair, begun)).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        let bar_w = bar.clone();
+        let writer = scope.spawn(move || -> anyhow::Result<()> {
+            for (i, ran, model, begun) in ran {
+                let (l, r, o) = &jobs[i];
+                bar_w.set_message(l.display().to_string());
+                bar_w.suspend(|| finish(ran, (l, r, o), extras(i), (model, begun)))?;
+                bar_w.inc(1);
+            }
+            Ok(())
+        });
+        let mut failed = Ok(());
+        for (i, pair, begun) in decoded {
+            let before = stereo.model_seconds;
+            match pair.and_then(|p| stereo.run_pair(p, wants_confidence)) {
+                Ok(r) => {
+                    if ran_tx
+                        .send((i, r, stereo.model_seconds - before, begun))
+                        .is_err()
+                    {
+                        break; // the writer failed: its error is the one to report
+                    }
+                }
+                Err(e) => {
+                    failed = Err(e);
+                    break;
+                }
+            }
+        }
+        drop(ran_tx);
+        match writer.join() {
+            Ok(written) => written.and(failed),
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
+    })?;
     bar.finish_and_clear();
     let wall = started.elapsed().as_secs_f64();
     let n = jobs.len() as f64;
     // one session for the whole sequence: the first frame's warm-up is in the figures
     eprintln!(
         "wrote {} disparities in {wall:.2} s: {:.2} frames per second ({:.2} counting the model \
-         alone, {:.3} s a frame; the rest is decoding and writing)",
+         alone, {:.3} s a frame; decoding and writing overlap it, but for the first and last \
+         pairs)",
         jobs.len(),
         n / wall,
         n / stereo.model_seconds.max(1e-9),

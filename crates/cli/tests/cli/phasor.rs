@@ -345,6 +345,76 @@ pub(crate) fn shifted_pair(
 }
 
 #[test]
+fn a_batch_stops_at_its_first_bad_pair_and_keeps_the_pairs_before_it() {
+    // decoding, the model and writing overlap (three stages, one pair in each): a pair that
+    // cannot be read, or whose disparity cannot be written, stops the batch with its own error,
+    // the pairs before it are written whole and none after it is
+    let tmp = scratch();
+    let dir = tmp.path();
+    let model = exported(dir, "batch.onnx", &["--max-disp", "32"]);
+    let pairs: Vec<_> = (0..4)
+        .map(|i| {
+            let (l, r) = shifted_pair(64, 64, 2 + i, i);
+            let (lp, rp) = (dir.join(format!("l{i}.png")), dir.join(format!("r{i}.png")));
+            l.save(&lp).unwrap();
+            r.save(&rp).unwrap();
+            (lp, rp)
+        })
+        .collect();
+    let run = |lines: &[(String, String, PathBuf)]| {
+        let list = dir.join("pairs.txt");
+        let body: String = lines
+            .iter()
+            .map(|(l, r, o)| format!("{l} {r} {}\n", o.display()))
+            .collect();
+        std::fs::write(&list, body).unwrap();
+        phasor(&[
+            "infer",
+            "--model",
+            model.to_str().unwrap(),
+            "--list",
+            list.to_str().unwrap(),
+        ])
+    };
+    let line = |i: usize, out: PathBuf| {
+        let (l, r) = &pairs[i];
+        (l.display().to_string(), r.display().to_string(), out)
+    };
+    // the third pair's right image is missing
+    let outs: Vec<PathBuf> = (0..4).map(|i| dir.join(format!("read{i}.pfm"))).collect();
+    let mut lines: Vec<_> = (0..4).map(|i| line(i, outs[i].clone())).collect();
+    lines[2].1 = dir.join("gone.png").display().to_string();
+    let o = run(&lines);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("gone.png: no such image file"), "{err}");
+    assert!(outs[0].exists() && outs[1].exists(), "{err}");
+    assert!(!outs[2].exists() && !outs[3].exists(), "{err}");
+    for (i, out) in outs.iter().take(2).enumerate() {
+        let d = phasor_eval::read_disparity(out).unwrap();
+        assert_eq!((d.width, d.height), (64, 64), "pair {i}");
+    }
+    // the second pair's output folder does not exist: the writer's error, and nothing after it
+    let outs: Vec<PathBuf> = (0..4)
+        .map(|i| match i {
+            1 => dir.join("no-such-folder").join("w1.pfm"),
+            _ => dir.join(format!("write{i}.pfm")),
+        })
+        .collect();
+    let lines: Vec<_> = (0..4).map(|i| line(i, outs[i].clone())).collect();
+    let o = run(&lines);
+    let (_, err) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot write") && err.contains("w1.pfm"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(outs[0].exists(), "{err}");
+    assert!(!outs[2].exists() && !outs[3].exists(), "{err}");
+}
+
+#[test]
 fn a_sequence_gives_each_frame_what_the_pair_alone_gives() {
     let tmp = scratch();
     // the shipped weights: an untrained network gives one disparity whatever the shift

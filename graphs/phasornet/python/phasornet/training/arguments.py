@@ -94,7 +94,8 @@ def parser() -> argparse.ArgumentParser:
         default="procedural",
         help="procedural; photo-layered:PHOTOS or photo-warp:PHOTOS (scenes made from the training "
         "photos of a scripts/fetch_data.sh folder); indoor:PHOTOS (rooms with plain walls, indoor.py, "
-        "its posters and desks from those photos); or NAME:ROOT with NAME one of "
+        "its posters and desks from those photos); indoor-near:PHOTOS (rooms a step away, the back wall at "
+        "20-110 px at VGA); or NAME:ROOT with NAME one of "
         + ", ".join(datasets.NAMES)
         + " (layouts as in docs/eval.md, their training parts); several comma-separated",
     )

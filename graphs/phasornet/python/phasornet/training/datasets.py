@@ -17,7 +17,7 @@ from .files import atomic_write_bytes
 
 NAMES = ("sceneflow", "kitti2015", "kitti2012", "middlebury", "eth3d")
 # scenes made on the fly from a photo folder (photo_scenes.py), not read from a layout
-PHOTO_SOURCES = ("photo-layered", "photo-warp", "indoor")
+PHOTO_SOURCES = ("photo-layered", "photo-warp", "indoor", "indoor-near")
 
 
 class LayoutError(ValueError):

@@ -16,7 +16,9 @@ the light's mirror image lies, behind the surface, so it moves by less than the 
 The ground truth stays the surface's.
 
 Disparities are a short-baseline camera's at VGA (f B of about 34 px m): a far wall at 5-10 px,
-a hand at 80-150 px, times `scale` for a crop of another width. Camera effects on both views (a
+a hand at 80-150 px, times `scale` for a crop of another width. A near room (`near`) is the
+camera a step from its walls, or a wider baseline: the back wall at 20-110 px and the objects in
+front of it up to 190 px, as in a room the width of a desk. Camera effects on both views (a
 grey sensor, gain, noise, vignetting, blur, JPEG, a rectification residual) are camera.py's
 `pair`.
 """
@@ -36,6 +38,9 @@ from .render import Layer, Views, render
 VGA_WIDTH = 640
 FAR_WALL = (5.0, 10.0)  # px at VGA: 3.4 to 6.8 m
 HAND = (80.0, 150.0)  # px at VGA: 0.23 to 0.42 m
+# a near room at VGA: the back wall at 0.3 to 1.7 m, the nearest object at 0.18 m
+NEAR_WALL = (20.0, 110.0)
+NEAR_TOP = 190.0
 OBJECTS = ("box", "door", "desk", "dark", "window", "bars", "poster", "hand")
 # low texture, measured: a 5x5 window of the left view's luma varying by under 2 grey levels (its
 # standard deviation), where block matching has nothing to hold on to
@@ -104,21 +109,26 @@ def _hand(rng, ys, xs, w, h):
     return mask
 
 
-def room(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0) -> Views:
+def room(
+    rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0, near: bool = False
+) -> Views:
     """One indoor scene, h x w, with VGA disparities times `scale`, none above `max_disp`: the
     layout rendered, then 0 to 2 specular highlights (`views.highlights`)."""
-    layers, _ = layout(rng, pool, h, w, max_disp, scale)
+    layers, _ = layout(rng, pool, h, w, max_disp, scale, near)
     views = render(layers, w)
     assert not views.hole.any()  # the back wall covers every pixel
     views.highlights = [highlight(rng, views) for _ in range(int(rng.integers(0, 3)))]
     return views
 
 
-def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0):
+def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale: float = 1.0, near: bool = False):
     """The room's layers, nearest last, and how many of them are the room's own planes (back
-    wall first, then side walls, floor, ceiling); the objects follow."""
-    far = rng.uniform(*FAR_WALL) * scale
-    top = min(max_disp, HAND[1] * scale, 0.75 * w)  # a match within the view for most pixels
+    wall first, then side walls, floor, ceiling); the objects follow. A near room is scaled to
+    stay under its `top` (`room_top`) everywhere; a far room keeps the layout the held-out set
+    was written with, whose tall desk may end a little above it."""
+    top = room_top(w, max_disp, scale, near)
+    # a near room's wall stays 20% of the range behind its top, room for the objects
+    far = min(rng.uniform(*(NEAR_WALL if near else FAR_WALL)) * scale, 0.8 * top)
     cw = w + int(math.ceil(top)) + 4
     ys, xs = np.mgrid[0:h, 0:cw].astype(np.float32)
     full = np.ones((h, cw), bool)
@@ -133,30 +143,36 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
 
     # the room: back wall, side walls, floor, ceiling (full masks: the nearest plane shows)
     walls = [surface(full, plain(rng, h, cw), far, rng.uniform(-0.004, 0.004), rng.uniform(-0.004, 0.004))]
+    # Each other wall meets the back wall along its crease. A near room's walls take the back
+    # wall's tilt, so they meet it exactly. A far room's keep the untilted planes the held-out
+    # set was written with: where the back wall leans towards the camera, a 2 px sliver of side
+    # wall stands before it past the crease (measured: 15% of rooms, steps up to 0.83 px).
+    bb, bc = (walls[0].b, walls[0].c) if near else (0.0, 0.0)
     # each other wall's mask ends 2 px past its crease: beyond it the plane lies behind the back
     # wall (nearer planes show), and its disparity would fall below 0 at the canvas's far end
     if rng.random() < 0.6:  # a left wall from a crease at x0, nearer towards the left edge
         x0 = rng.uniform(0.0, 0.4) * w
         slope = rng.uniform(0.03, 0.3)
-        walls.append(surface(xs < x0 + 2, plain(rng, h, cw), far + slope * x0, -slope))
+        walls.append(surface(xs < x0 + 2, plain(rng, h, cw), far + slope * x0, bb - slope, bc))
     if rng.random() < 0.6:
         x1 = rng.uniform(0.6, 1.0) * w
         slope = rng.uniform(0.03, 0.3)
-        walls.append(surface(xs > x1 - 2, plain(rng, h, cw), far - slope * x1, slope))
+        walls.append(surface(xs > x1 - 2, plain(rng, h, cw), far - slope * x1, bb + slope, bc))
     if rng.random() < 0.8:  # the floor from its horizon y0 down, at most 0.6 of the top at the bottom
         y0 = rng.uniform(0.45, 0.85) * h
-        near = far + (0.6 * top - far) * rng.uniform(0.2, 1.0)
-        c = max(near - far, 0.5) / (h - y0)
+        bottom = far + ((0.95 if near else 0.6) * top - far) * rng.uniform(0.2, 1.0)
+        c = max(bottom - far, 0.5) / (h - y0)
         tex = plain(rng, h, cw) if rng.random() < 0.5 else tiles(rng, h, cw)
-        walls.append(surface(ys > y0 - 2, tex, far - c * y0, 0.0, c))
+        walls.append(surface(ys > y0 - 2, tex, far - c * y0, bb, bc + c))
     if rng.random() < 0.4:
         y1 = rng.uniform(0.0, 0.3) * h
         c = rng.uniform(0.05, 0.3)
         ceiling = plain(rng, h, cw, level=rng.uniform(180, 250))
-        walls.append(surface(ys < y1 + 2, ceiling, far + c * y1, 0.0, -c))
+        walls.append(surface(ys < y1 + 2, ceiling, far + c * y1, bb, bc - c))
 
-    # objects, nearest last; their shadows darken the walls
-    depths = np.sort(rng.uniform(far + 1.5, max(far + 2, 0.6 * top), int(rng.integers(2, 7))))
+    # objects, nearest last; their shadows darken the walls. A near room's fill its
+    # range.
+    depths = np.sort(rng.uniform(far + 1.5, max(far + 2, (0.95 if near else 0.6) * top), int(rng.integers(2, 7))))
     kinds = [OBJECTS[int(rng.integers(len(OBJECTS)))] for _ in depths]
     if kinds.count("hand") > 1:  # one hand, the nearest: the others become boxes
         kinds = ["box" if k == "hand" else k for k in kinds[:-1]] + ["hand"]
@@ -166,7 +182,7 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
         if kind == "hand":
             mask, tex = _hand(rng, ys, xs, w, h), plain(rng, h, cw, level=rng.uniform(150, 220), grain=1.0)
             tex *= np.array([1.0, 0.8, 0.7], np.float32)
-            surface(mask, tex, min(rng.uniform(*HAND) * scale, top))
+            surface(mask, tex, hand_at(rng, scale, far, top, near))
         elif kind == "door":  # on the back wall, a hair in front, with a frame
             mask = _box(ys, xs, x0, y0 * 0.3, x0 + 0.2 * w, h)
             tex = plain(rng, h, cw)
@@ -204,7 +220,24 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
         for wall in walls:
             wall.texture = shadow(wall.texture, layers[-1].mask, rng).astype(np.float32)
     lift_to_zero(layers, h, cw)
+    if near:
+        fit_under(layers, h, cw, top)
     return layers, len(walls)
+
+
+def hand_at(rng, scale: float, far: float, top: float, near: bool) -> float:
+    """A hand's disparity: HAND x scale, at most `top`; in a near room also in front of the back
+    wall at `far`, however near that is."""
+    if not near:
+        return min(rng.uniform(*HAND) * scale, top)
+    low = max(HAND[0] * scale, far + 2)
+    return min(rng.uniform(low, max(low, HAND[1] * scale)), top)
+
+
+def room_top(w: int, max_disp: float, scale: float, near: bool) -> float:
+    """A room's largest disparity: its nearest object's, at most `max_disp` and 0.75 w (a match
+    within the view for most pixels)."""
+    return min(max_disp, (NEAR_TOP if near else HAND[1]) * scale, 0.75 * w)
 
 
 def tiles(rng, h: int, cw: int) -> np.ndarray:
@@ -227,6 +260,17 @@ def lift_to_zero(layers: list[Layer], h: int, cw: int) -> None:
             layer.a += 1e-3 - low
 
 
+def fit_under(layers: list[Layer], h: int, cw: int, top: float) -> None:
+    """Scales every layer's disparity by one factor if any exceeds `top` where its mask is (a
+    near room's side wall or desk edge): the same room, farther, every slope gentler."""
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float64)
+    high = max(float(layer.disparity(xs[layer.mask], ys[layer.mask]).max(initial=0.0)) for layer in layers)
+    if high > top:
+        k = top / high
+        for layer in layers:
+            layer.a, layer.b, layer.c = layer.a * k, layer.b * k, layer.c * k
+
+
 def highlight(rng, views: Views) -> tuple[int, int, int, float]:
     """A specular highlight on the surface a random left pixel shows: a bright blob where the
     light's mirror image lies, at k d of the surface's disparity d (k from 0.2 to 0.8, behind the
@@ -245,10 +289,10 @@ def highlight(rng, views: Views) -> tuple[int, int, int, float]:
     return y, x, i, k
 
 
-def scene(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float) -> Views:
-    """A training scene: a room at a random scale (0.5 to 1.2 of VGA's disparities, less for crops
-    narrower than 256 px, whose hand would leave the view)."""
-    return room(rng, pool, h, w, max_disp, rng.uniform(0.5, 1.2) * min(1.0, w / 256))
+def scene(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, near: bool = False) -> Views:
+    """A training scene: a room (a near one with `near`) at a random scale (0.5 to 1.2 of VGA's
+    disparities, less for crops narrower than 256 px, whose hand would leave the view)."""
+    return room(rng, pool, h, w, max_disp, rng.uniform(0.5, 1.2) * min(1.0, w / 256), near)
 
 
 def low_texture(left: np.ndarray) -> np.ndarray:
@@ -269,17 +313,20 @@ def non_occluded(v: Views) -> np.ndarray:
     return inside & (v.right_layer[rows, np.clip(xr, 0, w - 1)] == v.left_layer)
 
 
-def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, seed: int, effects: bool) -> None:
+def write(
+    out: Path, photo_root: Path, split: str, count: int, h: int, w: int, seed: int, effects: bool, near: bool = False
+) -> None:
     """A held-out indoor set (the held-out photos and a seed no training run uses): `out` in
     `phasor eval --dataset middlebury`'s layout, `mask0nocc.png` the non-occluded pixels, and
     `out.lowtex` the same scenes whose mask keeps the non-occluded low-texture pixels alone
-    (measured on the left view before the camera), for `--split noc`."""
+    (measured on the left view before the camera), for `--split noc`. `near`: near rooms."""
     pool = photos.load(photo_root, split)
     rng = np.random.default_rng(seed)
 
     def scenes():
         for _ in range(count):
-            v = scene(rng, pool, h, w, 0.75 * w)
+            # a near room at scale 1.2 would pass the model's 192 hypotheses: NEAR_TOP caps it
+            v = scene(rng, pool, h, w, min(0.75 * w, NEAR_TOP) if near else 0.75 * w, near)
             seen = non_occluded(v)
             masks = {"main": seen, "lowtex": seen & low_texture(v.left)}
             left, right = camera.pair(rng, v.left, v.right) if effects else (v.left, v.right)
@@ -291,25 +338,27 @@ def write(out: Path, photo_root: Path, split: str, count: int, h: int, w: int, s
         "size": [h, w],
         "seed": seed,
         "camera_effects": effects,
+        "rooms": "near (back wall at 20-110 px at VGA)" if near else "far (back wall at 5-10 px at VGA)",
         "low_texture": f"5x5 luma std < {LOW_TEXTURE_STD:g} grey levels, non-occluded",
     }
     write_sets(out, label, scenes(), extra_sets=("lowtex",))
 
 
 def main(argv=None) -> int:
-    p, _ = writer_parser(
+    p, wr = writer_parser(
         "python -m phasornet.training.indoor",
         __doc__,
         "write a held-out indoor set, and its low-texture twin OUT.lowtex",
         "240x320",
         2028,
     )
+    wr.add_argument("--near", action="store_true", help="near rooms: the back wall at 20-110 px at VGA, objects to 190")
     a = p.parse_args(argv)
     h, w = writer_size(p, a, (32, 64))
     effects = not a.no_camera_effects
     return run_writer(
         "indoor",
-        lambda: write(a.out, a.photos, a.split, a.count, h, w, a.seed, effects),
+        lambda: write(a.out, a.photos, a.split, a.count, h, w, a.seed, effects, a.near),
         f"wrote {a.count} scenes to {a.out} and {a.out}.lowtex",
     )
 

@@ -158,8 +158,8 @@ class Trainer:
         return left, right, disp
 
     def photo_scene(self, name, pool, h, w):
-        if name == "indoor":  # a room, seen by a stereo camera: its effects on both views
-            v = indoor.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp)
+        if name in ("indoor", "indoor-near"):  # a room, seen by a stereo camera: its effects on both views
+            v = indoor.scene(self.scene_rng, pool, h, w, self.args.photo_max_disp, near=name == "indoor-near")
             left, right = v.left, v.right
             if self.scene_rng.random() < self.args.camera_effects:
                 left, right = camera.pair(self.scene_rng, left, right)
