@@ -4,6 +4,7 @@
 
 pub mod confidence;
 pub mod datasets;
+pub mod fill;
 pub mod formats;
 pub mod metrics;
 pub mod synth;

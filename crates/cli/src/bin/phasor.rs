@@ -31,7 +31,8 @@ enum Command {
     /// The output format follows the extension: .pfm (float, Middlebury/ETH3D), .png (16-bit,
     /// KITTI: disparity*256) or .npy. Images: PNG, JPEG, BMP, TIFF or WebP, 8 or 16 bit, gray, RGB or RGBA.
     #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads]))]
-    Infer(infer::InferArgs),
+    // boxed: the largest arguments by far, and the enum is as large as its largest variant
+    Infer(Box<infer::InferArgs>),
     /// Certify that tract and onnxruntime (and a standard-op export) agree on a model.
     #[command(after_help = limits::help_for(&[Limit::Images, Limit::Threads, Limit::Tolerance]))]
     Check(check::CheckArgs),
@@ -89,7 +90,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Export(a) => export::run(a, "phasor export"),
         Command::Eval(a) => eval::run(a),
-        Command::Infer(a) => infer::run(a),
+        Command::Infer(a) => infer::run(*a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Synth(s) => synth::run(s),

@@ -71,8 +71,32 @@ pub struct InferArgs {
     /// second pass, as --confidence does
     #[arg(long, value_name = "T", value_parser = parse_threshold)]
     min_confidence: Option<f32>,
+    /// Fill the pixels --min-confidence refuses from the confident pixels of their own surface:
+    /// an edge-aware fill guided by the left image, as OpenCV's WLS filter serves SGBM. A pixel
+    /// that no confident pixel reaches keeps the network's own value, so the map is dense
+    /// again. The network's own figures are without it (docs/eval.md)
+    #[arg(long, requires = "min_confidence")]
+    fill: bool,
+    /// How far --fill reaches, in pixels of a plain surface
+    #[arg(long, value_name = "PX", requires = "fill", default_value_t = phasor_eval::fill::DEFAULT.space,
+          value_parser = positive)]
+    fill_space: f32,
+    /// The colour step that stops --fill: grey levels summed over R, G and B, each such step
+    /// counting as `--fill-space` pixels of distance
+    #[arg(long, value_name = "LEVELS", requires = "fill", default_value_t = phasor_eval::fill::DEFAULT.colour,
+          value_parser = positive)]
+    fill_colour: f32,
     #[command(flatten)]
     camera: CameraArgs,
+}
+
+/// A fill's reach or colour step: a finite number above 0.
+fn positive(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("a finite number above 0 is needed, got {v}")),
+        Err(_) => Err(format!("expected a number above 0, got `{s}`")),
+    }
 }
 
 /// A confidence threshold: a number from 0 to 1.
@@ -101,6 +125,8 @@ struct Extras<'a> {
     confidence: Option<&'a Path>,
     /// Pixels below this confidence become unknown.
     min_confidence: Option<f32>,
+    /// The fill of the unknown pixels, if asked ([`phasor_eval::fill`]).
+    fill: Option<phasor_eval::fill::FillParams>,
 }
 
 /// Runs one pair, then writes what [`finish`] writes.
@@ -140,12 +166,27 @@ fn finish(
         json,
         confidence,
         min_confidence,
+        fill,
     } = extras;
     let (mut d, left_image, swapped) = (ran.disparity, ran.left, ran.swapped);
+    let own = fill.map(|_| d.data.clone());
     let unknown_below = match (&ran.confidence, min_confidence) {
         (Some(c), Some(t)) => Some(phasor_eval::confidence::mask_below(&mut d, c, t)),
         _ => None,
     };
+    let filled = fill.zip(own).map(|(p, own)| {
+        let guide = left_image
+            .as_slice()
+            .expect("read_rgb gives a standard layout");
+        let filled = phasor_eval::fill::fill(&mut d, guide, p);
+        // what the fill cannot reach keeps the network's value
+        for (v, o) in d.data.iter_mut().zip(own) {
+            if !v.is_finite() {
+                *v = o;
+            }
+        }
+        filled
+    });
     if swapped {
         eprintln!(
             "phasor: warning: {} and {} look swapped: the right view's content lies to the right \
@@ -201,6 +242,7 @@ fn finish(
                 "mean": c.iter().map(|&v| v as f64).sum::<f64>() / c.len().max(1) as f64,
                 "min_confidence": min_confidence,
                 "unknown_below": unknown_below,
+                "filled": filled,
             })),
             "seconds": {
                 "model": model_seconds,
@@ -231,6 +273,10 @@ fn summary(values: &[f32]) -> serde_json::Value {
 
 pub fn run(a: InferArgs) -> anyhow::Result<()> {
     let threads = a.threads.checked()?;
+    let fill_params = phasor_eval::fill::FillParams {
+        space: a.fill_space,
+        colour: a.fill_colour,
+    };
     let batch = a.left.is_none();
     a.camera.check(batch)?;
     let mut jobs: Vec<(PathBuf, PathBuf, PathBuf)> = Vec::new();
@@ -400,6 +446,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
             json: a.json,
             confidence: a.confidence.as_deref(),
             min_confidence: a.min_confidence,
+            fill: a.fill.then_some(fill_params),
         };
         return write_output(&mut stereo, (l, r, o), extras);
     }
@@ -417,6 +464,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         json: a.json,
         confidence: None,
         min_confidence: a.min_confidence,
+        fill: a.fill.then_some(fill_params),
     };
     // Three stages, one pair in each: the next pair is decoded and the last one written while
     // the model runs. The first error stops every stage; the pairs before it are written.

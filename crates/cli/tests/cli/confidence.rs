@@ -125,6 +125,49 @@ fn infer_writes_a_confidence_and_makes_every_output_unknown_below_the_threshold(
         .all(|(v, &b)| !b || !v.is_finite()));
     assert_eq!(ply_vertices(&ply), known_depth);
     assert!(known_depth > 0 && known_depth <= w * h - n_below);
+    // --fill: the refused pixels take values from the kept ones where the fill reaches them and
+    // keep the network's own elsewhere, the kept ones do not move, and the count is reported.
+    // The random blocks put a colour edge between most neighbours, which stops the fill, so
+    // only some are reached
+    let filled_path = dir.join("filled.pfm");
+    let o = infer(&[
+        filled_path.to_str().unwrap(),
+        "--min-confidence",
+        &t,
+        "--fill",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o).1);
+    let report: serde_json::Value = serde_json::from_str(text(&o).0.trim()).unwrap();
+    let filled = phasor_eval::read_disparity(&filled_path).unwrap();
+    assert!(filled.data.iter().all(|v| v.is_finite()), "--fill is dense");
+    let kept = plain
+        .data
+        .iter()
+        .zip(&below)
+        .filter(|(_, &b)| !b)
+        .map(|(&v, _)| v);
+    let (lo, hi) = kept.fold((f32::MAX, f32::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    let mut n_filled = 0;
+    for (i, ((&f, &p), &b)) in filled.data.iter().zip(&plain.data).zip(&below).enumerate() {
+        if !b {
+            assert_eq!(f, p, "kept pixel {i} moved");
+        } else if f != p {
+            // a weighted mean of kept values: within their range
+            assert!(
+                (lo..=hi).contains(&f),
+                "filled pixel {i}: {f} outside {lo}..{hi}"
+            );
+            n_filled += 1;
+        }
+    }
+    assert_eq!(report["confidence"]["filled"], n_filled);
+    assert!(
+        n_filled > 0 && n_filled < n_below,
+        "{n_filled} of {n_below} filled"
+    );
+    let o = infer(&[k.to_str().unwrap(), "--fill"]);
+    assert_eq!(o.status.code(), Some(2), "--fill needs --min-confidence");
     let o = infer(&[k.to_str().unwrap(), "--min-confidence", &t]);
     assert!(o.status.success(), "{}", text(&o).1);
     let kitti = image::open(&k).unwrap().to_luma16();
