@@ -452,7 +452,6 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
     }
     let bar = crate::progress(jobs.len(), a.quiet);
     let started = std::time::Instant::now();
-    let wants_confidence = a.min_confidence.is_some();
     let extras = |i: usize| Extras {
         colour: None,
         colour_range: None,
@@ -495,7 +494,7 @@ pub fn run(a: InferArgs) -> anyhow::Result<()> {
         let mut failed = Ok(());
         for (i, pair, begun) in decoded {
             let before = stereo.model_seconds;
-            match pair.and_then(|p| stereo.run_pair(p, wants_confidence)) {
+            match pair.and_then(|p| stereo.run_pair(p, extras(i).wants_confidence())) {
                 Ok(r) => {
                     if ran_tx
                         .send((i, r, stereo.model_seconds - before, begun))

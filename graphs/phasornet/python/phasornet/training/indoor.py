@@ -148,6 +148,8 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
     # set was written with: where the back wall leans towards the camera, a 2 px sliver of side
     # wall stands before it past the crease (measured: 15% of rooms, steps up to 0.83 px).
     bb, bc = (walls[0].b, walls[0].c) if near else (0.0, 0.0)
+    # the floor's bottom and the objects reach this far: a near room's fill its range
+    reach = (0.95 if near else 0.6) * top
     # each other wall's mask ends 2 px past its crease: beyond it the plane lies behind the back
     # wall (nearer planes show), and its disparity would fall below 0 at the canvas's far end
     if rng.random() < 0.6:  # a left wall from a crease at x0, nearer towards the left edge
@@ -160,7 +162,7 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
         walls.append(surface(xs > x1 - 2, plain(rng, h, cw), far - slope * x1, bb + slope, bc))
     if rng.random() < 0.8:  # the floor from its horizon y0 down, at most 0.6 of the top at the bottom
         y0 = rng.uniform(0.45, 0.85) * h
-        bottom = far + ((0.95 if near else 0.6) * top - far) * rng.uniform(0.2, 1.0)
+        bottom = far + (reach - far) * rng.uniform(0.2, 1.0)
         c = max(bottom - far, 0.5) / (h - y0)
         tex = plain(rng, h, cw) if rng.random() < 0.5 else tiles(rng, h, cw)
         walls.append(surface(ys > y0 - 2, tex, far - c * y0, bb, bc + c))
@@ -170,9 +172,8 @@ def layout(rng, pool: list[photos.Photo], h: int, w: int, max_disp: float, scale
         ceiling = plain(rng, h, cw, level=rng.uniform(180, 250))
         walls.append(surface(ys < y1 + 2, ceiling, far + c * y1, bb, bc - c))
 
-    # objects, nearest last; their shadows darken the walls. A near room's fill its
-    # range.
-    depths = np.sort(rng.uniform(far + 1.5, max(far + 2, (0.95 if near else 0.6) * top), int(rng.integers(2, 7))))
+    # objects, nearest last; their shadows darken the walls
+    depths = np.sort(rng.uniform(far + 1.5, max(far + 2, reach), int(rng.integers(2, 7))))
     kinds = [OBJECTS[int(rng.integers(len(OBJECTS)))] for _ in depths]
     if kinds.count("hand") > 1:  # one hand, the nearest: the others become boxes
         kinds = ["box" if k == "hand" else k for k in kinds[:-1]] + ["hand"]
@@ -250,11 +251,17 @@ def tiles(rng, h: int, cw: int) -> np.ndarray:
     return tex
 
 
+def extent(layers: list[Layer], h: int, cw: int) -> tuple[float, float]:
+    """The lowest and highest disparity of any layer where its mask is, on the h x cw canvas."""
+    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float64)
+    ds = [layer.disparity(xs[layer.mask], ys[layer.mask]) for layer in layers]
+    return min(float(d.min(initial=np.inf)) for d in ds), max(float(d.max(initial=0.0)) for d in ds)
+
+
 def lift_to_zero(layers: list[Layer], h: int, cw: int) -> None:
     """Lifts every layer by one amount if any is below 1e-3 px where its mask is (a side face's
     far end): the scene stays the same room, a little nearer."""
-    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float64)
-    low = min(float(layer.disparity(xs[layer.mask], ys[layer.mask]).min(initial=np.inf)) for layer in layers)
+    low, _ = extent(layers, h, cw)
     if low < 1e-3:
         for layer in layers:
             layer.a += 1e-3 - low
@@ -263,8 +270,7 @@ def lift_to_zero(layers: list[Layer], h: int, cw: int) -> None:
 def fit_under(layers: list[Layer], h: int, cw: int, top: float) -> None:
     """Scales every layer's disparity by one factor if any exceeds `top` where its mask is (a
     near room's side wall or desk edge): the same room, farther, every slope gentler."""
-    ys, xs = np.mgrid[0:h, 0:cw].astype(np.float64)
-    high = max(float(layer.disparity(xs[layer.mask], ys[layer.mask]).max(initial=0.0)) for layer in layers)
+    _, high = extent(layers, h, cw)
     if high > top:
         k = top / high
         for layer in layers:
